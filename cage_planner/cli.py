@@ -1,0 +1,150 @@
+"""Command line: ``cage-planner solve | meshes | demo``.
+
+A stable contract (other tools parse it): ``solve --json`` prints one JSON
+object on stdout (README, "Output format"); errors go to stderr with exit
+status 2 for bad input and 1 for anything unexpected. An object that slips
+out when squeezed is an answer (``"caged": false``), exit status 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .core import CagePlannerError, CagingResult, Polyhedron, plan_cage
+from .core import bundled_meshes
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except CagePlannerError as exc:
+        print(f"cage-planner: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cage-planner",
+        description="Two-finger squeezing caging sets of a polyhedron by contact-space search.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    solve = sub.add_parser("solve", help="caging sets for a requested two-finger grasp")
+    solve.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled mesh name")
+    solve.add_argument("--grasp", nargs=6, type=float, metavar=("X1", "Y1", "Z1", "X2", "Y2", "Z2"),
+                       help="finger points on the surface (default: the bundled mesh's demo grasp)")
+    solve.add_argument("--json", action="store_true", help="print one JSON object")
+    solve.add_argument("--plot", metavar="FILE.png", help="write the closed-list plot (Fig. 3)")
+    solve.add_argument("--no-count", action="store_true",
+                       help="skip counting all nodes of G (nodes_total is then null)")
+    solve.add_argument("--time-limit", type=float, default=None, help="seconds for the search")
+    solve.set_defaults(func=_solve)
+
+    meshes = sub.add_parser("meshes", help="list the bundled meshes")
+    meshes.set_defaults(func=_meshes)
+
+    demo = sub.add_parser("demo", help="solve the default bundled object and plot it")
+    demo.add_argument("--plot", default="out/closed_list.png", metavar="FILE.png")
+    demo.set_defaults(func=_demo)
+    return parser
+
+
+def load_mesh(name_or_path: str) -> tuple[Polyhedron, str]:
+    """A Polyhedron from a file path or a bundled mesh name, and its display name."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return Polyhedron.load(path), str(path)
+    if name_or_path in bundled_meshes.names():
+        return Polyhedron.from_trimesh(bundled_meshes.load(name_or_path)), name_or_path
+    raise CagePlannerError(
+        f"{name_or_path!r} is neither a mesh file nor a bundled mesh "
+        f"(bundled: {', '.join(bundled_meshes.names())})")
+
+
+def _solve(args) -> int:
+    poly, name = load_mesh(args.mesh)
+    if args.grasp is not None:
+        p1, p2 = np.array(args.grasp[:3]), np.array(args.grasp[3:])
+    elif args.mesh in bundled_meshes.names():
+        p1, p2 = map(np.array, bundled_meshes.BUNDLED[args.mesh].demo_grasp)
+    else:
+        raise CagePlannerError("--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file")
+    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=not args.no_count)
+    if args.plot:
+        from .core.plotting import plot_closed_list
+        plot_closed_list(result, args.plot, title=name)
+    if args.json:
+        print(json.dumps(result.to_dict()))
+    else:
+        print(format_result(result, name, poly))
+        if args.plot:
+            print(f"plot: {args.plot}")
+    return 0
+
+
+def _meshes(args) -> int:
+    for name in bundled_meshes.names():
+        entry = bundled_meshes.BUNDLED[name]
+        mesh = bundled_meshes.load(name)
+        print(f"{name:20s} {len(mesh.vertices):6d} vertices {len(mesh.faces):6d} faces  "
+              f"{entry.description}")
+    return 0
+
+
+def _demo(args) -> int:
+    name = bundled_meshes.default_name()
+    return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
+                                     no_count=False, time_limit=None))
+
+
+def format_result(result: CagingResult, name: str, poly: Polyhedron) -> str:
+    """Human-readable summary of a result (not a parsing contract: use --json)."""
+    req = result.requested
+    lines = [f"object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)",
+             f"requested grasp: p1 {_pt(req['p1'])}  p2 {_pt(req['p2'])}  "
+             f"opening {req['distance']:.6g}"]
+    if not result.caged:
+        lines.append("squeezing from this grasp lets the object slip out: the fingers "
+                     "reach each other (no immobilizing grasp, no caging set)")
+        if result.escape is not None:
+            lines.append(f"escape at {_grasp(result.escape)}")
+    else:
+        lines.append(f"immobilizing grasp reached by squeezing: {_grasp(result.immobilizing)}")
+        sets = [result.initial, *result.intermediate]
+        if result.maximal is not result.initial:
+            sets.append(result.maximal)
+        for caging_set in sets:
+            lines.append(f"{caging_set.kind} caging set: openings "
+                         f"[{caging_set.sigma_0:.6g}, {caging_set.sigma:.6g})  "
+                         f"{len(caging_set.immobilizing)} immobilizing grasp(s); "
+                         f"puncture {_grasp(caging_set.puncture)}")
+        if result.maximal is result.initial:
+            lines.append("maximal caging set: the initial set (one puncture leads to escape)")
+        lines.append(f"requested opening lies in the {result.request_in} caging set"
+                     if result.request_in else
+                     "requested opening is above sigma_max: not caged as requested")
+        if result.escape is not None:
+            lines.append(f"escape at {_grasp(result.escape)}")
+    total = result.nodes_total
+    share = f" of {total} ({100.0 * result.nodes_evaluated / total:.2f}%)" if total else ""
+    lines.append(f"search: {result.steps} steps, {result.nodes_evaluated} nodes evaluated"
+                 f"{share}, {result.seconds:.3f} s")
+    return "\n".join(lines)
+
+
+def _pt(p) -> str:
+    return "(" + ", ".join(f"{v:.5g}" for v in p) + ")"
+
+
+def _grasp(g) -> str:
+    return f"{g.features[0]} {_pt(g.p1)} - {g.features[1]} {_pt(g.p2)}  d = {g.distance:.6g}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

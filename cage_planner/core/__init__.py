@@ -1,0 +1,29 @@
+"""The caging core: ROS-independent (numpy, scipy, trimesh only).
+
+Typical use::
+
+    from cage_planner.core import Polyhedron, plan_cage
+    poly = Polyhedron.load("part.stl")
+    result = plan_cage(poly, p1, p2)
+    result.maximal.sigma          # sigma_max, metres
+
+One module per idea: :mod:`polyhedron` (mesh model and validation),
+:mod:`critical_points` (graph nodes, closed forms), :mod:`caging_graph`
+(lazy adjacency), :mod:`search` (best-first search), :mod:`analysis`
+(closed-list analysis), :mod:`squeeze` (request -> v0), :mod:`planner`
+(the pipeline and its result).
+"""
+
+from .caging_graph import CagingGraph
+from .critical_points import count_nodes, evaluate_pairs
+from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
+from .planner import CagingResult, CagingSet, Grasp, plan_cage
+from .polyhedron import Polyhedron
+from .search import best_first_search
+from .tolerances import TOL, Tolerances
+
+__all__ = [
+    "CagePlannerError", "CagingGraph", "CagingResult", "CagingSet", "Grasp",
+    "GraspRequestError", "MeshValidationError", "Polyhedron", "SearchLimitError",
+    "TOL", "Tolerances", "best_first_search", "count_nodes", "evaluate_pairs", "plan_cage",
+]

@@ -1,0 +1,237 @@
+"""Critical points of the inter-finger distance: the nodes of the caging graph.
+
+Section IV.A of the paper: frictionless equilibrium grasps of a polyhedron,
+which are exactly the critical points of d(s) in contact space, are
+
+* VV: any vertex pair (u, v); u = v gives d = 0, the escapes (Definition 7);
+* VE: a vertex u and the foot of its perpendicular on an edge e, if the foot
+  is strictly inside e (u not an end of e);
+* VF: a vertex u and the foot of its perpendicular on the plane of a face f,
+  if strictly inside f (u not a vertex of f);
+* EE: the unique closest points of two non-parallel edge lines, if strictly
+  inside both edges (edges sharing no vertex).
+
+Each is the minimum of d on one boundary cell (feature x feature) of a
+polychoron P_ij, when that minimum is unique and interior to the cell. The
+degenerate cells (DESIGN.md section 6) have no node of their own and need
+none, because the minimum of d on them is also attained on their boundary:
+
+* parallel edges (EE with |sin| below ``tol.parallel``): d is constant along
+  the common direction, so its minimum over the cell is reached on a VE or
+  VV sub-cell;
+* edge x face and face x face: an interior minimum would need the edge (or
+  face) parallel to the other face, and then d is again constant along a
+  direction and the minimum reaches the cell boundary. A non-degenerate
+  interior minimum would need d = 0 there, i.e. a self-intersecting mesh.
+
+Pairs are **unordered**: d is symmetric and the swap of the fingers maps
+the escape set to itself, so every sigma is the same on the quotient by
+the swap (DESIGN.md section 2). A pair of global feature ids is canonical
+when ``x <= y``; since ids are grouped by kind (vertices, then edges, then
+faces) the lower id is also the lower-dimensional feature.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .polyhedron import EDGE, FACE, VERTEX, Polyhedron
+
+VV, VE, VF, EE = 0, 1, 2, 3
+NODE_TYPE_NAMES = ("vertex-vertex", "vertex-edge", "vertex-face", "edge-edge")
+
+
+@dataclass(frozen=True)
+class PairBatch:
+    """Evaluated candidate pairs.
+
+    Attributes
+    ----------
+    valid : (n,) bool
+        The pair is a node of the caging graph.
+    node_type : (n,) int8
+        VV, VE, VF or EE (meaningless where not valid).
+    d : (n,) float
+        Opening at the node (NaN where not valid).
+    p1 : (n, 3) float
+        Finger point on feature ``x`` (NaN where not valid).
+    p2 : (n, 3) float
+        Finger point on feature ``y`` (NaN where not valid).
+    """
+
+    valid: np.ndarray
+    node_type: np.ndarray
+    d: np.ndarray
+    p1: np.ndarray
+    p2: np.ndarray
+
+
+def evaluate_pairs(poly: Polyhedron, x, y) -> PairBatch:
+    """Evaluate canonical feature pairs ``(x[k], y[k])``, ``x <= y``.
+
+    Parameters
+    ----------
+    poly : Polyhedron
+    x, y : (n,) int
+        Global feature ids with ``x <= y``.
+
+    Returns
+    -------
+    PairBatch
+    """
+    x = np.asarray(x, dtype=np.int64)
+    y = np.asarray(y, dtype=np.int64)
+    n = len(x)
+    kx = poly.feature_kind(x)
+    ky = poly.feature_kind(y)
+    valid = np.zeros(n, dtype=bool)
+    node_type = np.full(n, -1, dtype=np.int8)
+    p1 = np.full((n, 3), np.nan)
+    p2 = np.full((n, 3), np.nan)
+    nv, nve = poly.n_vertices, poly.n_vertices + poly.n_edges
+    cases = (
+        (VV, (kx == VERTEX) & (ky == VERTEX), 0, 0),
+        (VE, (kx == VERTEX) & (ky == EDGE), 0, nv),
+        (VF, (kx == VERTEX) & (ky == FACE), 0, nve),
+        (EE, (kx == EDGE) & (ky == EDGE), nv, nv),
+    )
+    for kind, mask, offset_x, offset_y in cases:
+        if not mask.any():
+            continue
+        index = np.flatnonzero(mask)
+        ok, q1, q2 = CLOSED_FORMS[kind](poly, x[index] - offset_x, y[index] - offset_y)
+        index = index[ok]
+        valid[index] = True
+        node_type[index] = kind
+        p1[index] = q1[ok]
+        p2[index] = q2[ok]
+    d = np.linalg.norm(p1 - p2, axis=1)
+    return PairBatch(valid, node_type, d, p1, p2)
+
+
+# ------------------------------------------------------------- closed forms
+# Each takes LOCAL indices of one kind pair (vertex index, edge index, face
+# index) and returns (ok (k,) bool, p1 (k, 3), p2 (k, 3)); the hot path of the
+# search calls them directly, one call per kind pair and neighbourhood.
+
+def vertex_vertex(poly, u, v):
+    """Any vertex pair is a node; u = v is an escape."""
+    return np.ones(len(u), dtype=bool), poly.vertices[u], poly.vertices[v]
+
+
+def vertex_edge(poly, u, e):
+    """Foot of vertex u on edge e = (a, b): t = (u - a).(b - a) / |b - a|^2."""
+    tol = poly.tol.interior
+    geo = poly.geometry
+    ends = poly.edges[e]
+    a = geo.edge_start[e]
+    ab = geo.edge_vector[e]
+    point = poly.vertices[u]
+    t = ((point - a) * ab).sum(axis=1) * geo.edge_inv_length2[e]
+    ok = (u != ends[:, 0]) & (u != ends[:, 1]) & (t > tol) & (t < 1.0 - tol)
+    return ok, point, a + t[:, None] * ab
+
+
+def vertex_face(poly, u, f):
+    """Foot of vertex u on the plane of face f, kept if strictly inside f.
+
+    Barycentric coordinates of the foot from the face's precomputed Gram
+    matrix (``Polyhedron.geometry``); the normal component drops out.
+    """
+    tol = poly.tol.interior
+    geo = poly.geometry
+    point = poly.vertices[u]
+    rel = point - geo.face_origin[f]
+    normal = poly.face_normals[f]
+    foot = point - (rel * normal).sum(axis=1)[:, None] * normal
+    d20 = (rel * geo.face_e0[f]).sum(axis=1)
+    d21 = (rel * geo.face_e1[f]).sum(axis=1)
+    beta = (geo.face_g11[f] * d20 - geo.face_g01[f] * d21) * geo.face_inv_det[f]
+    gamma = (geo.face_g00[f] * d21 - geo.face_g01[f] * d20) * geo.face_inv_det[f]
+    corners = poly.faces[f]
+    ok = ((beta > tol) & (gamma > tol) & (1.0 - beta - gamma > tol)
+          & (corners[:, 0] != u) & (corners[:, 1] != u) & (corners[:, 2] != u))
+    return ok, point, foot
+
+
+def edge_edge(poly, e1, e2):
+    """Closest points of two edge lines (a + s u, c + t v), kept if unique and interior.
+
+    With w = a - c: s = (B E - C D) / den, t = (A E - B D) / den, where
+    A = u.u, B = u.v, C = v.v, D = u.w, E = v.w and den = A C - B^2 =
+    A C sin^2(angle). Parallel edges (sin below ``tol.parallel``) have no
+    unique closest pair; their minimum lies on a VE or VV cell (module doc).
+    """
+    tol = poly.tol
+    geo = poly.geometry
+    ends1 = poly.edges[e1]
+    ends2 = poly.edges[e2]
+    a = geo.edge_start[e1]
+    u = geo.edge_vector[e1]
+    c = geo.edge_start[e2]
+    v = geo.edge_vector[e2]
+    w = a - c
+    A = geo.edge_length2[e1]
+    C = geo.edge_length2[e2]
+    B = (u * v).sum(axis=1)
+    D = (u * w).sum(axis=1)
+    E = (v * w).sum(axis=1)
+    den = A * C - B * B
+    shared = ((ends1[:, 0] == ends2[:, 0]) | (ends1[:, 0] == ends2[:, 1])
+              | (ends1[:, 1] == ends2[:, 0]) | (ends1[:, 1] == ends2[:, 1]))
+    not_parallel = den > (tol.parallel ** 2) * A * C
+    safe = np.where(not_parallel, den, 1.0)
+    s = (B * E - C * D) / safe
+    t = (A * E - B * D) / safe
+    ok = (~shared & not_parallel & (s > tol.interior) & (s < 1.0 - tol.interior)
+          & (t > tol.interior) & (t < 1.0 - tol.interior))
+    return ok, a + s[:, None] * u, c + t[:, None] * v
+
+
+CLOSED_FORMS = {VV: vertex_vertex, VE: vertex_edge, VF: vertex_face, EE: edge_edge}
+
+
+# --------------------------------------------------------- whole-mesh counts
+def count_nodes(poly: Polyhedron, chunk: int = 2_000_000) -> dict[str, int]:
+    """Count every node of the caging graph by type, without storing them.
+
+    Unordered pairs (module doc); VV includes the nv diagonal escapes. Work
+    is O(nv ne + nv nf + ne^2) closed-form evaluations in chunks of about
+    ``chunk`` pairs, memory O(chunk).
+
+    Returns
+    -------
+    dict
+        ``{"vertex-vertex": n, "vertex-edge": n, "vertex-face": n,
+        "edge-edge": n, "total": n}``.
+    """
+    counts = {NODE_TYPE_NAMES[VV]: poly.n_vertices * (poly.n_vertices + 1) // 2}
+    nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
+    vertex_ids = np.arange(nv)
+    edge_ids = np.arange(ne)
+    face_ids = np.arange(nf)
+    jobs = ((VE, vertex_ids, edge_ids, vertex_edge),
+            (VF, vertex_ids, face_ids, vertex_face),
+            (EE, edge_ids, edge_ids, edge_edge))
+    for kind, first, second, closed_form in jobs:
+        total = 0
+        for x, y in _pair_chunks(first, second, chunk, upper=kind == EE):
+            total += int(np.count_nonzero(closed_form(poly, x, y)[0]))
+        counts[NODE_TYPE_NAMES[kind]] = total
+    counts["total"] = sum(counts.values())
+    return counts
+
+
+def _pair_chunks(first, second, chunk, upper):
+    """Yield (x, y) id arrays covering first x second (x < y only if ``upper``)."""
+    rows = max(1, chunk // max(1, len(second)))
+    for start in range(0, len(first), rows):
+        x = first[start:start + rows]
+        xx = np.repeat(x, len(second))
+        yy = np.tile(second, len(x))
+        if upper:
+            keep = xx < yy
+            xx, yy = xx[keep], yy[keep]
+        yield xx, yy

@@ -1,0 +1,140 @@
+"""Best-first search of the caging graph (paper Section V).
+
+Open list O ordered by d, closed list X in pop order. Pop the smallest node,
+append it to X, stop if it is an escape (d = 0), otherwise push every
+neighbour not yet in X or O. Node priorities are the nodes' own d, so this is
+Prim's order on the node-weighted graph and max(d over X) is the bottleneck
+value sigma_max exactly (DESIGN.md section 3).
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .caging_graph import CagingGraph
+from .exceptions import SearchLimitError
+
+
+#: Open nodes whose neighbourhoods are evaluated together with the popped
+#: one (look-ahead batching). It changes no result, only the work per call:
+#: the nodes at the top of the heap are the next to be popped.
+LOOKAHEAD = 16
+
+
+@dataclass(frozen=True)
+class SearchTrace:
+    """What the search saw, in pop order.
+
+    Attributes
+    ----------
+    nodes : (k,) int64
+        Closed list X: node keys in the order they were popped.
+    d : (k,) float
+        Opening of each node of X (metres).
+    parent : (k,) int
+        Position in X of the node that first pushed each node (-1 for v0).
+    min_neighbour_d : (k,) float
+        Smallest opening among each popped node's neighbours (inf if none):
+        tells graph-local minima apart (see :mod:`analysis`).
+    escaped : bool
+        The last node of X is an escape.
+    nodes_evaluated : int
+        Distinct nodes of G whose opening the search computed (closed and
+        open lists): the paper's "nodes checked".
+    pairs_evaluated : int
+        Candidate feature pairs put through a closed form (with repeats).
+    seconds : float
+        Wall time of the search.
+    """
+
+    nodes: np.ndarray
+    d: np.ndarray
+    parent: np.ndarray
+    min_neighbour_d: np.ndarray
+    escaped: bool
+    nodes_evaluated: int
+    pairs_evaluated: int
+    seconds: float
+
+    @property
+    def steps(self) -> int:
+        """Number of pops (length of the closed list)."""
+        return len(self.nodes)
+
+
+def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
+                      time_limit: float | None = None, max_steps: int | None = None,
+                      lookahead: int = LOOKAHEAD) -> SearchTrace:
+    """Search G from node ``start`` until the first escape.
+
+    Parameters
+    ----------
+    graph : CagingGraph
+    start : int
+        Node key of the initial immobilizing grasp v0.
+    start_d : float
+        Its opening.
+    time_limit : float, optional
+        Seconds; exceeding it raises :class:`SearchLimitError`.
+    max_steps : int, optional
+        Pops; exceeding it raises :class:`SearchLimitError`.
+    lookahead : int
+        Neighbourhoods evaluated per batch (>= 1); see :data:`LOOKAHEAD`.
+
+    Returns
+    -------
+    SearchTrace
+    """
+    t0 = time.perf_counter()
+    pairs_before = graph.pairs_evaluated
+    deadline = None if time_limit is None else t0 + time_limit
+    counter = itertools.count()
+    # heap entries: (d, tie-breaking counter, node key, parent position in X)
+    open_heap = [(float(start_d), next(counter), int(start), -1)]
+    seen = {int(start)}
+    pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    order, openings, parents, min_nb = [], [], [], []
+    escaped = False
+    while open_heap:
+        d, _, node, parent = heapq.heappop(open_heap)
+        position = len(order)
+        order.append(node)
+        openings.append(d)
+        parents.append(parent)
+        if graph.is_escape(d):
+            min_nb.append(np.inf)
+            escaped = True
+            break
+        neighbours = pending.pop(node, None)
+        if neighbours is None:
+            batch = [node] + [entry[2] for entry in open_heap[:lookahead - 1]
+                              if entry[2] not in pending]
+            found = graph.neighbourhoods(batch)
+            neighbours = found[0]
+            pending.update(zip(batch[1:], found[1:]))
+        keys, nd = neighbours
+        min_nb.append(float(nd.min()) if len(nd) else np.inf)
+        for nb, value in zip(keys.tolist(), nd.tolist()):
+            if nb not in seen:
+                seen.add(nb)
+                heapq.heappush(open_heap, (value, next(counter), nb, position))
+        if max_steps is not None and len(order) >= max_steps:
+            raise SearchLimitError(f"search exceeded {max_steps} steps without escaping")
+        if deadline is not None and time.perf_counter() > deadline:
+            raise SearchLimitError(
+                f"search exceeded the time limit of {time_limit:g} s after {len(order)} steps")
+    return SearchTrace(
+        nodes=np.asarray(order, dtype=np.int64),
+        d=np.asarray(openings),
+        parent=np.asarray(parents, dtype=np.int64),
+        min_neighbour_d=np.asarray(min_nb),
+        escaped=escaped,
+        nodes_evaluated=len(seen),
+        pairs_evaluated=graph.pairs_evaluated - pairs_before,
+        seconds=time.perf_counter() - t0,
+    )

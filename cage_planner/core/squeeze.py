@@ -1,0 +1,164 @@
+"""From a requested grasp to the immobilizing grasp v0 that squeezing reaches.
+
+DESIGN.md section 4. The request names two points on the surface. Each is
+located on a face (f1, f2). d is convex on P_{f1 f2} (Lemma 9.1), so the
+straight move from the request to the lowest node on that polychoron's
+boundary never raises d: the first, exact squeeze. From there the squeeze
+descends through G: moving between two nodes of one polychoron along the
+straight segment keeps d <= the larger end (Corollary 9.2), so stepping to a
+strictly lower neighbour is a monotone squeeze. It stops at a local minimum
+of d on G, deciding plateaus (equal openings, common on symmetric or
+CAD-like objects) by flooding the plateau: a plateau is a minimum only if no
+member has a strictly lower neighbour.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from trimesh.triangles import closest_point
+
+from .caging_graph import CagingGraph
+from .exceptions import GraspRequestError
+from .polyhedron import Polyhedron
+
+
+@dataclass(frozen=True)
+class SurfacePoint:
+    """A requested finger point located on the surface.
+
+    Attributes
+    ----------
+    point : (3,) float
+        The closest surface point (metres).
+    face : int
+        Index of a face containing it.
+    offset : float
+        Distance of the requested point from the surface (metres).
+    """
+
+    point: np.ndarray
+    face: int
+    offset: float
+
+
+@dataclass(frozen=True)
+class SqueezeResult:
+    """The squeeze from a request to a local minimum of d.
+
+    Attributes
+    ----------
+    node : int
+        Key of the graph node reached (an immobilizing grasp, or an escape).
+    d : float
+        Its opening.
+    swapped : bool
+        True when the node's feature y carries finger 1 (node features are
+        stored unordered, x <= y).
+    path : list of int
+        Node keys visited, first the lowest node of P_{f1 f2}, last ``node``.
+    """
+
+    node: int
+    d: float
+    swapped: bool
+    path: list[int]
+
+
+def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
+    """Closest surface point and face of a requested finger point.
+
+    Raises
+    ------
+    GraspRequestError
+        NaN or wrong shape, or farther than ``tol.surface * scale`` from
+        the surface.
+    """
+    try:
+        p = np.asarray(point, dtype=np.float64).reshape(3)
+    except (TypeError, ValueError) as exc:
+        raise GraspRequestError(f"a finger point must be 3 numbers, got {point!r}") from exc
+    if not np.isfinite(p).all():
+        raise GraspRequestError(f"finger point has NaN or infinite coordinates: {p.tolist()}")
+    triangles = poly.vertices[poly.faces]
+    nearest = closest_point(triangles, np.broadcast_to(p, (len(triangles), 3)))
+    distance = np.linalg.norm(nearest - p, axis=1)
+    face = int(np.argmin(distance))
+    limit = poly.tol.surface * poly.scale
+    if distance[face] > limit:
+        raise GraspRequestError(
+            f"finger point {p.tolist()} is {distance[face]:.6g} from the surface "
+            f"(nearest face {face}); the limit is {limit:.3g}")
+    return SurfacePoint(nearest[face], face, float(distance[face]))
+
+
+def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None) -> SqueezeResult:
+    """Squeeze from a grasp on faces (f1, f2) down to a local minimum of d on G.
+
+    Parameters
+    ----------
+    graph : CagingGraph
+    f1, f2 : int
+        Face indices of finger 1 and finger 2.
+    p1 : (3,) float, optional
+        Finger 1's point; breaks orientation ties when the stars overlap.
+    """
+    poly = graph.poly
+    eps = poly.tol.plateau * poly.scale
+    closure1 = poly.face_closure[f1]
+    closure2 = poly.face_closure[f2]
+    keys, d = graph.nodes_among(closure1, closure2)
+    lowest = int(np.argmin(d))
+    current, level = int(keys[lowest]), float(d[lowest])
+    swapped = _orientation(graph, current, closure1, closure2, p1)
+    path = [current]
+    while not graph.is_escape(level):
+        step = _lower_neighbour_of_plateau(graph, current, level, eps)
+        if step is None:
+            break
+        x, y = graph.features(current)
+        star1 = poly.star_closure(y if swapped else x)
+        star2 = poly.star_closure(x if swapped else y)
+        record = graph.record(current)
+        finger1 = record.p2 if swapped else record.p1
+        current, level = step
+        swapped = _orientation(graph, current, star1, star2, finger1)
+        path.append(current)
+    return SqueezeResult(current, level, swapped, path)
+
+
+def _lower_neighbour_of_plateau(graph: CagingGraph, key: int, level: float,
+                                eps: float) -> tuple[int, float] | None:
+    """Lowest neighbour below ``level - eps`` of the plateau containing ``key``.
+
+    The plateau is the set of nodes connected to ``key`` through nodes whose
+    opening is within eps of ``level``. The first member found with a lower
+    neighbour gives its lowest one (a steepest step). Returns None when the
+    plateau is a minimum.
+    """
+    plateau, stack = {key}, [key]
+    while stack:
+        keys, d = graph.neighbours(stack.pop())
+        if len(d):
+            k = int(np.argmin(d))
+            if d[k] < level - eps:
+                return int(keys[k]), float(d[k])
+        for nb in keys[np.abs(d - level) <= eps].tolist():
+            if nb not in plateau:
+                plateau.add(nb)
+                stack.append(nb)
+    return None
+
+
+def _orientation(graph: CagingGraph, key: int, side1, side2, p1) -> bool:
+    """Whether finger 1 sits on the node's feature y (True) or x (False)."""
+    x, y = graph.features(key)
+    direct = bool(np.isin(x, side1)) and bool(np.isin(y, side2))
+    swapped = bool(np.isin(y, side1)) and bool(np.isin(x, side2))
+    if direct != swapped:
+        return swapped
+    if p1 is None:
+        return False
+    record = graph.record(key)
+    return bool(np.linalg.norm(record.p2 - p1) < np.linalg.norm(record.p1 - p1))

@@ -1,0 +1,126 @@
+"""Caging graph membership (Definition 9) and the search's Prim property."""
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from cage_planner.core import CagingGraph, Polyhedron, best_first_search, count_nodes
+
+
+def small_meshes():
+    yield "tetra", trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.3, 0.2, 1.0]],
+                                   [[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+    yield "box", trimesh.creation.box((1.0, 0.7, 0.4))
+    yield "icosphere", trimesh.creation.icosphere(1)
+    rng = np.random.default_rng(3)
+    yield "hull", trimesh.convex.convex_hull(rng.normal(size=(12, 3)))
+
+
+class FullGraph:
+    """A small mesh's caging graph with every node listed (keys, openings)."""
+
+    def __init__(self, mesh):
+        self.poly = Polyhedron.from_trimesh(mesh)
+        self.graph = CagingGraph(self.poly)
+        self.keys, self.d = self.graph.all_nodes(chunk=500)
+        self.index = {k: i for i, k in enumerate(self.keys.tolist())}
+
+
+@pytest.fixture(params=list(small_meshes()), ids=lambda p: p[0])
+def full(request):
+    return FullGraph(request.param[1])
+
+
+def reference_adjacency(full):
+    """Definition 9 read literally: nodes on the boundary of the same P_ij are adjacent.
+
+    Node (x, y) lies on P_ij iff x is in closure(i) and y in closure(j) (or
+    swapped, pairs being unordered).
+    """
+    poly = full.poly
+    members = {}  # (i, j) -> nodes on P_ij
+    faces_holding = {}  # feature -> faces whose closure holds it
+    for i, closure in enumerate(poly.face_closure.tolist()):
+        for feature in closure:
+            faces_holding.setdefault(feature, []).append(i)
+    for key in full.keys.tolist():
+        x, y = full.graph.features(key)
+        for i in faces_holding[x]:
+            for j in faces_holding[y]:
+                members.setdefault((min(i, j), max(i, j)), set()).add(key)
+    adjacent = {key: set() for key in full.keys.tolist()}
+    for nodes in members.values():
+        for a in nodes:
+            adjacent[a] |= nodes - {a}
+    return adjacent
+
+
+def test_all_nodes_counted(full):
+    assert len(full.keys) == count_nodes(full.poly)["total"]
+    for k, d in zip(full.keys[::7].tolist(), full.d[::7].tolist()):
+        assert full.graph.record(k).d == pytest.approx(d)
+
+
+def test_neighbours_follow_definition_9(full):
+    expected = reference_adjacency(full)
+    for key in full.keys.tolist():
+        keys, d = full.graph.neighbours(key)
+        assert set(keys.tolist()) == expected[key]
+        assert np.allclose(d, full.d[[full.index[k] for k in keys.tolist()]])
+
+
+def test_batched_neighbourhoods_equal_single(full):
+    batch = full.keys[::3].tolist()[:20]
+    together = full.graph.neighbourhoods(batch)
+    for key, (keys, d) in zip(batch, together):
+        alone_keys, alone_d = full.graph.neighbours(key)
+        assert np.array_equal(keys, alone_keys) and np.array_equal(d, alone_d)
+
+
+def bottleneck_to_escape(full, start):
+    """Exact minimax opening from start to any escape: binary search on a threshold c
+    with connected components of {d <= c} (no heap, no search order)."""
+    if not hasattr(full, "edges"):
+        rows, cols = [], []
+        for key, (keys, _) in zip(full.keys.tolist(), full.graph.neighbourhoods(full.keys.tolist())):
+            rows += [full.index[key]] * len(keys)
+            cols += [full.index[k] for k in keys.tolist()]
+        full.edges = np.array(rows), np.array(cols)
+    rows, cols = full.edges
+    n, d = len(full.keys), full.d
+    escapes = np.flatnonzero(d <= 1e-15)
+    s = full.index[start]
+
+    def reaches(c):
+        keep = (d[rows] <= c) & (d[cols] <= c)
+        g = coo_matrix((np.ones(keep.sum()), (rows[keep], cols[keep])), shape=(n, n))
+        _, label = connected_components(g, directed=False)
+        return bool((label[escapes] == label[s]).any())
+
+    levels = np.unique(d[d >= d[s]])
+    lo, hi = 0, len(levels) - 1  # reaches(levels[-1]) holds: G is connected
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if reaches(levels[mid]):
+            hi = mid
+        else:
+            lo = mid + 1
+    return levels[lo]
+
+
+@pytest.mark.parametrize("lookahead", [1, 16])
+def test_search_maximum_is_the_bottleneck(full, lookahead):
+    # Prim's order: max d over the closed list equals the minimax value (Section V)
+    rng = np.random.default_rng(1)
+    starts = rng.choice(np.flatnonzero(full.d > 0), size=4, replace=False)
+    for s in starts:
+        key, d0 = int(full.keys[s]), float(full.d[s])
+        trace = best_first_search(full.graph, key, d0, lookahead=lookahead)
+        assert trace.escaped and trace.d[-1] == 0.0
+        assert trace.d.max() == pytest.approx(bottleneck_to_escape(full, key))
+        assert len(set(trace.nodes.tolist())) == trace.steps
+        # pop order of a best-first search: each pop is the lowest open node,
+        # so the running maximum is reached again only through a puncture
+        assert trace.nodes_evaluated >= trace.steps

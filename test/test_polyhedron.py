@@ -1,0 +1,127 @@
+"""Polyhedron model: feature tables and validation errors."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from cage_planner.core import MeshValidationError, Polyhedron
+from cage_planner.core.polyhedron import EDGE, FACE, VERTEX
+
+
+@pytest.fixture
+def box():
+    return trimesh.creation.box((2.0, 1.0, 0.5))
+
+
+def test_box_feature_tables(box):
+    poly = Polyhedron.from_trimesh(box)
+    # Euler: a triangulated box has 8 vertices, 12 faces, 18 edges (8 - 18 + 12 = 2).
+    assert (poly.n_vertices, poly.n_edges, poly.n_faces) == (8, 18, 12)
+    assert poly.n_features == 38
+    # every edge in exactly two faces, and those faces really contain it
+    for e, (a, b) in enumerate(poly.edges):
+        for f in poly.edge_faces[e]:
+            assert {a, b} <= set(poly.faces[f])
+    indptr, indices = poly.vertex_faces
+    assert indptr[-1] == 36  # 12 triangles x 3 corners
+    for v in range(poly.n_vertices):
+        assert all(v in poly.faces[f] for f in indices[indptr[v]:indptr[v + 1]])
+    # closure of face 0: its 3 vertices, 3 edges, itself
+    closure = poly.face_closure[0]
+    kinds = poly.feature_kind(closure)
+    assert kinds.tolist() == [VERTEX] * 3 + [EDGE] * 3 + [FACE]
+    assert poly.local_index(closure[-1]) == 0
+    assert np.allclose(np.linalg.norm(poly.face_normals, axis=1), 1.0)
+    centroid = poly.vertices[poly.faces].mean(axis=1)
+    assert (np.einsum("ij,ij->i", poly.face_normals, centroid) > 0).all()  # outward
+    assert poly.scale == pytest.approx(np.sqrt(4 + 1 + 0.25))
+    assert poly.feature_label(8) == "edge 0"
+
+
+def test_star_closure_of_vertex_contains_its_faces_closures(box):
+    poly = Polyhedron.from_trimesh(box)
+    star = poly.star_closure(0)
+    for f in poly.incident_faces(0):
+        assert set(poly.face_closure[f]) <= set(star.tolist())
+
+
+def test_triangle_soup_vertices_are_merged(box):
+    soup = box.vertices[box.faces].reshape(-1, 3)  # STL-like: 36 vertices, no sharing
+    faces = np.arange(36).reshape(-1, 3)
+    poly = Polyhedron.from_arrays(soup, faces)
+    assert poly.n_vertices == 8
+
+
+@pytest.mark.parametrize("ext", ["stl", "obj", "ply", "off", "glb"])
+def test_load_every_format(box, tmp_path, ext):
+    path = tmp_path / f"box.{ext}"
+    box.export(path)
+    poly = Polyhedron.load(path)
+    assert (poly.n_vertices, poly.n_faces) == (8, 12)
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(MeshValidationError, match="not found"):
+        Polyhedron.load(tmp_path / "missing.stl")
+    junk = tmp_path / "junk.stl"
+    junk.write_bytes(b"\x00\x01 definitely not a mesh")
+    with pytest.raises(MeshValidationError):
+        Polyhedron.load(junk)
+
+
+def _with(box, vertices=None, faces=None):
+    return (np.array(box.vertices if vertices is None else vertices),
+            np.array(box.faces if faces is None else faces))
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda v, f: (np.where(np.arange(8)[:, None] == 3, np.nan, v), f), "NaN"),
+    (lambda v, f: (v, np.vstack([f[:-1], [[0, 1, 99]]])), "outside"),
+    (lambda v, f: (v, f[:-1]), "not a closed 2-manifold"),
+    (lambda v, f: (v, np.vstack([f[:-1], f[-1][::-1]])), "winding"),
+    (lambda v, f: (v, f[:, ::-1]), "inside-out"),
+    (lambda v, f: (v, np.vstack([f, f[:1]])), "duplicated"),
+    (lambda v, f: (v, np.vstack([f, [[0, 0, 1]]])), "repeat a vertex"),
+    (lambda v, f: (v[:, :2], f), "must be \\(n, 3\\)"),
+    (lambda v, f: (v, f[:, :2]), "triangles"),
+    (lambda v, f: (v, f[:3]), "at least 4 faces"),
+])
+def test_validation_errors_name_the_problem(box, mutate, message):
+    vertices, faces = mutate(*_with(box))
+    with pytest.raises(MeshValidationError, match=message):
+        Polyhedron.from_arrays(vertices, faces)
+
+
+def test_zero_area_face_is_rejected():
+    # a tetrahedron whose apex lies in the base plane: every face is fine but
+    # volume is zero, and a squashed sliver face has zero area
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.5, 0.0, 0.0]], float)
+    faces = np.array([[0, 2, 1], [0, 1, 3], [1, 2, 3], [2, 0, 3]])
+    with pytest.raises(MeshValidationError, match="zero area"):
+        Polyhedron.from_arrays(vertices, faces)
+
+
+def test_two_shells_and_bowtie_are_rejected(box):
+    other = box.copy()
+    other.apply_translation([5, 0, 0])
+    both = trimesh.util.concatenate([box, other])
+    with pytest.raises(MeshValidationError, match="separate shells"):
+        Polyhedron.from_trimesh(both)
+    # two boxes touching at one corner: a bow-tie vertex
+    touching = trimesh.creation.box((2.0, 1.0, 0.5))
+    touching.apply_translation(np.array([2.0, 1.0, 0.5]))  # shares the corner (1, .5, .25)
+    both = trimesh.util.concatenate([box, touching])
+    with pytest.raises(MeshValidationError, match="bow-tie"):
+        Polyhedron.from_trimesh(both)
+
+
+def test_size_limit(box):
+    with pytest.raises(MeshValidationError, match="limit"):
+        Polyhedron.from_trimesh(box, max_faces=10)
+
+
+def test_input_arrays_are_not_modified(box):
+    vertices, faces = _with(box)
+    before = vertices.copy(), faces.copy()
+    Polyhedron.from_arrays(vertices, faces)
+    assert np.array_equal(vertices, before[0]) and np.array_equal(faces, before[1])
