@@ -1,0 +1,224 @@
+"""Packaging checks: the core stays ROS-free, interfaces build, manifests are valid."""
+import importlib.metadata
+import subprocess
+import sys
+import textwrap
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE_XML = ROOT / 'package.xml'
+INTERFACES_XML = ROOT / 'srv_defs' / 'package.xml'
+
+# Top-level modules whose presence in sys.modules means ROS was imported.
+ROS_MODULES = (
+    'rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'std_msgs', 'geometry_msgs',
+    'shape_msgs', 'visualization_msgs', 'builtin_interfaces',
+    'cage_planner_interfaces',
+)
+
+
+def _run_python(code):
+    """Run ``code`` in a fresh interpreter of this venv, from the repo root."""
+    return subprocess.run(
+        [sys.executable, '-c', textwrap.dedent(code)],
+        cwd=ROOT, capture_output=True, text=True, timeout=120)
+
+
+# --- (a) the core never imports ROS ---------------------------------------
+
+def test_core_import_does_not_load_rclpy():
+    proc = _run_python(f"""
+        import sys
+        import cage_planner.core
+        ros = sorted(m for m in sys.modules
+                     if m.split('.')[0] in {ROS_MODULES!r})
+        print(repr(ros))
+        """)
+    assert proc.returncode == 0, proc.stderr
+    loaded = proc.stdout.strip().splitlines()[-1]
+    assert loaded == '[]', f'import cage_planner.core loaded ROS modules: {loaded}'
+
+
+def test_every_core_module_is_ros_free():
+    # DESIGN.md section 7: no ROS import anywhere in the core, not only in
+    # its __init__.  Import every submodule and look again.
+    proc = _run_python(f"""
+        import importlib
+        import pkgutil
+        import sys
+        import cage_planner.core as core
+        names = [m.name for m in pkgutil.walk_packages(core.__path__, 'cage_planner.core.')]
+        for name in names:
+            importlib.import_module(name)
+        ros = sorted(m for m in sys.modules
+                     if m.split('.')[0] in {ROS_MODULES!r})
+        print(len(names), repr(ros))
+        """)
+    assert proc.returncode == 0, proc.stderr
+    count, loaded = proc.stdout.strip().splitlines()[-1].split(' ', 1)
+    assert loaded == '[]', (
+        f'importing the {count} modules of cage_planner.core loaded ROS modules: {loaded}')
+
+
+# --- (b) the interface package --------------------------------------------
+
+def _fields(cls):
+    return cls.get_fields_and_field_types()
+
+
+def test_interface_messages_have_the_specified_fields():
+    from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh
+
+    assert _fields(ObjectMesh) == {
+        'header': 'std_msgs/Header', 'id': 'string', 'mesh': 'shape_msgs/Mesh'}
+    assert _fields(FingerPair) == {
+        'finger1': 'geometry_msgs/Point', 'finger2': 'geometry_msgs/Point',
+        'opening': 'double', 'contact_type': 'string',
+        'feature1_kind': 'string', 'feature1_index': 'uint32',
+        'feature2_kind': 'string', 'feature2_index': 'uint32'}
+    assert _fields(CagingSet) == {
+        'kind': 'uint8', 'min_opening': 'double', 'max_opening': 'double',
+        'puncture': 'cage_planner_interfaces/FingerPair',
+        'immobilizing_grasps': 'sequence<cage_planner_interfaces/FingerPair>'}
+    assert _fields(CagingResult) == {
+        'header': 'std_msgs/Header', 'object_id': 'string', 'caged': 'boolean',
+        'grasp': 'cage_planner_interfaces/FingerPair',
+        'requested': 'cage_planner_interfaces/FingerPair',
+        'initial': 'cage_planner_interfaces/CagingSet',
+        'intermediate': 'sequence<cage_planner_interfaces/CagingSet>',
+        'maximal': 'cage_planner_interfaces/CagingSet',
+        'escape': 'cage_planner_interfaces/FingerPair',
+        'steps': 'uint32', 'nodes_evaluated': 'uint64', 'nodes_total': 'uint64',
+        'closed_list_openings': 'sequence<double>', 'planning_time': 'double'}
+    assert (CagingSet.INITIAL, CagingSet.INTERMEDIATE, CagingSet.MAXIMAL) == (0, 1, 2)
+
+
+def test_interface_services_have_the_specified_fields():
+    from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
+
+    assert _fields(ComputeCagingSets.Request) == {
+        'object_id': 'string', 'object': 'cage_planner_interfaces/ObjectMesh',
+        'finger1': 'geometry_msgs/Point', 'finger2': 'geometry_msgs/Point'}
+    assert _fields(ComputeCagingSets.Response) == {
+        'success': 'boolean', 'message': 'string',
+        'result': 'cage_planner_interfaces/CagingResult'}
+    assert _fields(FindImmobilizingGrasps.Request) == {
+        'object_id': 'string', 'object': 'cage_planner_interfaces/ObjectMesh',
+        'max_results': 'uint32'}
+    assert _fields(FindImmobilizingGrasps.Response) == {
+        'success': 'boolean', 'message': 'string',
+        'grasps': 'sequence<cage_planner_interfaces/FingerPair>',
+        'max_openings': 'sequence<double>'}
+
+
+def test_request_and_response_construct_and_serialize():
+    from geometry_msgs.msg import Point
+    from rclpy.serialization import deserialize_message, serialize_message
+    from shape_msgs.msg import Mesh, MeshTriangle
+
+    from cage_planner_interfaces.msg import CagingSet, FingerPair, ObjectMesh
+    from cage_planner_interfaces.srv import ComputeCagingSets
+
+    mesh = Mesh(
+        vertices=[Point(x=0.0), Point(x=1.0), Point(y=1.0), Point(z=1.0)],
+        triangles=[MeshTriangle(vertex_indices=idx)
+                   for idx in ([0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3])])
+    obj = ObjectMesh(id='tetra', mesh=mesh)
+    obj.header.frame_id = 'world'
+    request = ComputeCagingSets.Request(
+        object_id='tetra', object=obj,
+        finger1=Point(x=-0.5, y=0.25, z=0.25), finger2=Point(x=1.5, y=0.25, z=0.25))
+
+    grasp = FingerPair(
+        finger1=request.finger1, finger2=request.finger2, opening=2.0,
+        contact_type='vertex-face', feature1_kind='vertex', feature1_index=0,
+        feature2_kind='face', feature2_index=3)
+    response = ComputeCagingSets.Response(success=True, message='ok')
+    response.result.grasp = grasp
+    response.result.maximal = CagingSet(
+        kind=CagingSet.MAXIMAL, min_opening=0.5, max_opening=2.0, puncture=grasp,
+        immobilizing_grasps=[grasp])
+    response.result.closed_list_openings = [0.5, 1.0, 2.0]
+
+    # Serialisation goes through the generated C type support.
+    request2 = deserialize_message(serialize_message(request), ComputeCagingSets.Request)
+    response2 = deserialize_message(serialize_message(response), ComputeCagingSets.Response)
+    assert request2 == request
+    assert response2 == response
+    assert response2.result.maximal.kind == CagingSet.MAXIMAL == 2
+    assert len(request2.object.mesh.triangles) == 4
+    assert list(response2.result.closed_list_openings) == [0.5, 1.0, 2.0]
+
+
+# --- (c) package.xml parses with catkin_pkg and lists the dependencies ----
+
+def test_package_xml_parses_and_lists_dependencies():
+    from catkin_pkg.package import parse_package
+
+    pkg = parse_package(str(PACKAGE_XML))  # validates as well
+    assert pkg.name == 'cage_planner'
+    assert pkg.package_format == 3
+    assert pkg.get_build_type() == 'ament_python'
+    assert pkg.licenses == ['Apache-2.0']
+    assert all(m.email and '@' in m.email for m in pkg.maintainers)
+    exec_depends = {d.name for d in pkg.exec_depends}
+    assert exec_depends >= {
+        'rclpy', 'std_msgs', 'geometry_msgs', 'shape_msgs', 'visualization_msgs',
+        'cage_planner_interfaces', 'python3-numpy', 'python3-trimesh',
+        'python3-scipy', 'python3-matplotlib'}
+    test_depends = {d.name for d in pkg.test_depends}
+    assert test_depends >= {'python3-pytest', 'ament_flake8', 'ament_pep257', 'ament_xmllint'}
+
+
+def test_interfaces_package_xml_parses_and_is_an_interface_package():
+    from catkin_pkg.package import parse_package
+
+    pkg = parse_package(str(INTERFACES_XML))
+    assert pkg.name == 'cage_planner_interfaces'
+    assert pkg.package_format == 3
+    assert pkg.get_build_type() == 'ament_cmake'
+    assert pkg.licenses == ['Apache-2.0']
+    assert {d.name for d in pkg.buildtool_depends} >= {
+        'ament_cmake', 'rosidl_default_generators'}
+    assert {d.name for d in pkg.build_depends} >= {'std_msgs', 'geometry_msgs', 'shape_msgs'}
+    assert {d.name for d in pkg.exec_depends} >= {'std_msgs', 'geometry_msgs', 'shape_msgs'}
+    assert [g.name for g in pkg.member_of_groups] == ['rosidl_interface_packages']
+
+
+# --- (d) both package.xml files are well-formed ---------------------------
+
+@pytest.mark.parametrize('path', [PACKAGE_XML, INTERFACES_XML], ids=['cage_planner', 'interfaces'])
+def test_package_xml_is_well_formed(path):
+    root = ET.parse(path).getroot()  # raises ParseError when not well-formed
+    assert root.tag == 'package'
+    assert root.get('format') == '3'
+    for tag in ('name', 'version', 'description', 'maintainer', 'license'):
+        element = root.find(tag)
+        assert element is not None and (element.text or '').strip(), f'<{tag}> missing or empty'
+
+
+# --- installation and configuration ---------------------------------------
+
+def test_console_scripts_are_registered():
+    scripts = {ep.name: ep.value
+               for ep in importlib.metadata.entry_points(group='console_scripts')
+               if ep.name in ('cage-planner', 'cage_planner_node')}
+    assert scripts == {
+        'cage-planner': 'cage_planner.cli:main',
+        'cage_planner_node': 'cage_planner.node:main'}
+    assert (Path(sys.prefix) / 'bin' / 'cage-planner').exists()
+
+
+def test_parameter_file_declares_the_node_parameters():
+    with open(ROOT / 'config' / 'cage_planner.yaml') as f:
+        params = yaml.safe_load(f)['cage_planner']['ros__parameters']
+    assert params == {
+        'surface_tolerance': 1.0e-6, 'cache_size': 16, 'time_limit': 30.0,
+        'marker_scale': 0.01, 'qos_depth': 10, 'default_frame': 'world'}
+    assert all(isinstance(params[k], float)
+               for k in ('surface_tolerance', 'time_limit', 'marker_scale'))
+    assert all(isinstance(params[k], int) for k in ('cache_size', 'qos_depth'))
