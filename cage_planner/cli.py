@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -17,6 +18,8 @@ import numpy as np
 
 from .core import CagePlannerError, CagingResult, Polyhedron, plan_cage
 from .core import bundled_meshes
+
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 def main(argv=None) -> int:
@@ -45,6 +48,9 @@ def _parser() -> argparse.ArgumentParser:
                        help="skip counting all nodes of G (nodes_total is then null)")
     solve.add_argument("--time-limit", type=float, default=None, help="seconds for the search")
     solve.set_defaults(func=_solve)
+    # argparse takes "-1.5e-05" for an option (its negative-number pattern
+    # has no exponent); coordinates print that way, so accept them.
+    solve._negative_number_matcher = _NEGATIVE_NUMBER
 
     meshes = sub.add_parser("meshes", help="list the bundled meshes")
     meshes.set_defaults(func=_meshes)

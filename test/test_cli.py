@@ -1,0 +1,101 @@
+"""The command line contract: ``cage-planner solve | meshes | demo``."""
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from cage_planner import cli
+from cage_planner.core import bundled_meshes
+
+CONTRACT_KEYS = {"caged", "requested", "immobilizing", "initial", "intermediate", "maximal",
+                 "escape", "steps", "nodes_evaluated", "nodes_total", "seconds"}
+
+
+def run(capsys, *argv):
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_solve_json_contract(capsys):
+    p1, p2 = bundled_meshes.BUNDLED["crossed_grooves"].demo_grasp
+    code, out, err = run(capsys, "solve", "crossed_grooves", "--grasp", *map(str, p1 + p2), "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    assert CONTRACT_KEYS <= data.keys()
+    assert data["caged"] is True
+    assert set(data["requested"]) == {"p1", "p2", "distance"}
+    assert data["immobilizing"]["distance"] == pytest.approx(0.022)
+    assert data["immobilizing"]["features"][0].startswith("edge ")
+    for key in ("initial", "maximal"):
+        assert {"sigma", "puncture", "immobilizing"} <= data[key].keys()
+        assert {"p1", "p2", "distance", "features"} <= data[key]["puncture"].keys()
+    assert data["maximal"]["sigma"] == pytest.approx(0.030)
+    assert isinstance(data["intermediate"], list)
+    assert data["nodes_total"] > data["nodes_evaluated"] > 0
+
+
+def test_not_caged_is_an_answer_with_exit_0(capsys):
+    code, out, _ = run(capsys, "solve", "convex_generic", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert data["caged"] is False
+    assert data["immobilizing"] is None and data["initial"] is None and data["maximal"] is None
+    assert data["intermediate"] == []
+
+
+def test_solve_a_mesh_file_with_plot(capsys, tmp_path):
+    mesh = bundled_meshes.load("pocket_block")
+    path = tmp_path / "part.stl"
+    mesh.export(path)
+    p1, p2 = bundled_meshes.BUNDLED["pocket_block"].demo_grasp
+    plot = tmp_path / "fig3.png"
+    code, out, err = run(capsys, "solve", str(path), "--grasp", *map(str, p1 + p2),
+                         "--plot", str(plot))
+    assert code == 0, err
+    assert "immobilizing grasp reached by squeezing" in out
+    assert "maximal caging set" in out or "initial caging set" in out
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_meshes_lists_every_bundled_mesh(capsys):
+    code, out, _ = run(capsys, "meshes")
+    assert code == 0
+    for name in bundled_meshes.names():
+        assert name in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["solve", "no_such_mesh"], "neither a mesh file nor a bundled mesh"),
+    (["solve", "crossed_grooves", "--grasp", "0", "0", "5", "0", "0", "-5"], "from the surface"),
+    (["solve", "crossed_grooves", "--grasp", "nan", "0", "0", "0", "0", "0"], "NaN"),
+])
+def test_errors_go_to_stderr_with_exit_2(capsys, argv, message):
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert message in err
+
+
+def test_file_needs_a_grasp(capsys, tmp_path):
+    path = tmp_path / "box.obj"
+    trimesh.creation.box((1, 1, 1)).export(path)
+    code, _, err = run(capsys, "solve", str(path))
+    assert code == 2 and "--grasp" in err
+
+
+def test_bad_mesh_file_is_a_clear_error(capsys, tmp_path):
+    box = trimesh.creation.box((1, 1, 1))
+    path = tmp_path / "open.ply"
+    trimesh.Trimesh(box.vertices, box.faces[:-1], process=False).export(path)
+    code, _, err = run(capsys, "solve", str(path), "--grasp", "0", "0", "0.5", "0", "0", "-0.5")
+    assert code == 2 and "not a closed 2-manifold" in err
+
+
+def test_demo_prints_sets_and_writes_the_plot(capsys, tmp_path):
+    plot = tmp_path / "demo.png"
+    code, out, err = run(capsys, "demo", "--plot", str(plot))
+    assert code == 0, err
+    assert bundled_meshes.default_name() in out and plot.exists()
+    assert np.isfinite(float(out.split("search: ")[1].split(" steps")[0]))
