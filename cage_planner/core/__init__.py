@@ -11,19 +11,22 @@ One module per idea: :mod:`polyhedron` (mesh model and validation),
 :mod:`critical_points` (graph nodes, closed forms), :mod:`caging_graph`
 (lazy adjacency), :mod:`search` (best-first search), :mod:`analysis`
 (closed-list analysis), :mod:`squeeze` (request -> v0), :mod:`planner`
-(the pipeline and its result).
+(the pipeline and its result), :mod:`immobilizing` (enumerate and rank
+immobilizing grasps).
 """
 
 from .caging_graph import CagingGraph
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
-from .planner import CagingResult, CagingSet, Grasp, plan_cage
+from .immobilizing import RankedCage, find_immobilizing_grasps
+from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .search import best_first_search
 from .tolerances import TOL, Tolerances
 
 __all__ = [
     "CagePlannerError", "CagingGraph", "CagingResult", "CagingSet", "Grasp",
-    "GraspRequestError", "MeshValidationError", "Polyhedron", "SearchLimitError",
-    "TOL", "Tolerances", "best_first_search", "count_nodes", "evaluate_pairs", "plan_cage",
+    "GraspRequestError", "MeshValidationError", "Polyhedron", "RankedCage", "SearchLimitError",
+    "TOL", "Tolerances", "best_first_search", "count_nodes", "evaluate_pairs",
+    "find_immobilizing_grasps", "plan_cage", "plan_cage_at_node",
 ]

@@ -17,7 +17,7 @@ from .caging_graph import CagingGraph
 from .critical_points import count_nodes
 from .polyhedron import KIND_NAMES, Polyhedron
 from .search import SearchTrace, best_first_search
-from .squeeze import locate_on_surface, squeeze
+from .squeeze import SqueezeResult, locate_on_surface, squeeze
 
 INITIAL, INTERMEDIATE, MAXIMAL = "initial", "intermediate", "maximal"
 
@@ -177,6 +177,22 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     seconds = time.perf_counter() - t0  # planning time; the optional count is extra
     nodes_total = count_nodes(poly)["total"] if count_total else None
     return _assemble(graph, squeezed, trace, requested, nodes_total, seconds)
+
+
+def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None = None,
+                      max_steps: int | None = None) -> CagingResult:
+    """Caging sets of the grasp at graph node ``key`` taken as v0 (no squeeze).
+
+    For callers that already hold an immobilizing grasp (the enumeration of
+    :mod:`immobilizing`). Finger 1 is the node's feature x.
+    """
+    t0 = time.perf_counter()
+    record = graph.record(key)
+    requested = {"p1": record.p1.tolist(), "p2": record.p2.tolist(), "distance": record.d}
+    squeezed = SqueezeResult(int(key), record.d, False, [int(key)])
+    trace = None if graph.is_escape(record.d) else best_first_search(
+        graph, int(key), record.d, time_limit=time_limit, max_steps=max_steps)
+    return _assemble(graph, squeezed, trace, requested, None, time.perf_counter() - t0)
 
 
 def _assemble(graph, squeezed, trace: SearchTrace | None, requested, nodes_total, seconds):

@@ -132,10 +132,20 @@ def _lower_neighbour_of_plateau(graph: CagingGraph, key: int, level: float,
                                 eps: float) -> tuple[int, float] | None:
     """Lowest neighbour below ``level - eps`` of the plateau containing ``key``.
 
+    Returns None when the plateau is a minimum (see :func:`plateau_exit`).
+    """
+    return plateau_exit(graph, key, level, eps)[0]
+
+
+def plateau_exit(graph: CagingGraph, key: int, level: float,
+                 eps: float) -> tuple[tuple[int, float] | None, set[int]]:
+    """The way down from the plateau containing ``key``, and the plateau seen.
+
     The plateau is the set of nodes connected to ``key`` through nodes whose
-    opening is within eps of ``level``. The first member found with a lower
-    neighbour gives its lowest one (a steepest step). Returns None when the
-    plateau is a minimum.
+    opening is within eps of ``level``. It is flooded until a member with a
+    neighbour below ``level - eps`` turns up; that member's lowest neighbour
+    (a steepest step) is returned with the plateau flooded so far. ``(None,
+    plateau)`` with the whole plateau means the plateau is a local minimum.
     """
     plateau, stack = {key}, [key]
     while stack:
@@ -143,12 +153,12 @@ def _lower_neighbour_of_plateau(graph: CagingGraph, key: int, level: float,
         if len(d):
             k = int(np.argmin(d))
             if d[k] < level - eps:
-                return int(keys[k]), float(d[k])
+                return (int(keys[k]), float(d[k])), plateau
         for nb in keys[np.abs(d - level) <= eps].tolist():
             if nb not in plateau:
                 plateau.add(nb)
                 stack.append(nb)
-    return None
+    return None, plateau
 
 
 def _orientation(graph: CagingGraph, key: int, side1, side2, p1) -> bool:
