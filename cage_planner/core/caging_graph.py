@@ -169,26 +169,24 @@ class CagingGraph:
         """
         v1, e1, f1 = (list(side) for side in zip(*first))
         v2, e2, f2 = (list(side) for side in zip(*second))
+        k = len(first)
+        # a vertex of either side against an edge (face) of the other: one
+        # call each, the mirrored half owned by k + owner
         blocks = {
-            VV: [_products(v1, v2)],
-            EE: [_products(e1, e2)],
-            VE: [_products(v1, e2), _products(v2, e1)],
-            VF: [_products(v1, f2), _products(v2, f1)],
+            VV: _products(v1, v2, k),
+            EE: _products(e1, e2, k),
+            VE: _products(v1 + v2, e2 + e1, k),
+            VF: _products(v1 + v2, f2 + f1, k),
         }
-        lows = {kind: [b[0] for b in parts] for kind, parts in blocks.items()}
-        highs = {kind: [b[1] for b in parts] for kind, parts in blocks.items()}
-        owners = {kind: [b[2] for b in parts] for kind, parts in blocks.items()}
 
         poly = self.poly
         nv, nve, n = poly.n_vertices, poly.n_vertices + poly.n_edges, self.n_features
         offsets = {VV: (0, 0), VE: (0, nv), VF: (0, nve), EE: (nv, nv)}
         all_owner, all_key, all_d = [], [], []
         for kind in (VV, VE, VF, EE):
-            a = np.concatenate(lows[kind])
+            a, b, owner = blocks[kind]
             if not len(a):
                 continue
-            b = np.concatenate(highs[kind])
-            owner = np.concatenate(owners[kind])
             self.pairs_evaluated += len(a)
             ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
             a, b, owner = a[ok], b[ok], owner[ok]
@@ -236,15 +234,15 @@ class CagingGraph:
         return key, np.concatenate(ds)[index]
 
 
-def _products(first: list[np.ndarray], second: list[np.ndarray]):
-    """All pairs of ``first[k] x second[k]`` for every k, in a few numpy calls.
+def _products(first: list[np.ndarray], second: list[np.ndarray], period: int):
+    """All pairs of ``first[i] x second[i]`` for every i, in a few numpy calls.
 
     Returns
     -------
     a, b : (total,) int
         The pairs' elements.
     owner : (total,) int
-        The k each pair came from.
+        ``i % period``: the node each pair belongs to.
     """
     m = np.fromiter((len(x) for x in first), dtype=np.int64, count=len(first))
     n = np.fromiter((len(x) for x in second), dtype=np.int64, count=len(second))
@@ -258,4 +256,4 @@ def _products(first: list[np.ndarray], second: list[np.ndarray]):
     b_start = np.cumsum(n) - n
     a = np.concatenate(first)[a_start[owner] + rank // n[owner]]
     b = np.concatenate(second)[b_start[owner] + rank % n[owner]]
-    return a, b, owner
+    return a, b, owner % period
