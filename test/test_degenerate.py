@@ -36,6 +36,7 @@ import pytest
 import trimesh
 
 from cage_planner.core import Polyhedron, find_immobilizing_grasps, plan_cage
+from mesh_builders import RectMesh
 from reference_bruteforce import reference_sigma_max
 
 A, C, W1, H1, W2, H2 = 0.03, 0.02, 0.01, 0.01, 0.01, 0.006
@@ -53,22 +54,8 @@ def terraced_block(a=A, c=C, w1=W1, h1=H1, w2=W2, h2=H2):
     xs, ys, zs = [-a, -w2, w2, a], [-a, -w1, w1, a], [-c, -c + h2, c - h1, c]
     top = lambda j: c - h1 if j == 1 else c          # noqa: E731  top height over y-cell j
     bottom = lambda i: -c + h2 if i == 1 else -c     # noqa: E731  bottom height over x-cell i
-    index, vertices, faces = {}, [], []
-
-    def vid(p):
-        key = tuple(round(v, 12) for v in p)
-        if key not in index:
-            index[key] = len(vertices)
-            vertices.append(key)
-        return index[key]
-
-    def quad(corners, normal):
-        p = [np.array(q, float) for q in corners]
-        if np.dot(np.cross(p[1] - p[0], p[2] - p[0]), normal) < 0:
-            p = p[::-1]
-        ids = [vid(q) for q in p]
-        faces.extend([[ids[0], ids[1], ids[2]], [ids[0], ids[2], ids[3]]])
-
+    mesh = RectMesh()
+    quad = mesh.polygon
     for i in range(3):
         for j in range(3):
             x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
@@ -93,7 +80,7 @@ def terraced_block(a=A, c=C, w1=W1, h1=H1, w2=W2, h2=H2):
             if z0 >= bottom(i) - 1e-15:
                 for y, n in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
                     quad([(xs[i], y, z0), (xs[i + 1], y, z0), (xs[i + 1], y, z1), (xs[i], y, z1)], n)
-    return np.array(vertices), np.array(faces)
+    return mesh.arrays()
 
 
 FLOOR_GRASP = ([0.004, 0.002, C - H1], [0.001, -0.003, -C + H2])

@@ -7,10 +7,12 @@ Hand-derived values come from the bundled meshes' construction parameters
   y), skew and perpendicular, so sigma_0 = 2c - h1 - h2 = 0.022 m; one finger
   must climb a groove wall first, the cheaper being the bottom groove's
   (depth h2): sigma_max = sigma_0 + h2 = 0.030 m.
-* pocket_block: apex-apex VV grasp, sigma_0 = 2c - h1 - h2 = 0.024 m, and
-  sigma_max >= hypot(b2, 2c - h1) = 0.03354 m (one finger at its rim).
+* pocket_block: apex-apex VV grasp, sigma_0 = 2c - h1 - h2 = 0.024 m; the top
+  and bottom parts meet only through the side band, so a finger reaching it
+  leaves the other on its own part: sigma_max = 2c = 0.040 m, attained by
+  both fingers sliding together to a side (a plateau on the parallel flats).
 * dimpled_dumbbell: dimple bottoms, sigma_0 = 2 (rho_w - depth) = 0.032 m, and
-  sigma_max >= 0.03420 m (the dimple rim loop against the other dimple ball).
+  sigma_max >= 0.03243 m (the dimple rim loop against the other dimple ball).
 """
 
 import numpy as np
@@ -52,7 +54,7 @@ def test_pocket_block_by_hand(results):
     assert r.caged and r.immobilizing.contact_type == "vertex-vertex"
     assert r.immobilizing.distance == pytest.approx(0.024, abs=1e-12)
     assert np.allclose(r.immobilizing.p1, [0, 0, 0.010]) or np.allclose(r.immobilizing.p2, [0, 0, 0.010])
-    assert r.maximal.sigma >= np.hypot(0.015, 0.030) - 1e-12
+    assert r.maximal.sigma == pytest.approx(0.040, abs=1e-12)
 
 
 def test_dimpled_dumbbell_by_hand(results):
@@ -60,7 +62,7 @@ def test_dimpled_dumbbell_by_hand(results):
     assert r.caged and r.immobilizing.contact_type == "vertex-vertex"
     assert r.immobilizing.distance == pytest.approx(0.032, abs=1e-12)
     assert sorted([r.immobilizing.p1[0], r.immobilizing.p2[0]]) == pytest.approx([-0.016, 0.016])
-    assert r.maximal.sigma >= 0.03420 - 1e-5  # proved bound, quoted to 4 digits
+    assert r.maximal.sigma >= 0.03243 - 1e-5  # proved bound (bundled_meshes notes), 4 digits
 
 
 @pytest.mark.parametrize("name", NOT_CAGED)

@@ -21,7 +21,7 @@ from reference_bruteforce import reference_sigma_max
 
 # (mesh, max edge of the reference sampling in metres): fine enough for a
 # few thousand sampled vertices at most
-CAGED = [("crossed_grooves", 0.005), ("pocket_block", 0.005), ("dimpled_dumbbell", 0.006)]
+CAGED = [("crossed_grooves", 0.005), ("pocket_block", 0.005), ("dimpled_dumbbell", 0.0065)]
 
 
 def check_within(search_sigma, ref):

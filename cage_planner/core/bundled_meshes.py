@@ -6,8 +6,8 @@ duplicate or unreferenced faces/vertices. Each object comes with a demo grasp
 (two points exactly on its surface) and notes deriving, by hand where possible,
 what a correct planner must report for it.
 
-Only numpy and trimesh are used; the one random construction
-(``convex_generic``) is seeded.
+Only numpy and trimesh are used; all randomness (the ``convex_generic``
+points, the ``ring`` and grid jitter) comes from fixed seeds.
 
 Registry::
 
@@ -15,9 +15,10 @@ Registry::
     mesh = load("crossed_grooves")          # cached build, returns a copy
     p1, p2 = BUNDLED["crossed_grooves"].demo_grasp
 
-The dimpled bodies of revolution (``dimpled_dumbbell`` here, the benchmark
-families in ``bench/mesh_families.py``) share one parametric construction,
-:func:`build_dimpled_revolution`, usable at any resolution.
+The bodies of revolution (``dimpled_dumbbell`` here, the benchmark families
+in ``bench/mesh_families.py``) share one staggered, jittered UV-grid
+construction usable at any resolution: :func:`build_dimpled_revolution`
+(with carved spherical dimples) and :func:`build_revolution` (plain).
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ import trimesh
 
 __all__ = [
     "BUNDLED", "BundledMesh", "CrossedGrooves", "Dimple", "DimpledRevolution",
-    "PocketBlock", "RevolutionProfile", "build_dimpled_revolution", "default_name",
+    "PocketBlock", "RevolutionProfile", "build_convex_generic", "build_dimpled_dumbbell",
+    "build_dimpled_revolution", "build_revolution", "build_ring", "default_name",
     "load", "names", "CROSSED_GROOVES", "POCKET_BLOCK", "DIMPLED_DUMBBELL",
 ]
 
@@ -195,8 +197,13 @@ class CrossedGrooves:
 
     @property
     def sigma_max(self) -> float:
-        """Contact-space sigma_max, ``2c - h1`` (m); see the module notes."""
-        return min(2.0 * self.c - self.top_depth, 2.0 * self.c - self.bottom_depth)
+        """Contact-space sigma_max, ``sigma_0 + min(h1, h2)`` (m).
+
+        A finger climbing out over its groove's rim costs its groove depth on
+        top of sigma_0; for these dimensions leaving through a groove end
+        costs more (0.0349 m), see the notes.
+        """
+        return self.sigma_0 + min(self.top_depth, self.bottom_depth)
 
     def valley_edges(self) -> tuple[np.ndarray, np.ndarray]:
         """End points of the two valley edges, each of shape (2, 3), metres."""
@@ -208,7 +215,8 @@ class CrossedGrooves:
     def build(self) -> trimesh.Trimesh:
         """The mesh: 20 vertices, 36 faces."""
         a, c = self.a, self.c
-        w1, h1, w2, h2 = self.top_half_width, self.top_depth, self.bottom_half_width, self.bottom_depth
+        w1, h1 = self.top_half_width, self.top_depth
+        w2, h2 = self.bottom_half_width, self.bottom_depth
         zt, zb = self.top_valley_z, self.bottom_valley_z
         b = _MeshBuilder()
         # Top: two flat strips and the two groove walls (the valley is the
@@ -267,8 +275,9 @@ start component, so sigma_1 = sigma_max = 0.030. The top valley edge is
 parallel to the bottom face (d = 0.030 along it): a degenerate plateau at
 the puncture, deliberately kept (it is what a block with grooves is).
 Other parallel pairs: top/bottom and opposite side faces (a block).
+A dense contact-space sampling agrees (0.03006 at 3 mm).
 demo_grasp: 5 mm along each valley from the closest points (on the valley
-edges); squeezing must slide both to the EE node (d from 0.02256 to 0.022)."""
+edges); squeezing must slide both to the EE node (d from 0.02311 to 0.022)."""
 
 
 # ---------------------------------------------------------------------------
@@ -318,14 +327,15 @@ class PocketBlock:
         """Apex-to-apex opening, ``2c - h1 - h2`` (m)."""
         return 2.0 * self.c - self.top_depth - self.bottom_depth
 
-    def sigma_max_lower_bound(self) -> float:
-        """A proved lower bound of sigma_max (m), see the notes."""
-        def exit_bound(rim_half_side: float, gap: float) -> float:
-            return math.hypot(rim_half_side, gap)
-        # Finger 2 leaves first: rim at z = -c, other finger at z >= c - h1.
-        bound2 = exit_bound(self.bottom_half_side, 2.0 * self.c - self.top_depth)
-        bound1 = exit_bound(self.top_half_side, 2.0 * self.c - self.bottom_depth)
-        return min(bound1, bound2)
+    @property
+    def sigma_max(self) -> float:
+        """Contact-space sigma_max, the block thickness ``2c`` (m).
+
+        Derived in the module notes: one finger must cross the side band while
+        the other is on its own (top or bottom) part, which costs d >= 2c, and
+        an explicit escape path never exceeds 2c.
+        """
+        return 2.0 * self.c
 
     def build(self) -> trimesh.Trimesh:
         """The mesh: 18 vertices, 32 faces."""
@@ -372,21 +382,30 @@ top (base half-side b1 = 1.2 cm, depth h1 = 1.0 cm) and of the bottom
 (b2 = 1.5 cm, h2 = 0.6 cm); apexes (0, 0, 0.010) and (0, 0, -0.014).
 Immobilizing grasp: VV node of the two apexes,
   sigma_0 = 2c - h1 - h2 = 0.04 - 0.010 - 0.006 = {POCKET_BLOCK.sigma_0:.3f} m (exact).
-Strict local minimum: with k_i = h_i/b_i and m_i = max(|x_i|, |y_i|),
+Strict local minimum: with k_i = h_i/b_i (0.833, 0.4) and m_i = max(|x_i|, |y_i|),
 d^2 >= |xy1 - xy2|^2 + (sigma_0 + k1 m1 + k2 m2)^2 > sigma_0^2 for fingers on
-the pit walls away from the apexes (walls rise away from the other finger).
-sigma_max lower bound (proved): the pits are disjoint, so one finger leaves
-first. Finger 2 at its rim (m2 = b2, z = -c) with finger 1 in its pit
-(z1 >= c - h1, m1 <= b1): d^2 >= (b2 - m1)^2 + (2c - h1 + k1 m1)^2, minimal at
-m1 = 0: d >= hypot(0.015, 0.030) = 0.03354; finger 1 first gives
-hypot(0.012, 0.034) = 0.03606. So sigma_max >= {POCKET_BLOCK.sigma_max_lower_bound():.5f} m;
-an escape must then also bring the fingers together over the block's
-outside (a dense contact-space sampling gives sigma_max ~= 0.0424, the
-bottom-rim-to-outer-corner route; treat it as an estimate).
-No top pit wall is parallel to a bottom pit wall (slopes 0.833 vs 0.4);
-top/bottom and opposite side faces are parallel (a block).
-demo_grasp: on one wall of each pit, 10% of the way from the apex; the
-squeeze must end at the apex-apex VV node."""
+the pit walls away from the apexes (the walls rise away from the other
+finger).
+sigma_max (contact space) = 2c = {POCKET_BLOCK.sigma_max:.3f} m, derived. The top part
+(top face + pit) and the bottom part touch only through the side band, so
+at the first moment a finger reaches the side band (a top or bottom
+perimeter edge) the other is still on its own part. Finger 1 at the top
+edge: d >= 2c if finger 2 is on the bottom flat, and
+d^2 >= min_m (a-m)^2 + (2c-h2+k2 m)^2 = 0.0427^2 if it is in the bottom pit;
+finger 2 at the bottom edge: d >= 2c (finger 1 on the top flat) or
+min_m (a-m)^2 + (2c-h1+k1 m)^2 = 0.0423^2 (in the top pit). So
+sigma_max >= 2c. Attained: both fingers move in +x along y = 0 with
+x1 = x2 = x: walls (d = sigma_0 + (k1+k2) x <= 0.0388 up to x = b1), finger
+1 on the top flat (d = 2c - h2 + k2 x <= 0.040 up to x = b2), both flats
+(d = 0.040) to x = a, then finger 2 climbs the side face to finger 1
+(d -> 0). Climbing out of a pit alone costs less (finger 2 at its rim with
+finger 1 at its apex: hypot(b2, 2c-h1) = 0.0335); escaping needs the block's
+thickness. A dense contact-space sampling agrees (0.0401 at 4 mm).
+Degenerate on purpose: the puncture lies on a plateau (top and bottom flats
+are parallel, 2c apart, as are opposite side faces). No top pit wall is
+parallel to a bottom pit wall (slopes differ).
+demo_grasp: on one wall of each pit, 10% of the way from the apex
+(d = 0.02747); the squeeze must end at the apex-apex VV node."""
 
 
 # ---------------------------------------------------------------------------
@@ -406,14 +425,11 @@ def _unit_rows(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-def _max_abs_cos_offdiag(u: np.ndarray, w: np.ndarray | None = None) -> float:
-    """Largest |u_i . u_j| over i != j (or |u_i . w_j| over all pairs)."""
-    if w is None:
-        g = np.abs(u @ u.T)
-        np.fill_diagonal(g, 0.0)
-    else:
-        g = np.abs(u @ w.T)
-    return float(g.max()) if g.size else 0.0
+def _max_abs_cos_offdiag(u: np.ndarray) -> float:
+    """Largest |u_i . u_j| over i != j, for unit rows ``u`` (n, 3)."""
+    g = np.abs(u @ u.T)
+    np.fill_diagonal(g, 0.0)
+    return float(g.max())
 
 
 def _is_generic_convex(mesh: trimesh.Trimesh) -> bool:
@@ -492,7 +508,9 @@ of p1 has a positive component towards p2 and decreases d (a convex ridge
 facing the other finger cannot hold it). Every squeeze ends at an escape
 (d = 0); a correct planner reports no cage (sigma_max = sigma_0 = 0 after the
 squeeze, or an error/flag that the request is not cageable).
-demo_grasp: centroids of the two faces with the most anti-parallel normals."""
+demo_grasp: centroids of the two faces with the most anti-parallel normals
+(d = 0.0847); a dense contact-space sampling finds a path from it to an
+escape along which d never rises above its start value."""
 
 
 # ---------------------------------------------------------------------------
@@ -555,12 +573,10 @@ def build_ring() -> trimesh.Trimesh:
 def _ring_demo(mesh: trimesh.Trimesh) -> Grasp:
     """Centroids of the outermost and innermost triangles of the i = 0 band."""
     m = _RING_N_TUBE
-    n_quads = _RING_N_AROUND * m
     # Quad (0, j) has first triangle index j; phi_0j spans [(j+.5), (j+1.5)]
     # segments: j = m - 1 straddles phi = 0 (outer), j = m/2 - 1 phi = pi (inner).
     outer, inner = m - 1, m // 2 - 1
     third = (1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0)
-    del n_quads
     return _barycentric_point(mesh, outer, third), _barycentric_point(mesh, inner, third)
 
 
@@ -577,8 +593,9 @@ brings the fingers together (a convex ridge cannot hold a finger); the
 squeeze ends at an escape (d = 0). Across the hole (inner equator at theta
 and theta + pi, d ~= 7 cm) the grasp is a saddle: sliding along the inner
 equator is a chord of a circle and decreases d. A planner must report that
-the demo grasp squeezes out; the ring mainly tests genus-1 topology and
-parallel-free but near-symmetric geometry."""
+the demo grasp squeezes out (a dense contact-space sampling finds a path to
+an escape along which d never rises above the start); the ring mainly tests
+genus-1 topology and parallel-free but near-symmetric geometry."""
 
 
 # ---------------------------------------------------------------------------
@@ -591,8 +608,10 @@ class RevolutionProfile:
 
     ``rho_z(t)`` maps the meridian parameter ``t`` in ``[0, pi]`` (array) to
     the radius rho(t) >= 0 and height z(t) (metres), with ``t = 0`` the bottom
-    pole, ``t = pi`` the top pole (rho = 0 at both), z strictly increasing,
-    and z(pi/2) = 0: the equator/waist ring, where the dimples sit.
+    pole and ``t = pi`` the top pole (rho = 0 at both, rho > 0 between) along
+    a simple meridian curve. For :func:`build_dimpled_revolution`, z must also
+    increase strictly, with z(pi/2) = 0: the waist ring, where the dimples
+    sit.
     """
 
     rho_z: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -602,15 +621,23 @@ class RevolutionProfile:
         rho, _ = self.rho_z(np.array([0.5 * np.pi]))
         return float(rho[0])
 
+    def cell_aspect(self) -> float:
+        """Longitudes per meridian segment that make grid cells about square:
+        the arc-length mean of the circumference 2 pi rho over the meridian
+        length (dimensionless)."""
+        halves = [_meridian_half(self, upper) for upper in (False, True)]
+        length = sum(s[-1] for _, s in halves)
+        area = sum(np.trapezoid(self.rho_z(t)[0], s) for t, s in halves)
+        return 2.0 * math.pi * area / length ** 2
+
 
 @dataclass(frozen=True)
 class Dimple:
-    """Two opposite spherical-cap dimples on the waist ring z = 0.
+    """A spherical-cap dimple on the waist ring z = 0, centred on the x axis.
 
-    Each dimple is the body minus a ball of radius ``ball_radius`` whose
-    nearest point to the z axis (the dimple bottom) lies ``depth`` inside the
-    waist surface on the x axis: bottoms ``(+-(rho_w - depth), 0, 0)``, ball
-    centres ``(+-(rho_w - depth + ball_radius), 0, 0)``.
+    The dimple is the body minus a ball of radius ``ball_radius`` whose point
+    nearest the z axis (the dimple bottom) lies ``depth`` inside the waist
+    surface, on the x axis.
     """
 
     depth: float          #: metres below the waist surface
@@ -621,49 +648,62 @@ class Dimple:
 class DimpledRevolution:
     """A body of revolution with two opposite dimples on its waist.
 
+    ``dimples[0]`` sits at theta = 0 (bottom ``(rho_w - depth_0, 0, 0)``),
+    ``dimples[1]`` at theta = pi (bottom ``(-(rho_w - depth_1), 0, 0)``).
+    They may differ in size.
+
     The grasp with a finger at each dimple bottom is a strict local minimum of
-    d with ``sigma_0 = 2 (rho_w - depth)`` (exact). Proof: the dimple surface
-    near a bottom, and every mesh triangle whose corners lie in the dimple,
-    lie in the closed ball B_i of that dimple; for two disjoint balls the
-    closest pair of points is unique, it is the pair of points nearest the
-    other ball's centre -- the two bottoms -- at distance
-    ``|c1 - c2| - 2a = sigma_0``. Hence d > sigma_0 for every other pair with
-    both fingers in the dimple stars, and the VV node of the bottoms is an
-    immobilizing grasp.
+    d with ``sigma_0 = (rho_w - depth_0) + (rho_w - depth_1)`` (exact).
+    Proof: every mesh triangle whose corners lie on a dimple sphere lies in
+    that dimple's closed ball B_i; both ball centres are on the x axis, so the
+    unique closest pair of the disjoint balls B_0, B_1 is their pair of
+    points on the x axis facing each other -- the two bottoms -- at distance
+    ``|c_0 - c_1| - a_0 - a_1 = sigma_0``. Hence d > sigma_0 for every other
+    pair with both fingers in the bottoms' stars (which
+    :func:`build_dimpled_revolution` checks lie in the dimples).
     """
 
     profile: RevolutionProfile
-    dimple: Dimple
+    dimples: tuple[Dimple, Dimple]
     #: Segment-count weight of the grid intervals inside the dimples relative
     #: to the rest (>= 1: denser grid in the dimples).
     dimple_refinement: float = 2.0
 
-    @property
-    def bottom_x(self) -> float:
-        """x of the +x dimple bottom, ``rho_w - depth`` (m)."""
-        return self.profile.waist_radius() - self.dimple.depth
+    def bottoms(self) -> np.ndarray:
+        """The two dimple bottoms, shape (2, 3), metres."""
+        rho_w = self.profile.waist_radius()
+        return np.array([[rho_w - self.dimples[0].depth, 0.0, 0.0],
+                         [-(rho_w - self.dimples[1].depth), 0.0, 0.0]])
 
     @property
     def sigma_0(self) -> float:
-        """Opening at the dimple-bottom grasp, ``2 (rho_w - depth)`` (m)."""
-        return 2.0 * self.bottom_x
+        """Opening at the dimple-bottom grasp (m)."""
+        bottoms = self.bottoms()
+        return float(bottoms[0, 0] - bottoms[1, 0])
+
+    def ball_radii(self) -> np.ndarray:
+        """Radii of the two dimple balls, shape (2,), metres."""
+        return np.array([d.ball_radius for d in self.dimples])
 
     def ball_centres(self) -> np.ndarray:
         """Centres of the two dimple balls, shape (2, 3), metres."""
-        cx = self.bottom_x + self.dimple.ball_radius
-        return np.array([[cx, 0.0, 0.0], [-cx, 0.0, 0.0]])
+        bottoms = self.bottoms()
+        outward = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])
+        return bottoms + self.ball_radii()[:, None] * outward
 
-    def waist_half_angle(self) -> float:
-        """Angular half-width (rad) of a dimple along the waist ring z = 0.
+    def waist_half_angles(self) -> tuple[float, float]:
+        """Angular half-widths (rad) of the two dimples along the ring z = 0.
 
-        Intersection of the circle of radius rho_w with the ball's circle of
-        radius a centred at distance C on the x axis:
+        Intersection of the waist circle (radius rho_w) with a ball's circle
+        (radius a, centre at distance C on the x axis):
         ``x = (rho_w^2 - a^2 + C^2) / (2 C)``, half-angle ``arccos(x / rho_w)``.
         """
-        rho_w, a = self.profile.waist_radius(), self.dimple.ball_radius
-        centre = self.bottom_x + a
-        x = (rho_w ** 2 - a ** 2 + centre ** 2) / (2.0 * centre)
-        return math.acos(min(1.0, x / rho_w))
+        rho_w = self.profile.waist_radius()
+        angles = []
+        for centre, a in zip(np.abs(self.ball_centres()[:, 0]), self.ball_radii()):
+            x = (rho_w ** 2 - a ** 2 + centre ** 2) / (2.0 * centre)
+            angles.append(math.acos(min(1.0, x / rho_w)))
+        return angles[0], angles[1]
 
 
 _DENSE_MERIDIAN = 4001   # samples per meridian half for arc length (rel. error ~1e-7)
@@ -687,7 +727,8 @@ def _meridian_half(profile: RevolutionProfile, upper: bool) -> tuple[np.ndarray,
 
 def _dimple_extent_along_meridian(body: DimpledRevolution, t: np.ndarray,
                                   s: np.ndarray) -> float:
-    """Arc length from the waist to the dimple rim along the meridian theta = 0.
+    """Arc length from the waist to the nearer dimple rim along the meridian
+    through the dimple bottoms (the smaller of the two dimples' extents).
 
     Parameters
     ----------
@@ -695,93 +736,132 @@ def _dimple_extent_along_meridian(body: DimpledRevolution, t: np.ndarray,
         One meridian half, as returned by :func:`_meridian_half`.
     """
     rho, z = body.profile.rho_z(t)
-    centre = body.ball_centres()[0, 0]
-    inside = (rho - centre) ** 2 + z ** 2 < body.dimple.ball_radius ** 2
-    outside = np.flatnonzero(~inside)
-    if outside.size == 0 or outside[0] == 0:
-        raise ValueError("dimple does not fit on the body")
-    return float(s[outside[0] - 1])
+    extents = []
+    for centre, a in zip(np.abs(body.ball_centres()[:, 0]), body.ball_radii()):
+        outside = np.flatnonzero((rho - centre) ** 2 + z ** 2 >= a ** 2)
+        if outside.size == 0 or outside[0] == 0:
+            raise ValueError("dimple does not fit on the body")
+        extents.append(float(s[outside[0] - 1]))
+    return min(extents)
 
 
-def _allocate(lengths: Sequence[float], weights: Sequence[float], total: int) -> list[int]:
-    """Split ``total`` segments over intervals, >= 1 each, by largest remainder.
+def _allocate(lengths: Sequence[float], weights: Sequence[float], total: int,
+              filler: int) -> list[int]:
+    """Split ``total`` segments over intervals, at least one each.
 
-    The share of interval k is proportional to ``lengths[k] * weights[k]``.
+    Interval k gets ``round(total * share_k)`` segments (at least 1), with
+    ``share_k`` proportional to ``lengths[k] * weights[k]``; the ``filler``
+    interval takes the rest. Rounding each share on its own keeps equal
+    intervals equal (a largest-remainder split would break ties by position
+    and make mirror-image dimples differ).
+
+    Raises
+    ------
+    ValueError
+        If ``total`` cannot give every interval a segment.
     """
-    k = len(lengths)
-    if total < k:
-        raise ValueError(f"need at least {k} segments, got {total}")
     share = np.asarray(lengths, float) * np.asarray(weights, float)
-    exact = (total - k) * share / share.sum()
-    counts = np.floor(exact).astype(int)
-    order = np.argsort(-(exact - counts), kind="stable")
-    counts[order[: total - k - counts.sum()]] += 1
-    return [int(c) + 1 for c in counts]
+    share = share / share.sum()
+    counts = np.maximum(1, np.rint(total * share)).astype(int)
+    counts[filler] = 0
+    counts[filler] = total - counts.sum()
+    while counts[filler] < 1 and counts.max() > 1:
+        counts[int(np.argmax(counts))] -= 1      # coarse grids: shrink the busiest
+        counts[filler] += 1
+    if counts[filler] < 1:
+        raise ValueError(f"need at least {len(counts)} segments, got {total}")
+    return [int(c) for c in counts]
 
 
-def _graded(breaks: Sequence[float], weights: Sequence[float], total: int) -> np.ndarray:
+def _graded(breaks: Sequence[float], weights: Sequence[float], total: int,
+            filler: int) -> np.ndarray:
     """Points from ``breaks[0]`` to ``breaks[-1]`` (inclusive), uniform inside
     each interval, with segment counts from :func:`_allocate`; every
     breakpoint is one of the points, exactly."""
     lengths = np.diff(breaks)
-    counts = _allocate(lengths, weights, total)
-    pieces = [np.linspace(lo, hi, n + 1)[:-1] for lo, hi, n in zip(breaks[:-1], breaks[1:], counts)]
+    counts = _allocate(lengths, weights, total, filler)
+    pieces = [np.linspace(lo, hi, n + 1)[:-1]
+              for lo, hi, n in zip(breaks[:-1], breaks[1:], counts)]
     return np.concatenate(pieces + [np.array([breaks[-1]])])
 
 
-_THETA_WARP = 0.3   # strength of the symmetry-breaking warp, see _theta_grid
+def _graded_dimpled(full: tuple[list[float], list[float], int],
+                    reduced: tuple[list[float], list[float], int], total: int) -> np.ndarray:
+    """:func:`_graded` with rim breakpoints when the grid can afford them.
+
+    Parameters
+    ----------
+    full, reduced : (breaks, weights, filler)
+        Breakpoints at the dimple bottom(s), half-widths and rims (``full``)
+        or without the rims (``reduced``), with the weights and filler index
+        for :func:`_allocate`.
+    total : int
+        Segments.
+
+    Returns
+    -------
+    (total + 1,) array
+        ``full`` if it leaves the filler interval (the body away from the
+        dimples) at least as many segments as the dimple intervals together,
+        else ``reduced``: on a coarse grid the rim lines would otherwise take
+        all the segments and the rest of the body would collapse into a few
+        long faces. The half-width breakpoints are always kept: they put the
+        bottoms' neighbours inside the dimples.
+    """
+    breaks, weights, filler = full
+    if total >= len(weights):
+        counts = _allocate(np.diff(breaks), weights, total, filler)
+        if 2 * counts[filler] >= total:
+            return _graded(breaks, weights, total, filler)
+    breaks, weights, filler = reduced
+    return _graded(breaks, weights, total, filler)
 
 
 def _theta_grid(body: DimpledRevolution, n_theta: int) -> np.ndarray:
-    """Longitudes (n_theta,), rad, increasing in [0, 2 pi).
+    """Base longitudes (n_theta,), rad, increasing in [0, 2 pi).
 
-    0 and pi (the dimple axes) are grid values, with breakpoints at half the
-    dimple width and at its rim on both sides of each. The half
-    ``(pi, 2 pi)`` repeats the spacing of ``(0, pi)`` except between the
-    dimples, where the points are moved by the monotone, asymmetric warp
-    ``u -> u + 0.3 u^2 (1 - u)``: without it the mesh would be symmetric
-    under theta -> theta + pi, and every face whose normal is horizontal
-    (n_z = 0, e.g. at a bulb's widest ring) would be exactly antiparallel to
-    its image.
+    0 and pi (the dimple axes) are grid values, with breakpoints at half of
+    each dimple's width and (if affordable, :func:`_graded_dimpled`) at its
+    rim on both sides; the half (pi, 2 pi) is the mirror image
+    (theta -> -theta) of (0, pi).
     """
-    if n_theta % 2 or n_theta < 10:
-        raise ValueError("n_theta must be even and >= 10")
-    rim = body.waist_half_angle()
+    if n_theta % 2 or n_theta < 6:
+        raise ValueError("n_theta must be even and >= 6")
+    rim0, rim1 = body.waist_half_angles()
     w = body.dimple_refinement
-    upper = _graded([0.0, rim / 2, rim, np.pi - rim, np.pi - rim / 2, np.pi],
-                    [w, w, 1.0, w, w], n_theta // 2)[:-1]
-    lower = upper.copy()
-    between = (lower > rim) & (lower < np.pi - rim)
-    u = (lower[between] - rim) / (np.pi - 2.0 * rim)
-    lower[between] = rim + (np.pi - 2.0 * rim) * (u + _THETA_WARP * u ** 2 * (1.0 - u))
-    return np.concatenate([upper, lower + np.pi])
+    full = ([0.0, rim0 / 2, rim0, np.pi - rim1, np.pi - rim1 / 2, np.pi], [w, w, 1.0, w, w], 2)
+    reduced = ([0.0, rim0 / 2, np.pi - rim1 / 2, np.pi], [w, 1.0, w], 1)
+    upper = _graded_dimpled(full, reduced, n_theta // 2)
+    return np.concatenate([upper, (2.0 * np.pi - upper[::-1])[1:-1]])
 
 
 def _ring_params(body: DimpledRevolution, n_rings: int) -> tuple[np.ndarray, int]:
     """Meridian parameters of the rings (bottom to top) and the waist index.
 
     The rings are spaced by arc length, with breakpoints at the waist, at half
-    the dimple extent and at the dimple rim on both sides; returns
+    the dimple extent and (if affordable, :func:`_graded_dimpled`) at the
+    dimple rim on both sides; returns
     ``(t (n_rings,), index of the waist ring)``.
     """
-    if n_rings < 5:
-        raise ValueError("n_rings must be >= 5")
+    if n_rings < 3:
+        raise ValueError("n_rings must be >= 3")
+    w = body.dimple_refinement
     halves = []
     for upper in (False, True):
         t, s = _meridian_half(body.profile, upper)
         rim = _dimple_extent_along_meridian(body, t, s)
-        halves.append((t, s, [0.0, rim / 2, rim, s[-1]]))
-    w = body.dimple_refinement
-    weights = [w, w, 1.0]
+        full = ([0.0, rim / 2, rim, s[-1]], [w, w, 1.0], 2)
+        reduced = ([0.0, rim / 2, s[-1]], [w, 1.0], 1)
+        halves.append((t, s, full, reduced))
     # Segments per half: the n_rings + 1 meridian segments split by arc length.
     total_len = [h[1][-1] for h in halves]
-    n_lower = _allocate(total_len, [1.0, 1.0], n_rings + 1)[0]
-    n_lower = max(3, min(n_rings - 2, n_lower))
+    n_lower = int(round((n_rings + 1) * total_len[0] / sum(total_len)))
+    n_lower = max(2, min(n_rings - 1, n_lower))
     n_upper = n_rings + 1 - n_lower
-    lower_t, lower_s, lower_breaks = halves[0]
-    upper_t, upper_s, upper_breaks = halves[1]
-    s_lo = _graded(lower_breaks, weights, n_lower)       # waist .. bottom pole
-    s_hi = _graded(upper_breaks, weights, n_upper)       # waist .. top pole
+    lower_t, lower_s, *lower_grid = halves[0]
+    upper_t, upper_s, *upper_grid = halves[1]
+    s_lo = _graded_dimpled(*lower_grid, n_lower)     # waist .. bottom pole
+    s_hi = _graded_dimpled(*upper_grid, n_upper)     # waist .. top pole
     t_lo = np.interp(s_lo, lower_s, lower_t)[::-1]       # bottom pole .. waist
     t_hi = np.interp(s_hi, upper_s, upper_t)
     t_all = np.concatenate([t_lo[1:], t_hi[1:-1]])       # drop the poles, one waist
@@ -789,18 +869,18 @@ def _ring_params(body: DimpledRevolution, n_rings: int) -> tuple[np.ndarray, int
     return t_all, n_lower - 1
 
 
-def _carve(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+def _carve(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
     """Move points inside the dimple balls onto the ball surfaces.
 
     Each point p = (rho u, z) with u horizontal is moved along its horizontal
     ray from the axis point (0, 0, z) to the first intersection with the ball
-    (the body minus the ball is again a radial graph over (theta, z)).
+    (the body minus the balls is again a radial graph over (theta, z)).
 
     Parameters
     ----------
     points : (n, 3) array, metres
     centres : (k, 3) array, metres
-    radius : float, metres
+    radii : (k,) array, metres
 
     Returns
     -------
@@ -810,7 +890,7 @@ def _carve(points: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray
     rho = np.hypot(points[:, 0], points[:, 1])
     u = np.zeros_like(points)
     u[:, :2] = points[:, :2] / np.maximum(rho, 1e-300)[:, None]   # poles: rho = 0, never carved
-    for centre in centres:
+    for centre, radius in zip(centres, radii):
         w = centre[None, :] - points * np.array([0.0, 0.0, 1.0])   # centre - (0, 0, z)
         b = np.einsum("ij,ij->i", u, w)
         disc = b ** 2 - (np.einsum("ij,ij->i", w, w) - radius ** 2)
@@ -855,7 +935,7 @@ def _revolution_faces(n_rings: int, n_theta: int, waist: int) -> np.ndarray:
     Ring k, slot i is vertex ``1 + k n_theta + i``; vertex 0 is the bottom
     pole and the last vertex the top pole. Rings with ``k - waist`` even use
     the base longitudes, the others the midpoints between consecutive base
-    longitudes (see :func:`_ring_thetas`), so each vertex has six neighbours
+    longitudes (see :func:`_vertex_parameters`), so each vertex has six neighbours
     and no two grid triangles are coplanar (an aligned UV grid would make
     each quad a planar trapezoid).
     """
@@ -869,15 +949,106 @@ def _revolution_faces(n_rings: int, n_theta: int, waist: int) -> np.ndarray:
     return np.concatenate([bottom_cap, *strips, top_cap]).astype(np.int64)
 
 
-def _ring_thetas(theta: np.ndarray, n_rings: int, waist: int) -> np.ndarray:
-    """Longitudes of every ring, shape (n_rings, n_theta), rad.
+_JITTER = 0.2    # largest parameter jitter, as a fraction of half the smallest step
+_JITTER_SEED = 20240611   # fixed seed: the jitter is random-looking but reproducible
 
-    Base grid ``theta`` on rings of the waist's parity, midpoints
-    ``(theta_i + theta_{i+1}) / 2`` (cyclically) on the others.
+
+def _vertex_parameters(theta: np.ndarray, t: np.ndarray, waist: int,
+                       fixed: Sequence[tuple[int, int]] = ()) -> tuple[np.ndarray, np.ndarray]:
+    """Longitude and meridian parameter of every grid vertex.
+
+    Parameters
+    ----------
+    theta : (n_theta,) array, rad
+        Base longitudes, increasing in [0, 2 pi).
+    t : (n_rings,) array, rad
+        Ring meridian parameters, increasing in (0, pi).
+    waist : int
+        A ring on the base longitudes (fixes the stagger parity).
+    fixed : sequence of (ring, slot)
+        Vertices kept exactly at their grid parameters (no jitter).
+
+    Returns
+    -------
+    theta_v, t_v : (n_rings, n_theta) arrays, rad
+        Rings of the waist's parity use the base longitudes, the others the
+        midpoints ``(theta_i + theta_{i+1}) / 2`` (the stagger). Every vertex
+        but the ``fixed`` ones then gets its own small seeded jitter in
+        both parameters (at most 20% of half the smallest step, so the grid
+        order is kept and every vertex stays on the smooth surface). Without
+        it the grid's symmetries (repeated longitudes, the theta -> -theta
+        mirror, horizontal rings) make many edges exactly parallel. A
+        low-discrepancy sequence (k * golden mod 1) is not enough: its
+        additive coincidences keep some edges parallel.
     """
-    mid = 0.5 * (theta + np.append(theta[1:], theta[0] + 2.0 * np.pi))
+    n_rings, n_theta = t.size, theta.size
+    step = np.diff(np.append(theta, theta[0] + 2.0 * np.pi))
     parity = (np.arange(n_rings) - waist) % 2
-    return np.where(parity[:, None] == 0, theta[None, :], mid[None, :])
+    theta_v = theta[None, :] + 0.5 * step[None, :] * parity[:, None]
+    t_v = np.repeat(t[:, None], n_theta, axis=1)
+    t_gap = np.diff(np.concatenate([[0.0], t, [np.pi]])).min()
+    rng = np.random.default_rng(_JITTER_SEED)
+    theta_v += _JITTER * 0.5 * step.min() * rng.uniform(-1.0, 1.0, theta_v.shape)
+    t_v += _JITTER * 0.5 * t_gap * rng.uniform(-1.0, 1.0, t_v.shape)
+    for k, i in fixed:
+        theta_v[k, i], t_v[k, i] = theta[i], t[k]
+    return theta_v, t_v
+
+
+def _revolution_vertices(profile: RevolutionProfile, theta_v: np.ndarray,
+                         t_v: np.ndarray) -> np.ndarray:
+    """Vertices of the grid: bottom pole, rings in order, top pole.
+
+    Parameters
+    ----------
+    theta_v, t_v : (n_rings, n_theta) arrays, rad
+        Per-vertex parameters (:func:`_vertex_parameters`).
+
+    Returns
+    -------
+    (n_rings * n_theta + 2, 3) array, metres
+        The poles are exactly ``(0, 0, z(0))`` and ``(0, 0, z(pi))``.
+    """
+    rho, z = profile.rho_z(t_v.ravel())
+    ring_pts = np.stack([rho * np.cos(theta_v.ravel()), rho * np.sin(theta_v.ravel()), z], -1)
+    _, poles_z = profile.rho_z(np.array([0.0, np.pi]))
+    return np.concatenate([[[0.0, 0.0, poles_z[0]]], ring_pts, [[0.0, 0.0, poles_z[1]]]])
+
+
+def _uniform_ring_params(profile: RevolutionProfile, n_rings: int) -> np.ndarray:
+    """Meridian parameters (n_rings,) of rings equally spaced in arc length."""
+    lower_t, lower_s = _meridian_half(profile, upper=False)
+    upper_t, upper_s = _meridian_half(profile, upper=True)
+    t = np.concatenate([lower_t[::-1], upper_t[1:]])                  # 0 .. pi
+    s = np.concatenate([lower_s[-1] - lower_s[::-1], lower_s[-1] + upper_s[1:]])
+    targets = np.linspace(0.0, s[-1], n_rings + 2)[1:-1]
+    return np.interp(targets, s, t)
+
+
+def build_revolution(profile: RevolutionProfile, n_theta: int, n_rings: int) -> trimesh.Trimesh:
+    """Mesh a plain body of revolution about z on a staggered, jittered grid.
+
+    Parameters
+    ----------
+    profile : RevolutionProfile
+        Its meridian must be a simple curve (z need not be monotone here).
+    n_theta : int
+        Longitudes (>= 3), equally spaced before the jitter.
+    n_rings : int
+        Rings (>= 1), equally spaced in arc length before the jitter.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        ``n_theta * n_rings + 2`` vertices, ``2 n_theta n_rings`` faces;
+        vertex 0 is the bottom pole and the last vertex the top pole, both
+        exactly on the z axis.
+    """
+    theta = 2.0 * np.pi * np.arange(n_theta) / n_theta
+    t = _uniform_ring_params(profile, n_rings)
+    theta_v, t_v = _vertex_parameters(theta, t, waist=0)
+    vertices = _revolution_vertices(profile, theta_v, t_v)
+    return _validated(vertices, _revolution_faces(n_rings, n_theta, waist=0))
 
 
 def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
@@ -888,17 +1059,17 @@ def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
     ----------
     body : DimpledRevolution
     n_theta : int
-        Longitudes (even, >= 10); 0 and pi are among them.
+        Longitudes (even, >= 6); 0 and pi are among them.
     n_rings : int
-        Latitude rings between the poles (>= 5); the waist z = 0 is one.
+        Latitude rings between the poles (>= 3); the waist z = 0 is one.
 
     Returns
     -------
     mesh : trimesh.Trimesh
         ``n_theta * n_rings + 2`` vertices, ``2 * n_theta * n_rings`` faces.
     bottoms : (int, int)
-        Vertex indices of the +x and -x dimple bottoms, at exactly
-        ``(+-(rho_w - depth), 0, 0)``.
+        Vertex indices of the +x and -x dimple bottoms, exactly at
+        ``body.bottoms()``.
 
     Raises
     ------
@@ -909,17 +1080,12 @@ def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
     """
     theta = _theta_grid(body, n_theta)
     t, waist = _ring_params(body, n_rings)
-    rho, z = body.profile.rho_z(t)
-    rho[waist], z[waist] = body.profile.waist_radius(), 0.0
-    angles = _ring_thetas(theta, n_rings, waist)
-    ring_pts = np.stack([rho[:, None] * np.cos(angles), rho[:, None] * np.sin(angles),
-                         np.broadcast_to(z[:, None], angles.shape)], -1).reshape(-1, 3)
-    poles_rho, poles_z = body.profile.rho_z(np.array([0.0, np.pi]))
-    vertices = np.concatenate([[[0.0, 0.0, poles_z[0]]], ring_pts, [[0.0, 0.0, poles_z[1]]]])
-    carved = _carve(vertices, body.ball_centres(), body.dimple.ball_radius)
+    bottom_slots = [(waist, 0), (waist, n_theta // 2)]         # theta = 0 and pi
+    theta_v, t_v = _vertex_parameters(theta, t, waist, fixed=bottom_slots)
+    vertices = _revolution_vertices(body.profile, theta_v, t_v)
+    carved = _carve(vertices, body.ball_centres(), body.ball_radii())
     bottoms = (1 + waist * n_theta, 1 + waist * n_theta + n_theta // 2)
-    carved[bottoms[0]] = (body.bottom_x, 0.0, 0.0)
-    carved[bottoms[1]] = (-body.bottom_x, 0.0, 0.0)
+    carved[list(bottoms)] = body.bottoms()      # exact, free of cos/sin rounding
     mesh = _validated(carved, _revolution_faces(n_rings, n_theta, waist))
     _check_dimple_stars(mesh, vertices, bottoms)
     return mesh, bottoms
@@ -941,15 +1107,14 @@ def _grasp_near(mesh: trimesh.Trimesh, bottoms: tuple[int, int]) -> Grasp:
 
 
 # Dumbbell: waist radius 2 cm (R_MID (1 - NECK) = 0.04 * 0.5), bulbs ~3.0 and
-# ~3.3 cm (the TAPER makes it bottle-like, so the mesh has no point symmetry
-# and therefore no pairs of antiparallel faces), 16 cm long.
+# ~3.3 cm (the TAPER makes it bottle-like: no z mirror symmetry), 16 cm long.
 _DB_HALF_LENGTH = 0.080   # m, poles at z = +-8 cm
 _DB_R_MID = 0.040         # m, ellipsoid radius at z = 0 before the neck
 _DB_NECK = 0.5            # fractional radius reduction at the waist
 _DB_NECK_WIDTH = 0.030    # m, Gaussian width of the neck
 _DB_TAPER = 0.12          # radius change over one half-length (bottom bigger)
-_DB_N_THETA = 20          # 20 x 17 grid: 342 vertices, 680 faces (paper: 326/648)
-_DB_N_RINGS = 17
+_DB_N_THETA = 24          # 24 x 14 grid: 338 vertices, 672 faces (paper: 326/648)
+_DB_N_RINGS = 14
 
 
 def _dumbbell_rho_z(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -962,43 +1127,47 @@ def _dumbbell_rho_z(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 DIMPLED_DUMBBELL = DimpledRevolution(
     profile=RevolutionProfile(_dumbbell_rho_z),
-    dimple=Dimple(depth=0.004, ball_radius=0.020),
+    # Two equal dimples: depth 4 mm, ball radius 2 cm, rim half-angle ~25.8 deg.
+    dimples=(Dimple(depth=0.004, ball_radius=0.020), Dimple(depth=0.004, ball_radius=0.020)),
 )
 
 
 def build_dimpled_dumbbell() -> trimesh.Trimesh:
-    """The bundled dumbbell: 342 vertices, 680 faces."""
+    """The bundled dumbbell: 338 vertices, 672 faces."""
     return build_dimpled_revolution(DIMPLED_DUMBBELL, _DB_N_THETA, _DB_N_RINGS)[0]
 
 
 def _dumbbell_demo(mesh: trimesh.Trimesh) -> Grasp:
     """Demo grasp of the bundled dumbbell (near the two dimple bottoms)."""
-    bottoms = (_vertex_id(mesh, (DIMPLED_DUMBBELL.bottom_x, 0.0, 0.0)),
-               _vertex_id(mesh, (-DIMPLED_DUMBBELL.bottom_x, 0.0, 0.0)))
+    bottoms = tuple(_vertex_id(mesh, p) for p in DIMPLED_DUMBBELL.bottoms())
     return _grasp_near(mesh, bottoms)
 
 
 _DUMBBELL_NOTES = f"""\
 Dumbbell / bottle-like body of revolution about z, 16 cm long, waist radius
-2 cm at z = 0, bulbs ~3.3 cm (lower) and ~3.0 cm (upper) radius; two opposite
-spherical-cap dimples on the waist (depth 4 mm, ball radius 2 cm, rim
-half-angle ~25.8 deg around the waist), on the x axis. 342 vertices, 680
-faces (20 longitudes x 17 rings + 2 poles, graded denser in the dimples;
-the paper's example: 326 / 648). Built as a carved UV grid, so trivially
-2-manifold; the taper removes the point symmetry (no antiparallel faces).
+rho_w = 2 cm at z = 0, bulbs ~3.3 cm (lower) and ~3.0 cm (upper) radius.
+Two opposite spherical-cap dimples on the waist, on the x axis (depth 4 mm,
+ball radius 2 cm, rim half-angle 25.8 deg around the waist, ~1.6 cm up and
+down the neck). 338 vertices, 672 faces (24 longitudes x 14 staggered rings
++ 2 poles, graded denser in the dimples, seeded jitter; the paper's
+example: 326 / 648). Built as a carved UV grid, so trivially 2-manifold; no
+two faces or edges are parallel (1 - |cos| > 1e-8).
 Immobilizing grasp: VV node of the dimple-bottom vertices (+-0.016, 0, 0),
   sigma_0 = 2 (rho_w - depth) = 2 (0.020 - 0.004) = {DIMPLED_DUMBBELL.sigma_0:.3f} m (exact).
 Strict local minimum (proof): every triangle at a bottom has its corners on
-the dimple sphere, so it lies in that dimple's ball; the two balls' unique
-closest pair is the two bottoms, at |c1 - c2| - 2a = sigma_0.
-sigma_max: a finger must climb out of its dimple; the polyhedral dimple
-(triangles with all corners carved) has a boundary loop, and with the other
-finger still inside its ball, d >= min over that loop of the distance to the
-other ball = 0.03420 m (computed on this mesh) -- a proved lower bound of
-sigma_max. A dense contact-space sampling gives sigma_max ~= 0.0347 (upper
-estimate): the fingers leave the dimples sideways around the waist and
-slide together around the neck. The neck is a saddle (concave along z,
-convex around), so without the dimples the grasp would slip out.
+that dimple's sphere, so it lies in the dimple's ball; the unique closest
+pair of the two balls (centres on the x axis) is the two bottoms, at
+|c1 - c2| - a1 - a2 = sigma_0.
+sigma_max: a finger must climb out of its dimple. The polyhedral dimple
+(triangles with all corners on the sphere) is a disk around its bottom;
+when a finger first leaves its disk the other is still inside its ball, so
+d >= min over the disk boundary of the distance to the other ball =
+0.03243 m (computed on this mesh): a proved lower bound, > sigma_0, so the
+grasp is caged. A dense contact-space sampling gives sigma_max ~= 0.03435
+(unchanged from 10 mm to 3 mm sampling: probably a node value): the fingers
+leave the dimples sideways around the waist and slide together around the
+neck. The neck is a saddle (concave along z, convex around), so without
+the dimples the grasp would slip out.
 demo_grasp: on a wall triangle of each dimple, 10% of the way from the
 bottom vertex; the squeeze must end at the bottom-bottom VV node."""
 
@@ -1067,8 +1236,6 @@ class BundledMesh:
 def _registry() -> dict[str, BundledMesh]:
     """Build the registry; demo grasps that depend on the mesh are derived
     from one build of it (a few milliseconds in all)."""
-    grooves = CROSSED_GROOVES.build()
-    pockets = POCKET_BLOCK.build()
     entries = [
         BundledMesh("crossed_grooves", "block with perpendicular V-grooves on top and bottom "
                     "(edge-edge immobilizing grasp)", CROSSED_GROOVES.build,
@@ -1078,14 +1245,13 @@ def _registry() -> dict[str, BundledMesh]:
                     _convex_demo(build_convex_generic()), _CONVEX_NOTES),
         BundledMesh("pocket_block", "block with opposite pyramidal pits "
                     "(vertex-vertex immobilizing grasp)", POCKET_BLOCK.build,
-                    POCKET_BLOCK.demo_grasp(pockets), _POCKET_BLOCK_NOTES),
+                    POCKET_BLOCK.demo_grasp(POCKET_BLOCK.build()), _POCKET_BLOCK_NOTES),
         BundledMesh("ring", "polyhedral torus, 12 x 6 segments (genus 1, no squeezing cage)",
                     build_ring, _ring_demo(build_ring()), _RING_NOTES),
         BundledMesh("dimpled_dumbbell", "dumbbell with two opposite dimples on its neck "
                     "(paper-sized, ~340 vertices)", build_dimpled_dumbbell,
                     _dumbbell_demo(build_dimpled_dumbbell()), _DUMBBELL_NOTES),
     ]
-    del grooves
     return {e.name: e for e in entries}
 
 
