@@ -93,7 +93,8 @@ fi
 
 # --- 3. the interface package srv_defs/ -----------------------------------
 mapfile -t srv_files < <(find srv_defs -type f | LC_ALL=C sort)
-srv_hash="$(printf '%s\n%s\n' "$req_hash" "$(hash_files "${srv_files[@]}")" | sha256sum | cut -d' ' -f1)"
+# The interfaces depend on the ROS wheels only (not on numpy/trimesh pins).
+srv_hash="$(printf '%s\n%s\n' "$(hash_files requirements-ros.txt)" "$(hash_files "${srv_files[@]}")" | sha256sum | cut -d' ' -f1)"
 if stamp_ok interfaces "$srv_hash"; then
     log "cage_planner_interfaces up to date"
 else

@@ -47,3 +47,49 @@ def pyramid(builder, corners, apex, outward, bump=True):
         away /= np.linalg.norm(away)
         hint = np.asarray(outward, float) + (away if bump else -away)
         builder.polygon([a, b, np.array(apex, float)], hint)
+
+
+def c_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005):
+    """A C-shaped bracket with a pyramidal bump on each inner plate face.
+
+    Bottom plate z in [-c - t, -c] and top plate z in [c, c + t], both over
+    x in [-a, a + t], y in [-a, a], joined by a wall x in [a, a + t]; the
+    bumps (square base half-width b, height hb) point at each other from the
+    inner faces' centres: apexes (0, 0, -c + hb) and (0, 0, c - hb). The
+    fingers on the apexes have air between them, not material (Section IX.C).
+    """
+    mesh = RectMesh()
+    xs, ys = [-a, -b, b, a, a + t], [-a, -b, b, a]
+    inner = range(3)  # x-cells under the open gap (x < a)
+    for i in range(4):
+        for j in range(3):
+            x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
+            cell = lambda z: [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]  # noqa: E731
+            mesh.polygon(cell(-c - t), (0, 0, -1))
+            mesh.polygon(cell(c + t), (0, 0, 1))
+            if i in inner and not (i == 1 and j == 1):
+                mesh.polygon(cell(-c), (0, 0, 1))
+                mesh.polygon(cell(c), (0, 0, -1))
+    square = lambda z: [(-b, -b, z), (b, -b, z), (b, b, z), (-b, b, z)]  # noqa: E731
+    pyramid(mesh, square(-c), (0, 0, -c + hb), (0, 0, 1))
+    pyramid(mesh, square(c), (0, 0, c - hb), (0, 0, -1))
+    levels = [-c - t, -c, c, c + t]
+    for j in range(3):
+        y0, y1 = ys[j], ys[j + 1]
+        # open end x = -a: the two plate ends; wall inner face x = a; outer face x = a + t
+        for z0, z1 in ((-c - t, -c), (c, c + t)):
+            mesh.polygon([(-a, y0, z0), (-a, y1, z0), (-a, y1, z1), (-a, y0, z1)], (-1, 0, 0))
+        mesh.polygon([(a, y0, -c), (a, y1, -c), (a, y1, c), (a, y0, c)], (-1, 0, 0))
+        for k in range(3):
+            z0, z1 = levels[k], levels[k + 1]
+            mesh.polygon([(a + t, y0, z0), (a + t, y1, z0), (a + t, y1, z1), (a + t, y0, z1)],
+                         (1, 0, 0))
+    for i in range(4):  # sides y = +-a: plates everywhere, the wall's middle band at x > a
+        x0, x1 = xs[i], xs[i + 1]
+        for k in range(3):
+            if k == 1 and i in inner:
+                continue
+            z0, z1 = levels[k], levels[k + 1]
+            for y, n in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
+                mesh.polygon([(x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)], n)
+    return mesh.arrays()

@@ -12,10 +12,12 @@ One module per idea: :mod:`polyhedron` (mesh model and validation),
 (lazy adjacency), :mod:`search` (best-first search), :mod:`analysis`
 (closed-list analysis), :mod:`squeeze` (request -> v0), :mod:`planner`
 (the pipeline and its result), :mod:`immobilizing` (enumerate and rank
-immobilizing grasps).
+immobilizing grasps), :mod:`classification` (Theorem 1) and :mod:`tunnels`
+(tunnel curves at false immobilizing grasps, Section IX.E).
 """
 
 from .caging_graph import CagingGraph
+from .classification import NodeClass, classify, classify_node
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
 from .immobilizing import RankedCage, find_immobilizing_grasps
@@ -23,9 +25,10 @@ from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_nod
 from .polyhedron import Polyhedron
 from .search import best_first_search
 from .tolerances import TOL, Tolerances
+from .tunnels import Tunnel
 
 __all__ = [
-    "CagePlannerError", "CagingGraph", "CagingResult", "CagingSet", "Grasp",
+    "CagePlannerError", "CagingGraph", "NodeClass", "Tunnel", "classify", "classify_node", "CagingResult", "CagingSet", "Grasp",
     "GraspRequestError", "MeshValidationError", "Polyhedron", "RankedCage", "SearchLimitError",
     "TOL", "Tolerances", "best_first_search", "count_nodes", "evaluate_pairs",
     "find_immobilizing_grasps", "plan_cage", "plan_cage_at_node",

@@ -23,12 +23,14 @@ to the graph.
 equal openings holding it has no neighbour below (``squeeze.plateau_exit``);
 a plateau yields one grasp.
 
+*Classify.* A contact-space minimum whose free space M_i is not empty is a
+false immobilizing grasp (Theorem 1, Section IX.C,
+:mod:`classification`): dropped, unless ``tunnels=False`` asks for the
+plain contact-space answer.
+
 Each grasp then gets its caging sets by the same search as a request
-(:func:`planner.plan_cage_at_node`) and the list is ranked by robustness
-``sigma_max - sigma_0``, largest first. Whether a contact-space minimum is a
-true immobilizing grasp in free space (Theorem 1, false immobilizing grasps
-and tunnel curves, Section IX) is decided by the classification step, not
-here.
+(:func:`planner.plan_cage_at_node`, with tunnel curves) and the list is
+ranked by robustness ``sigma_max - sigma_0``, largest first.
 
 Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
 (as ``count_nodes``), plus one search per grasp found.
@@ -42,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .caging_graph import CagingGraph
+from .classification import classify_node
 from .critical_points import CLOSED_FORMS, EE, VE, VF, VV, _pair_chunks
 from .exceptions import SearchLimitError
 from .planner import CagingResult, Grasp, plan_cage_at_node
@@ -73,9 +76,9 @@ class RankedCage:
 
 
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
-                             time_limit: float | None = None,
+                             time_limit: float | None = None, tunnels: bool = True,
                              chunk: int = 1_000_000) -> list[RankedCage]:
-    """All immobilizing grasps of ``poly`` (contact space), ranked by robustness.
+    """All immobilizing grasps of ``poly``, ranked by robustness.
 
     Parameters
     ----------
@@ -84,6 +87,10 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         Keep the best this many.
     time_limit : float, optional
         Seconds for the whole enumeration; :class:`SearchLimitError` beyond.
+    tunnels : bool
+        True (default): only true immobilizing grasps (Theorem 1; false ones,
+        Section IX.C, are dropped) and caging sets with tunnel curves. False:
+        every contact-space minimum and plain contact-space cages.
     chunk : int
         Pairs screened per vectorised batch (memory ~ 200 bytes each).
     """
@@ -101,10 +108,12 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         if way_down is None:
             minima.append(key)
             covered |= plateau
+    if tunnels:
+        minima = [key for key in minima if not classify_node(graph, key).false_immobilizing]
     ranked = []
     for key in minima:
         remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
-        result = plan_cage_at_node(graph, key, time_limit=remaining)
+        result = plan_cage_at_node(graph, key, time_limit=remaining, tunnels=tunnels)
         if not result.caged:
             continue  # a degenerate minimum whose cage is empty
         robustness = result.maximal.sigma - result.immobilizing.distance

@@ -17,6 +17,7 @@ from .caging_graph import CagingGraph
 from .critical_points import count_nodes
 from .polyhedron import KIND_NAMES, Polyhedron
 from .search import SearchTrace, best_first_search
+from .tunnels import Tunnel, tunnels_at
 from .squeeze import SqueezeResult, locate_on_surface, squeeze
 
 INITIAL, INTERMEDIATE, MAXIMAL = "initial", "intermediate", "maximal"
@@ -93,6 +94,8 @@ class CagingResult:
     ``initial`` and ``maximal`` are None and ``intermediate`` is empty.
     ``request_in`` names the tightest caging set holding the requested
     opening (the squeeze from the request to v0 never exceeds it), or None.
+    ``tunnels`` lists the tunnel curves added at false immobilizing grasps
+    (start and end grasps, the finger that moved, whether the fingers met).
     """
 
     caged: bool
@@ -112,6 +115,7 @@ class CagingResult:
     puncture_steps: list[int] = field(default_factory=list, repr=False)
     minima_steps: list[int] = field(default_factory=list, repr=False)
     squeeze_path: list[Grasp] = field(default_factory=list, repr=False)
+    tunnels: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The CLI's JSON contract (README, "Output format")."""
@@ -134,11 +138,13 @@ class CagingResult:
             "closed_list_openings": self.closed_list_openings.tolist(),
             "puncture_steps": list(self.puncture_steps),
             "immobilizing_steps": list(self.minima_steps),
+            "tunnels": list(self.tunnels),
         }
 
 
 def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
-              max_steps: int | None = None, count_total: bool = False) -> CagingResult:
+              max_steps: int | None = None, count_total: bool = False,
+              tunnels: bool = True) -> CagingResult:
     """Caging sets for the grasp requested at finger points ``p1``, ``p2``.
 
     Parameters
@@ -152,6 +158,10 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         Pops for the search; :class:`SearchLimitError` beyond.
     count_total : bool
         Also count every node of G (O(n^2) work; see ``count_nodes``).
+    tunnels : bool
+        Classify contact-space minima (Theorem 1) and add tunnel curves at
+        false immobilizing grasps (Section IX.E), so the answer holds in free
+        space. False gives the plain contact-space search.
 
     Raises
     ------
@@ -166,21 +176,38 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     requested = {"p1": s1.point.tolist(), "p2": s2.point.tolist(),
                  "distance": float(np.linalg.norm(s1.point - s2.point))}
     graph = CagingGraph(poly)
-    squeezed = squeeze(graph, s1.face, s2.face, s1.point)
+    found: list[Tunnel] = []
+    at_minimum = _tunnel_hook(graph, found) if tunnels else None
+    squeezed = squeeze(graph, s1.face, s2.face, s1.point, at_minimum=at_minimum)
     start = squeezed.node
     remaining = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
     if graph.is_escape(squeezed.d):
         trace = None
     else:
         trace = best_first_search(graph, start, squeezed.d, time_limit=remaining,
-                                  max_steps=max_steps)
+                                  max_steps=max_steps, at_minimum=at_minimum)
     seconds = time.perf_counter() - t0  # planning time; the optional count is extra
     nodes_total = count_nodes(poly)["total"] if count_total else None
-    return _assemble(graph, squeezed, trace, requested, nodes_total, seconds)
+    return _assemble(graph, squeezed, trace, requested, nodes_total, seconds, found)
+
+
+def _tunnel_hook(graph: CagingGraph, found: list):
+    """``at_minimum`` for the search: tunnel curves of false immobilizing grasps."""
+    done: set[int] = set()
+
+    def at_minimum(key: int, d: float) -> list[tuple[int, float]]:
+        if key not in done:
+            done.add(key)
+            for tunnel in tunnels_at(graph, key):
+                graph.add_edge(key, tunnel.end)
+                found.append(tunnel)
+        return [(t.end, t.end_d) for t in found if t.start == key]
+
+    return at_minimum
 
 
 def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None = None,
-                      max_steps: int | None = None) -> CagingResult:
+                      max_steps: int | None = None, tunnels: bool = True) -> CagingResult:
     """Caging sets of the grasp at graph node ``key`` taken as v0 (no squeeze).
 
     For callers that already hold an immobilizing grasp (the enumeration of
@@ -190,22 +217,27 @@ def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None 
     record = graph.record(key)
     requested = {"p1": record.p1.tolist(), "p2": record.p2.tolist(), "distance": record.d}
     squeezed = SqueezeResult(int(key), record.d, False, [int(key)])
+    found: list[Tunnel] = []
     trace = None if graph.is_escape(record.d) else best_first_search(
-        graph, int(key), record.d, time_limit=time_limit, max_steps=max_steps)
-    return _assemble(graph, squeezed, trace, requested, None, time.perf_counter() - t0)
+        graph, int(key), record.d, time_limit=time_limit, max_steps=max_steps,
+        at_minimum=_tunnel_hook(graph, found) if tunnels else None)
+    return _assemble(graph, squeezed, trace, requested, None, time.perf_counter() - t0, found)
 
 
-def _assemble(graph, squeezed, trace: SearchTrace | None, requested, nodes_total, seconds):
+def _assemble(graph, squeezed, trace: SearchTrace | None, requested, nodes_total, seconds,
+              tunnels=()):
     swapped = squeezed.swapped
     q0 = _grasp(graph, squeezed.node, swapped)
     path = [_grasp_near(graph, n, q0) for n in squeezed.path]
+    tunnel_reports = [_tunnel_report(graph, t, q0) for t in tunnels]
     if trace is None:
         return CagingResult(
             caged=False, requested=requested, immobilizing=None, initial=None,
             intermediate=[], maximal=None, escape=q0, request_in=None, steps=0,
             nodes_evaluated=len(set(squeezed.path)), pairs_evaluated=graph.pairs_evaluated,
             nodes_total=nodes_total, seconds=seconds,
-            closed_list_openings=np.array([q0.distance]), squeeze_path=path)
+            closed_list_openings=np.array([q0.distance]), squeeze_path=path,
+            tunnels=tunnel_reports)
     analysis = analyse_closed_list(graph, trace)
     sets = _caging_sets(graph, trace, analysis, q0)
     escape = _grasp_near(graph, int(trace.nodes[-1]), q0) if trace.escaped else None
@@ -220,7 +252,8 @@ def _assemble(graph, squeezed, trace: SearchTrace | None, requested, nodes_total
         nodes_evaluated=trace.nodes_evaluated, pairs_evaluated=trace.pairs_evaluated,
         nodes_total=nodes_total, seconds=seconds, closed_list_openings=trace.d,
         puncture_steps=[p.position for p in analysis.punctures],
-        minima_steps=analysis.minima_positions.tolist(), squeeze_path=path)
+        minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
+        tunnels=tunnel_reports)
 
 
 def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp) -> list[CagingSet]:
@@ -237,6 +270,15 @@ def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp) -> list[
         sets.append(CagingSet(kind, q0.distance, puncture.sigma,
                               _grasp_near(graph, puncture.node, q0), minima))
     return sets
+
+
+def _tunnel_report(graph: CagingGraph, tunnel: Tunnel, reference: Grasp) -> dict:
+    start = _grasp_near(graph, tunnel.start, reference)
+    x_is_finger1 = start.feature_ids[0] == graph.features(tunnel.start)[0]
+    moved_finger = 1 if (tunnel.moved_finger == 0) == x_is_finger1 else 2
+    return {"start": start.to_dict(), "end": _grasp_near(graph, tunnel.end, start).to_dict(),
+            "moved_finger": moved_finger, "fingers_meet": tunnel.meets,
+            "hit": None if tunnel.hit is None else tunnel.hit.tolist()}
 
 
 def _grasp(graph: CagingGraph, node: int, swapped: bool) -> Grasp:

@@ -13,6 +13,7 @@ import heapq
 import itertools
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -69,7 +70,9 @@ class SearchTrace:
 
 def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
                       time_limit: float | None = None, max_steps: int | None = None,
-                      lookahead: int = LOOKAHEAD) -> SearchTrace:
+                      lookahead: int = LOOKAHEAD,
+                      at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None
+                      ) -> SearchTrace:
     """Search G from node ``start`` until the first escape.
 
     Parameters
@@ -85,6 +88,10 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
         Pops; exceeding it raises :class:`SearchLimitError`.
     lookahead : int
         Neighbourhoods evaluated per batch (>= 1); see :data:`LOOKAHEAD`.
+    at_minimum : callable, optional
+        Called as ``at_minimum(key, d)`` for every popped node none of whose
+        neighbours is lower (a contact-space local minimum); returns extra
+        neighbours ``[(key, d), ...]`` (the tunnel curves of Section IX.E).
 
     Returns
     -------
@@ -94,6 +101,7 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
     pairs_before = graph.pairs_evaluated
     deadline = None if time_limit is None else t0 + time_limit
     counter = itertools.count()
+    eps = graph.poly.tol.plateau * graph.poly.scale
     # heap entries: (d, tie-breaking counter, node key, parent position in X)
     open_heap = [(float(start_d), next(counter), int(start), -1)]
     seen = {int(start)}
@@ -118,7 +126,14 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
             neighbours = found[0]
             pending.update(zip(batch[1:], found[1:]))
         keys, nd = neighbours
-        min_nb.append(float(nd.min()) if len(nd) else np.inf)
+        lowest = float(nd.min()) if len(nd) else np.inf
+        if at_minimum is not None and lowest >= d - eps:
+            extra = at_minimum(node, d)
+            if extra:
+                keys = np.concatenate([keys, np.array([k for k, _ in extra], dtype=np.int64)])
+                nd = np.concatenate([nd, np.array([v for _, v in extra])])
+                lowest = float(nd.min())
+        min_nb.append(lowest)
         for nb, value in zip(keys.tolist(), nd.tolist()):
             if nb not in seen:
                 seen.add(nb)

@@ -93,7 +93,7 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
     return SurfacePoint(nearest[face], face, float(distance[face]))
 
 
-def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None) -> SqueezeResult:
+def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> SqueezeResult:
     """Squeeze from a grasp on faces (f1, f2) down to a local minimum of d on G.
 
     Parameters
@@ -103,6 +103,10 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None) -> SqueezeResult:
         Face indices of finger 1 and finger 2.
     p1 : (3,) float, optional
         Finger 1's point; breaks orientation ties when the stars overlap.
+    at_minimum : callable, optional
+        As in :func:`search.best_first_search`: extra ways down from a
+        contact-space minimum (tunnel curves), so the squeeze goes on through
+        a false immobilizing grasp as the fingers would in free space.
     """
     poly = graph.poly
     eps = poly.tol.plateau * poly.scale
@@ -115,6 +119,9 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None) -> SqueezeResult:
     path = [current]
     while not graph.is_escape(level):
         step = _lower_neighbour_of_plateau(graph, current, level, eps)
+        if step is None and at_minimum is not None:
+            below = [(k, v) for k, v in at_minimum(current, level) if v < level - eps]
+            step = min(below, key=lambda kv: kv[1]) if below else None
         if step is None:
             break
         x, y = graph.features(current)
