@@ -1,4 +1,4 @@
-"""Command line: ``cage-planner solve | meshes | demo``.
+"""Command line: ``cage-planner solve | grasps | meshes | demo``.
 
 A stable contract (other tools parse it): ``solve --json`` prints one JSON
 object on stdout (README, "Output format"); errors go to stderr with exit
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import CagePlannerError, CagingResult, Polyhedron, plan_cage
+from .core import CagePlannerError, CagingResult, Polyhedron, find_immobilizing_grasps, plan_cage
 from .core import bundled_meshes
 
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
@@ -52,11 +52,25 @@ def _parser() -> argparse.ArgumentParser:
     # has no exponent); coordinates print that way, so accept them.
     solve._negative_number_matcher = _NEGATIVE_NUMBER
 
+    grasps = sub.add_parser("grasps", help="enumerate the immobilizing grasps, ranked by "
+                            "cage robustness (sigma_max - sigma_0)")
+    grasps.add_argument("mesh", help="mesh file or bundled mesh name")
+    grasps.add_argument("--top", type=int, default=None, metavar="N", help="best N only")
+    grasps.add_argument("--json", action="store_true", help="print one JSON object")
+    grasps.add_argument("--contact-space", action="store_true",
+                        help="keep false immobilizing grasps and skip tunnel curves "
+                             "(the plain contact-space answer)")
+    grasps.add_argument("--time-limit", type=float, default=None, help="seconds in all")
+    grasps.set_defaults(func=_grasps)
+
     meshes = sub.add_parser("meshes", help="list the bundled meshes")
     meshes.set_defaults(func=_meshes)
 
-    demo = sub.add_parser("demo", help="solve the default bundled object and plot it")
+    demo = sub.add_parser("demo", help="the ROS 2 node and a client in one process on the "
+                          "default bundled object, with markers and the plot")
     demo.add_argument("--plot", default="out/closed_list.png", metavar="FILE.png")
+    demo.add_argument("--no-ros", action="store_true",
+                      help="solve with the caging core only (no ROS node)")
     demo.set_defaults(func=_demo)
     return parser
 
@@ -94,6 +108,30 @@ def _solve(args) -> int:
     return 0
 
 
+def _grasps(args) -> int:
+    poly, name = load_mesh(args.mesh)
+    if args.top is not None and args.top < 1:
+        raise CagePlannerError("--top must be at least 1")
+    ranked = find_immobilizing_grasps(poly, args.top, time_limit=args.time_limit,
+                                      tunnels=not args.contact_space)
+    if args.json:
+        print(json.dumps({"object": name, "grasps": [
+            {"grasp": r.grasp.to_dict(), "sigma_0": r.grasp.distance,
+             "sigma_max": r.result.maximal.sigma, "robustness": r.robustness,
+             "relative_robustness": r.relative_robustness,
+             "initial": r.result.initial.to_dict(),
+             "intermediate": [s.to_dict() for s in r.result.intermediate],
+             "maximal": r.result.maximal.to_dict()} for r in ranked]}))
+        return 0
+    print(f"object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): "
+          f"{len(ranked)} immobilizing grasp(s)")
+    for k, r in enumerate(ranked, 1):
+        print(f"{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  "
+              f"robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  "
+              f"{_grasp(r.grasp)}")
+    return 0
+
+
 def _meshes(args) -> int:
     for name in bundled_meshes.names():
         entry = bundled_meshes.BUNDLED[name]
@@ -104,9 +142,12 @@ def _meshes(args) -> int:
 
 
 def _demo(args) -> int:
-    name = bundled_meshes.default_name()
-    return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
-                                     no_count=False, time_limit=None))
+    if args.no_ros:
+        name = bundled_meshes.default_name()
+        return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
+                                         no_count=False, time_limit=None))
+    from .demo import run  # imports rclpy: only on this path
+    return run(plot=args.plot)
 
 
 def format_result(result: CagingResult, name: str, poly: Polyhedron) -> str:

@@ -60,6 +60,22 @@ def test_solve_a_mesh_file_with_plot(capsys, tmp_path):
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_grasps_ranks_the_immobilizing_grasps(capsys):
+    code, out, err = run(capsys, "grasps", "ring", "--json")
+    assert code == 0, err
+    grasps = json.loads(out)["grasps"]
+    robustness = [g["robustness"] for g in grasps]
+    assert robustness and robustness == sorted(robustness, reverse=True)
+    for g in grasps:
+        assert g["robustness"] == pytest.approx(g["sigma_max"] - g["sigma_0"])
+    code, out, _ = run(capsys, "grasps", "ring", "--top", "2")
+    assert code == 0 and out.count("sigma_0") == 2
+    code, out, _ = run(capsys, "grasps", "crossed_grooves")
+    assert "1 immobilizing grasp(s)" in out and "edge" in out
+    code, _, err = run(capsys, "grasps", "ring", "--top", "0")
+    assert code == 2 and "--top" in err
+
+
 def test_meshes_lists_every_bundled_mesh(capsys):
     code, out, _ = run(capsys, "meshes")
     assert code == 0
