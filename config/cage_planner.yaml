@@ -1,9 +1,13 @@
 # Parameters of the cage_planner node (ROS 2 parameter file).
+# The node reads these values as its parameter defaults (source tree first,
+# then <prefix>/share/cage_planner/cage_planner.yaml); --ros-args
+# --params-file FILE or -p name:=value override them. docs/ros.md describes
+# each one; read-only ones are fixed once the node has started.
 cage_planner:
   ros__parameters:
-    surface_tolerance: 1.0e-6   # contact tolerance, relative to the object's size
-    cache_size: 16              # objects (meshes and their caging graphs) kept in memory
-    time_limit: 30.0            # seconds allowed for one query
-    marker_scale: 0.01          # metres: size of the visualization markers
-    qos_depth: 10               # history depth of publishers and subscriptions
-    default_frame: "world"      # frame_id used when a request carries none
+    surface_tolerance: 1.0e-6   # finger points count as on the surface within this fraction of the object's bounding-box diagonal
+    cache_size: 16              # objects (validated meshes) kept by id, least recently used evicted (read-only)
+    time_limit: 30.0            # seconds allowed for one query's search; 0 disables the limit
+    marker_scale: 0.01          # metres (absolute): finger sphere diameter on caging_markers; lines are a quarter of it wide
+    qos_depth: 10               # history depth of the objects subscription and of caging_results (read-only)
+    default_frame: "world"      # frame_id of results and markers when an ObjectMesh header has none

@@ -1,0 +1,288 @@
+"""
+Conversions between cage_planner_interfaces messages and the caging core.
+
+Messages in, numpy arrays out (:func:`mesh_msg_to_arrays`,
+:func:`point_to_array`); core results in, messages out
+(:func:`result_to_msg`, :func:`caging_set_to_msg`,
+:func:`grasp_to_finger_pair`, :func:`ranked_cages_to_msgs`). Nothing here
+needs ``rclpy.init``: the functions take and return plain message objects,
+so they are tested without a ROS context.
+
+Conventions: lengths in metres, points in the ``header.frame_id`` of the
+enclosing message; feature indices are local to their kind (vertex ``i``,
+edge ``j`` of ``Polyhedron.edges``, triangle ``k``), as ``Polyhedron``
+numbers them after validation.
+"""
+
+from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh
+from geometry_msgs.msg import Point
+import numpy as np
+from shape_msgs.msg import Mesh, MeshTriangle
+
+from .core.polyhedron import KIND_NAMES
+
+#: CagingSet.kind constant of each core caging-set kind.
+SET_KINDS = {
+    'initial': CagingSet.INITIAL,
+    'intermediate': CagingSet.INTERMEDIATE,
+    'maximal': CagingSet.MAXIMAL,
+}
+
+
+# --------------------------------------------------------------- messages in
+def mesh_msg_to_arrays(msg):
+    """
+    Convert an ObjectMesh (or a bare shape_msgs/Mesh) to vertex and face arrays.
+
+    Parameters
+    ----------
+    msg : cage_planner_interfaces.msg.ObjectMesh or shape_msgs.msg.Mesh
+        The mesh message; nothing is validated here.
+
+    Returns
+    -------
+    vertices : (n, 3) float
+        Metres, in the message's frame.
+    faces : (m, 3) int
+        Vertex indices per triangle, as sent (validation is the core's job).
+
+    """
+    mesh = msg.mesh if isinstance(msg, ObjectMesh) else msg
+    vertices = np.array([(p.x, p.y, p.z) for p in mesh.vertices],
+                        dtype=np.float64).reshape(-1, 3)
+    faces = np.array([t.vertex_indices for t in mesh.triangles],
+                     dtype=np.int64).reshape(-1, 3)
+    return vertices, faces
+
+
+def point_to_array(point):
+    """Convert a geometry_msgs/Point to a (3,) float array."""
+    return np.array([point.x, point.y, point.z], dtype=np.float64)
+
+
+# -------------------------------------------------------------- messages out
+def array_to_point(xyz):
+    """Convert a (3,) sequence of floats to a geometry_msgs/Point."""
+    x, y, z = (float(v) for v in xyz)
+    return Point(x=x, y=y, z=z)
+
+
+def arrays_to_mesh_msg(vertices, faces, header=None, object_id=''):
+    """Build an ObjectMesh from ``vertices (n, 3) float`` and ``faces (m, 3) int``."""
+    msg = ObjectMesh(id=object_id)
+    if header is not None:
+        msg.header = header
+    msg.mesh = Mesh(
+        vertices=[array_to_point(v) for v in np.asarray(vertices, dtype=np.float64)],
+        triangles=[MeshTriangle(vertex_indices=[int(i) for i in f])
+                   for f in np.asarray(faces)])
+    return msg
+
+
+def grasp_to_finger_pair(grasp, poly=None):
+    """
+    Convert a core Grasp to a FingerPair.
+
+    Parameters
+    ----------
+    grasp : cage_planner.core.Grasp
+        Finger points, opening, contact type and global feature ids.
+    poly : cage_planner.core.Polyhedron, optional
+        The grasp's polyhedron: kinds and local indices come from
+        ``poly.feature_kind`` and ``poly.local_index`` of the global feature
+        ids. Without it they are read from the grasp's labels
+        (``"edge 12"``), which the core writes from the same two functions.
+
+    """
+    pair = FingerPair(
+        finger1=array_to_point(grasp.p1), finger2=array_to_point(grasp.p2),
+        opening=float(grasp.distance), contact_type=grasp.contact_type)
+    if poly is not None:
+        kinds = [KIND_NAMES[int(poly.feature_kind(fid))] for fid in grasp.feature_ids]
+        indices = [poly.local_index(fid) for fid in grasp.feature_ids]
+    else:
+        labels = [label.split() for label in grasp.features]
+        kinds = [kind for kind, _ in labels]
+        indices = [int(index) for _, index in labels]
+    pair.feature1_kind, pair.feature2_kind = kinds
+    pair.feature1_index, pair.feature2_index = indices
+    return pair
+
+
+def requested_finger_pair(requested):
+    """
+    Convert the requested placement (``CagingResult.requested``) to a FingerPair.
+
+    Free fingers: ``contact_type`` and the feature kinds are empty.
+    """
+    return FingerPair(finger1=array_to_point(requested['p1']),
+                      finger2=array_to_point(requested['p2']),
+                      opening=float(requested['distance']))
+
+
+def caging_set_to_msg(caging_set, poly=None):
+    """
+    Convert a core CagingSet to a CagingSet message.
+
+    ``min_opening`` is sigma_0, ``max_opening`` sigma (the exclusive upper
+    bound, the opening of the puncture grasp).
+    """
+    return CagingSet(
+        kind=SET_KINDS[caging_set.kind],
+        min_opening=float(caging_set.sigma_0),
+        max_opening=float(caging_set.sigma),
+        puncture=grasp_to_finger_pair(caging_set.puncture, poly),
+        immobilizing_grasps=[grasp_to_finger_pair(g, poly) for g in caging_set.immobilizing])
+
+
+def result_to_msg(result, header, object_id, poly=None):
+    """
+    Convert a core CagingResult to a CagingResult message.
+
+    Parameters
+    ----------
+    result : cage_planner.core.CagingResult
+        What :func:`cage_planner.core.plan_cage` returned.
+    header : std_msgs.msg.Header
+        Frame of the object's mesh and the stamp of the answer.
+    object_id : str
+        Id of the object (``ObjectMesh.id``).
+    poly : cage_planner.core.Polyhedron, optional
+        See :func:`grasp_to_finger_pair`.
+
+    Notes
+    -----
+    When the object is not caged, ``grasp``, ``initial`` and ``maximal`` are
+    default (all-zero) messages and ``intermediate`` is empty; ``escape`` is
+    a default message when the result has none (its ``contact_type`` is
+    then ""). With a single puncture ``initial`` and ``maximal`` hold the
+    same set (kinds INITIAL and MAXIMAL). ``nodes_total`` is 0 when the core
+    did not count the graph.
+
+    """
+    msg = CagingResult(header=header, object_id=object_id, caged=bool(result.caged))
+    msg.requested = requested_finger_pair(result.requested)
+    if result.immobilizing is not None:
+        msg.grasp = grasp_to_finger_pair(result.immobilizing, poly)
+    if result.initial is not None:
+        msg.initial = caging_set_to_msg(result.initial, poly)
+    msg.intermediate = [caging_set_to_msg(s, poly) for s in result.intermediate]
+    if result.maximal is not None:
+        msg.maximal = caging_set_to_msg(result.maximal, poly)
+        msg.maximal.kind = CagingSet.MAXIMAL
+    if result.escape is not None:
+        msg.escape = grasp_to_finger_pair(result.escape, poly)
+    msg.steps = int(result.steps)
+    msg.nodes_evaluated = int(result.nodes_evaluated)
+    msg.nodes_total = 0 if result.nodes_total is None else int(result.nodes_total)
+    msg.closed_list_openings = np.asarray(result.closed_list_openings, dtype=np.float64).tolist()
+    msg.planning_time = float(result.seconds)
+    return msg
+
+
+def ranked_cages_to_msgs(ranked, poly=None):
+    """
+    Convert ranked cages to the fields of a FindImmobilizingGrasps response.
+
+    Parameters
+    ----------
+    ranked : list of cage_planner.core.RankedCage
+        Best first, as :func:`cage_planner.core.find_immobilizing_grasps`
+        returns them.
+    poly : cage_planner.core.Polyhedron, optional
+        See :func:`grasp_to_finger_pair`.
+
+    Returns
+    -------
+    grasps : list of FingerPair
+    max_openings : list of float
+        sigma_max of each grasp: ``opening + robustness`` (metres).
+
+    """
+    grasps = [grasp_to_finger_pair(r.grasp, poly) for r in ranked]
+    max_openings = [float(r.grasp.distance + r.robustness) for r in ranked]
+    return grasps, max_openings
+
+
+# ------------------------------------------------------- reading results back
+def result_grasps(msg):
+    """
+    Return the grasps a CagingResult message shows, by marker namespace.
+
+    Returns
+    -------
+    dict
+        ``{"immobilizing": [FingerPair], "puncture": [FingerPair, ...],
+        "escape": [FingerPair]}``; the puncture grasps of the initial,
+        intermediate and maximal sets, each once. Empty lists when absent
+        (a default FingerPair, ``contact_type == ""``, is absent).
+
+    """
+    punctures = []
+    if msg.caged:
+        sets = [msg.initial, *msg.intermediate, msg.maximal]
+        seen = set()
+        for caging_set in sets:
+            key = _pair_key(caging_set.puncture)
+            if key not in seen:
+                seen.add(key)
+                punctures.append(caging_set.puncture)
+    return {
+        'immobilizing': [msg.grasp] if msg.caged else [],
+        'puncture': punctures,
+        'escape': [msg.escape] if msg.escape.contact_type else [],
+    }
+
+
+def caging_sets_of(msg):
+    """
+    Return the distinct caging sets of a CagingResult message, smallest first.
+
+    With a single puncture the initial and the maximal set are one set;
+    it is returned once (as the initial one). Empty when not caged.
+    """
+    if not msg.caged:
+        return []
+    sets = [msg.initial, *msg.intermediate]
+    if msg.maximal.max_opening != msg.initial.max_opening:
+        sets.append(msg.maximal)
+    return sets
+
+
+def closed_list_marks(msg):
+    """
+    Locate the immobilizing and puncture grasps of a result in its closed list.
+
+    The message carries the openings of the closed list, not the positions
+    of its marked nodes; a node's opening is copied unchanged into the
+    message, so the positions are found by exact equality, with the core's
+    tie rules (:mod:`cage_planner.core.analysis`): an immobilizing grasp is
+    the first node popped at its opening (v0 is position 0), a puncture the
+    last node at its opening before the sequence first drops below it (the
+    saddle nearest the new basin). On a plateau of equal openings that
+    another branch of the search pops as well, a mark can land on a
+    neighbouring position of the same opening.
+
+    Returns
+    -------
+    minima_steps, puncture_steps : list of int
+
+    """
+    d = np.asarray(msg.closed_list_openings, dtype=np.float64)
+    minima, punctures = set(), set()
+    for caging_set in caging_sets_of(msg):
+        for grasp in caging_set.immobilizing_grasps:
+            hits = np.flatnonzero(d == grasp.opening)
+            if hits.size:
+                minima.add(int(hits[0]))
+        hits = np.flatnonzero(d == caging_set.max_opening)
+        if hits.size:
+            drops = np.flatnonzero(d[hits[0]:] < caging_set.max_opening)
+            end = hits[0] + drops[0] if drops.size else len(d)
+            punctures.add(int(hits[hits < end][-1]))
+    return sorted(minima), sorted(punctures)
+
+
+def _pair_key(pair):
+    return (pair.finger1.x, pair.finger1.y, pair.finger1.z,
+            pair.finger2.x, pair.finger2.y, pair.finger2.z, pair.opening)

@@ -1,0 +1,37 @@
+"""
+flake8 with the ROS 2 (ament_flake8) configuration, on the ROS layer.
+
+The ROS layer (node, conversions, markers, parameters, demo, their tests
+and the docs example) follows the ament style: single quotes, Google
+import order, 99 columns. The caging core and cli.py predate it (double
+quotes throughout), so they are not checked here.
+
+ament_flake8 imports flake8, which the ros-jazzy-ament-flake8 wheel does not
+require: without flake8 (and its plugins flake8-quotes, flake8-import-order,
+flake8-docstrings, flake8-builtins, flake8-comprehensions) in the venv this
+test is skipped, saying so.
+"""
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ROS_LAYER = [
+    'cage_planner/node.py', 'cage_planner/conversions.py', 'cage_planner/markers.py',
+    'cage_planner/node_config.py', 'cage_planner/demo.py',
+    'docs/examples/client_example.py',
+    'test/test_node.py', 'test/test_conversions.py', 'test/test_markers.py',
+    'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
+]
+
+
+@pytest.mark.flake8
+@pytest.mark.linter
+def test_flake8():
+    pytest.importorskip(
+        'flake8', reason='flake8 is not installed in the venv (ament_flake8 needs it)')
+    from ament_flake8.main import main_with_errors
+    rc, errors = main_with_errors(argv=[str(ROOT / p) for p in ROS_LAYER])
+    assert rc == 0, f'found {len(errors)} code style errors / warnings:\n' + '\n'.join(
+        map(str, errors))

@@ -1,0 +1,552 @@
+"""
+The cage_planner node, driven from clients in the same process (no launch).
+
+Each harness has its own rclpy Context: the node is spun by a
+MultiThreadedExecutor in a background thread (as ``main`` does), the test's
+client node by a SingleThreadedExecutor that the test drives with
+``spin_until_future_complete``. Teardown destroys everything.
+"""
+
+import importlib.util
+import itertools
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from cage_planner import conversions
+from cage_planner.core import bundled_meshes, plan_cage, Polyhedron
+from cage_planner.node import CagePlannerNode, executor_threads, MeshCache, StoredObject
+from cage_planner.node import UnknownObjectError
+from cage_planner.node_config import config_path, load_defaults, NodeConfig
+from cage_planner_interfaces.msg import CagingResult, ObjectMesh
+from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Header
+import trimesh
+from visualization_msgs.msg import Marker, MarkerArray
+
+TIMEOUT_SEC = 20.0
+ROOT = Path(__file__).resolve().parents[1]
+LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class Harness:
+    """
+    The planner node, a client node and their executors in one Context.
+
+    Contexts of one process share the DDS domain, so each harness puts its
+    nodes in a namespace of its own: clients never reach another harness's
+    node (names are relative: 'objects' resolves to '<namespace>/objects').
+    """
+
+    _count = itertools.count()
+
+    def __init__(self, parameter_overrides=()):
+        self.namespace = f'/test_node_{os.getpid()}_{next(self._count)}'
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = CagePlannerNode(context=self.context, namespace=self.namespace,
+                                    parameter_overrides=list(parameter_overrides))
+        self.server = MultiThreadedExecutor(num_threads=executor_threads(),
+                                            context=self.context)
+        self.server.add_node(self.node)
+        self.spinner = threading.Thread(target=self.server.spin, daemon=True)
+        self.spinner.start()
+        self.client_node = rclpy.create_node('cage_planner_test_client', context=self.context,
+                                             namespace=self.namespace)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.client_node)
+        self.objects = self.client_node.create_publisher(ObjectMesh, 'objects', LATCHED)
+        self.marker_arrays, self.results = [], []
+        self.client_node.create_subscription(MarkerArray, 'caging_markers',
+                                             self.marker_arrays.append, LATCHED)
+        self.client_node.create_subscription(CagingResult, 'caging_results',
+                                             self.results.append, 10)
+        self.compute = self.new_client(ComputeCagingSets, 'compute_caging_sets')
+        self.find = self.new_client(FindImmobilizingGrasps, 'find_immobilizing_grasps')
+
+    def new_client(self, srv_type, name):
+        client = self.client_node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=TIMEOUT_SEC), f'{name} not available'
+        return client
+
+    def call(self, client, request, timeout_sec=TIMEOUT_SEC):
+        future = client.call_async(request)
+        self.executor.spin_until_future_complete(future, timeout_sec=timeout_sec)
+        assert future.done(), 'no response within the time-out'
+        return future.result()
+
+    def spin_until(self, predicate, timeout_sec=TIMEOUT_SEC):
+        deadline = time.monotonic() + timeout_sec
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    def publish(self, msg):
+        self.objects.publish(msg)
+
+    def publish_and_wait(self, msg):
+        self.publish(msg)
+        assert self.spin_until(lambda: self.node.has_object(msg.id)), f'{msg.id} not stored'
+
+    def close(self):
+        self.executor.shutdown()
+        self.server.shutdown()
+        self.spinner.join(timeout=10.0)
+        self.client_node.destroy_node()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+@pytest.fixture
+def make_harness():
+    made = []
+
+    def make(**parameters):
+        harness = Harness([Parameter(k, value=v) for k, v in parameters.items()])
+        made.append(harness)
+        return harness
+
+    yield make
+    for harness in made:
+        harness.close()
+
+
+@pytest.fixture(scope='module')
+def shared():
+    """One node for the tests that only need it to answer (and stay alive)."""
+    harness = Harness()
+    yield harness
+    harness.close()
+
+
+# ------------------------------------------------------------------ helpers
+def mesh_msg(name_or_mesh, object_id=None, frame='world'):
+    mesh = (bundled_meshes.load(name_or_mesh) if isinstance(name_or_mesh, str)
+            else name_or_mesh)
+    object_id = object_id if object_id is not None else (
+        name_or_mesh if isinstance(name_or_mesh, str) else 'mesh')
+    return conversions.arrays_to_mesh_msg(mesh.vertices, mesh.faces, Header(frame_id=frame),
+                                          object_id)
+
+
+def compute_request(name, object_id=None, inline=None, grasp=None):
+    p1, p2 = grasp if grasp is not None else bundled_meshes.BUNDLED[name].demo_grasp
+    request = ComputeCagingSets.Request(
+        object_id=name if object_id is None else object_id,
+        finger1=conversions.array_to_point(p1), finger2=conversions.array_to_point(p2))
+    if inline is not None:
+        request.object = inline
+    return request
+
+
+def core_result(name):
+    poly = Polyhedron.from_trimesh(bundled_meshes.load(name))
+    return poly, plan_cage(poly, *bundled_meshes.BUNDLED[name].demo_grasp)
+
+
+def open_box():
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    return trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
+
+
+LONG = 'pocket_block'  # deep pits: the caging set holds most pairs of pit features
+
+
+@pytest.fixture(scope='module')
+def big_pockets():
+    """Subdivide pocket_block three times (2048 faces): a search of over ten seconds."""
+    return mesh_msg(bundled_meshes.load(LONG).subdivide().subdivide().subdivide(),
+                    'big_pockets')
+
+
+@pytest.fixture(scope='module')
+def medium_pockets():
+    """Subdivide pocket_block twice (512 faces): a search of about a second."""
+    return mesh_msg(bundled_meshes.load(LONG).subdivide().subdivide(), 'medium_pockets')
+
+
+# --------------------------------------------------- plain units (no rclpy)
+def test_mesh_cache_is_lru_and_remembers_rejections():
+    poly = Polyhedron.from_trimesh(bundled_meshes.load('crossed_grooves'))
+    cache = MeshCache(2)
+    assert cache.put(StoredObject('a', 'world', poly)) is None
+    assert cache.put(StoredObject('b', 'world', poly)) is None
+    cache.get('a')  # a is now the most recently used
+    assert cache.put(StoredObject('c', 'world', poly)) == 'b'
+    assert cache.ids() == ['a', 'c']
+    with pytest.raises(UnknownObjectError, match="unknown object_id 'b'.*known ids: a, c"):
+        cache.get('b')
+    cache.reject('a', 'mesh is not closed')
+    assert 'a' not in cache
+    with pytest.raises(UnknownObjectError, match='was rejected: mesh is not closed'):
+        cache.get('a')
+    cache.put(StoredObject('a', 'world', poly))  # a good mesh replaces the rejection
+    assert cache.get('a').poly is poly
+
+
+# -------------------------------------------------------------- the services
+def test_object_on_topic_then_service_call(shared):
+    name = 'crossed_grooves'
+    shared.publish_and_wait(mesh_msg(name, frame='table'))
+    response = shared.call(shared.compute, compute_request(name))
+    assert response.success, response.message
+    poly, expected = core_result(name)
+    result = response.result
+    assert result.object_id == name and result.header.frame_id == 'table'
+    assert result.header.stamp.sec > 0
+    assert result.caged and response.message.startswith('caged')
+    assert result.grasp.opening == pytest.approx(expected.immobilizing.distance)
+    assert result.grasp.contact_type == expected.immobilizing.contact_type
+    assert result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
+    assert result.initial.min_opening == pytest.approx(expected.initial.sigma_0)
+    assert result.steps == expected.steps
+    assert len(result.closed_list_openings) == len(expected.closed_list_openings)
+    assert result.requested.opening == pytest.approx(expected.requested['distance'])
+
+
+def test_inline_mesh(shared):
+    name = 'pocket_block'
+    request = compute_request(name, object_id='', inline=mesh_msg(name, 'inline_pocket', ''))
+    response = shared.call(shared.compute, request)
+    assert response.success, response.message
+    _, expected = core_result(name)
+    assert response.result.object_id == 'inline_pocket'
+    assert response.result.header.frame_id == 'world'  # default_frame: the mesh had none
+    assert response.result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
+    assert not shared.node.has_object('inline_pocket')  # inline objects are not cached
+
+
+def test_not_caged_is_success_with_caged_false(shared):
+    name = 'convex_generic'
+    response = shared.call(shared.compute, compute_request(name, '', mesh_msg(name)))
+    assert response.success
+    assert response.result.caged is False
+    assert 'not caged' in response.message and 'slip out' in response.message
+    assert response.result.intermediate == []
+    assert response.result.maximal.max_opening == 0.0
+
+
+def test_result_published_on_caging_results(shared):
+    name = 'crossed_grooves'
+    shared.publish_and_wait(mesh_msg(name))
+    shared.results.clear()
+    response = shared.call(shared.compute, compute_request(name))
+    assert shared.spin_until(lambda: shared.results)
+    assert shared.results[-1] == response.result
+
+
+@pytest.mark.parametrize('make_request, expected', [
+    (lambda: compute_request('crossed_grooves', object_id='no_such_object'),
+     "unknown object_id 'no_such_object'"),
+    (lambda: compute_request('crossed_grooves', object_id='', inline=ObjectMesh()),
+     'the mesh is empty (0 vertices, 0 triangles)'),
+    (lambda: compute_request('crossed_grooves', object_id='',
+                             inline=mesh_msg('crossed_grooves'),
+                             grasp=((0.0, 0.0, 5.0), (0.0, 0.0, -5.0))),
+     'from the surface'),
+    (lambda: compute_request('crossed_grooves', object_id='',
+                             inline=mesh_msg('crossed_grooves'),
+                             grasp=((float('nan'), 0.0, 0.0), (0.0, 0.0, 0.0))),
+     'NaN'),
+    (lambda: compute_request('crossed_grooves', object_id='',
+                             inline=mesh_msg(open_box(), 'open_box'),
+                             grasp=((0.0, 0.0, 0.05), (0.0, 0.0, -0.05))),
+     'not a closed 2-manifold'),
+], ids=['unknown_id', 'empty_mesh', 'off_surface', 'nan', 'open_mesh'])
+def test_invalid_requests_fail_with_a_reason(shared, make_request, expected):
+    response = shared.call(shared.compute, make_request())
+    assert response.success is False
+    assert expected in response.message, response.message
+
+
+def test_invalid_find_request_fails_with_a_reason(shared):
+    response = shared.call(shared.find, FindImmobilizingGrasps.Request(object_id='nope'))
+    assert response.success is False and "unknown object_id 'nope'" in response.message
+    response = shared.call(shared.find, FindImmobilizingGrasps.Request(object=ObjectMesh()))
+    assert response.success is False and 'the mesh is empty' in response.message
+
+
+def test_bad_mesh_on_topic_is_not_stored_and_a_good_one_replaces_it(shared):
+    shared.publish(mesh_msg(open_box(), 'part'))
+    shared.publish_and_wait(mesh_msg('crossed_grooves', 'probe_after_bad'))  # in order
+    assert not shared.node.has_object('part')
+    response = shared.call(shared.compute, compute_request('crossed_grooves', 'part'))
+    assert not response.success
+    assert 'was rejected' in response.message and 'not a closed 2-manifold' in response.message
+    shared.publish_and_wait(mesh_msg('crossed_grooves', 'part'))
+    response = shared.call(shared.compute, compute_request('crossed_grooves', 'part'))
+    assert response.success, response.message
+    # a later good mesh with the same id replaces the earlier one
+    shared.publish(mesh_msg('pocket_block', 'part'))
+    shared.publish_and_wait(mesh_msg('crossed_grooves', 'probe_after_replace'))
+    response = shared.call(shared.compute, compute_request('pocket_block', 'part'))
+    assert response.success and response.result.grasp.contact_type == 'vertex-vertex'
+
+
+def test_find_immobilizing_grasps_ordering_and_max_results(shared):
+    name = 'ring'  # ten shallow immobilizing grasps, none of them reached from its demo grasp
+    shared.publish_and_wait(mesh_msg(name))
+    response = shared.call(shared.find, FindImmobilizingGrasps.Request(object_id=name),
+                           timeout_sec=60.0)
+    assert response.success, response.message
+    assert len(response.grasps) == len(response.max_openings) >= 2
+    robustness = [m - g.opening for g, m in zip(response.grasps, response.max_openings)]
+    assert all(r >= 0.0 for r in robustness)
+    assert all(a >= b for a, b in zip(robustness, robustness[1:])), robustness
+    assert all(g.contact_type and g.feature1_kind for g in response.grasps)
+    limited = shared.call(shared.find,
+                          FindImmobilizingGrasps.Request(object_id=name, max_results=1),
+                          timeout_sec=60.0)
+    assert limited.success and len(limited.grasps) == 1
+    assert limited.max_openings[0] - limited.grasps[0].opening == pytest.approx(robustness[0])
+
+
+# ------------------------------------------------------------------ markers
+def test_markers_published_and_replaced(make_harness):
+    harness = make_harness(marker_scale=0.005, default_frame='bench')
+    caged, escaped = 'crossed_grooves', 'convex_generic'
+    harness.publish_and_wait(mesh_msg(caged, frame=''))
+    assert harness.call(harness.compute, compute_request(caged)).success
+    assert harness.spin_until(lambda: len(harness.marker_arrays) >= 1)
+    first = harness.marker_arrays[-1]
+    keys = {(m.ns, m.id) for m in first.markers}
+    assert {ns for ns, _ in keys} == {'object', 'immobilizing', 'puncture', 'escape'}
+    for marker in first.markers:
+        assert marker.header.frame_id == 'bench'  # default_frame: the mesh had none
+        assert marker.header.stamp.sec > 0 or marker.header.stamp.nanosec > 0
+        if marker.type == Marker.SPHERE:
+            assert marker.scale.x == pytest.approx(0.005)
+
+    harness.publish_and_wait(mesh_msg(escaped, frame='table'))
+    assert harness.call(harness.compute, compute_request(escaped)).success
+    assert harness.spin_until(lambda: len(harness.marker_arrays) >= 2)
+    second = harness.marker_arrays[-1]
+    deleted = {(m.ns, m.id) for m in second.markers if m.action == Marker.DELETE}
+    added = {(m.ns, m.id) for m in second.markers if m.action == Marker.ADD}
+    assert {ns for ns, _ in added} == {'object', 'escape'}
+    assert deleted == keys - added and deleted  # immobilizing and puncture ids go
+    assert all(m.header.frame_id == 'table' for m in second.markers)
+
+
+# ------------------------------------------------------------- concurrency
+def test_time_limit_exceeded(make_harness):
+    harness = make_harness(time_limit=1e-6)
+    name = LONG  # caged: the search runs (an object that slips out needs none)
+    harness.publish_and_wait(mesh_msg(name))
+    response = harness.call(harness.compute, compute_request(name))
+    assert response.success is False
+    assert 'time limit exceeded' in response.message and 'time_limit' in response.message
+    # raised at run time, the limit lets the same request through
+    harness.node.set_parameters([Parameter('time_limit', value=30.0)])
+    assert harness.node.config.time_limit == 30.0
+    assert harness.call(harness.compute, compute_request(name)).success
+
+
+def test_two_concurrent_clients(shared, medium_pockets):
+    shared.publish_and_wait(medium_pockets)
+    shared.publish_and_wait(mesh_msg('crossed_grooves'))
+    other = shared.new_client(ComputeCagingSets, 'compute_caging_sets')
+    # A first call completes the matching of the new client's response reader,
+    # so that the timing below measures the node, not DDS discovery.
+    assert shared.call(other, compute_request('crossed_grooves')).success
+    slow = shared.compute.call_async(compute_request(LONG, 'medium_pockets'))
+    fast = other.call_async(compute_request('crossed_grooves'))
+    shared.executor.spin_until_future_complete(fast, timeout_sec=TIMEOUT_SEC)
+    assert fast.done() and fast.result().success
+    assert not slow.done(), 'the quick request waited for the slow one'
+    shared.executor.spin_until_future_complete(slow, timeout_sec=60.0)
+    assert slow.done() and slow.result().success, slow.result().message
+    _, expected = core_result('crossed_grooves')
+    assert fast.result().result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
+    assert slow.result().result.object_id == 'medium_pockets'
+    _, expected = core_result(LONG)  # subdividing changes no opening
+    assert slow.result().result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
+    shared.client_node.destroy_client(other)
+
+
+def test_subscription_receives_during_a_long_request(shared, big_pockets):
+    # The search needs over ten seconds: it runs into the 2 s limit.
+    shared.publish_and_wait(big_pockets)
+    shared.node.set_parameters([Parameter('time_limit', value=2.0)])
+    try:
+        started = time.monotonic()
+        future = shared.compute.call_async(compute_request(LONG, 'big_pockets'))
+        time.sleep(0.2)  # the request is sent by call_async; let the search start
+        stored_while_running = 0
+        while not future.done() and stored_while_running < 3:
+            probe = mesh_msg('crossed_grooves', f'probe_{stored_while_running}')
+            shared.publish(probe)
+            assert shared.spin_until(lambda: future.done() or shared.node.has_object(probe.id))
+            stored_while_running += not future.done()
+        shared.executor.spin_until_future_complete(future, timeout_sec=60.0)
+        assert future.done()
+        assert stored_while_running == 3, 'objects were not stored while the request ran'
+        response = future.result()
+        assert time.monotonic() - started > 1.0
+        assert response.success or 'time limit exceeded' in response.message, response.message
+    finally:
+        shared.node.set_parameters([Parameter('time_limit', value=30.0)])
+
+
+# --------------------------------------------------------------- parameters
+def test_parameters_are_declared_with_descriptors(shared):
+    node = shared.node
+    descriptors = {d.name: d for d in node.describe_parameters(
+        ['surface_tolerance', 'cache_size', 'time_limit', 'marker_scale', 'qos_depth',
+         'default_frame'])}
+    assert descriptors['cache_size'].read_only and descriptors['qos_depth'].read_only
+    assert not descriptors['time_limit'].read_only
+    assert descriptors['time_limit'].floating_point_range[0].from_value == 0.0
+    assert descriptors['cache_size'].integer_range[0].from_value == 1
+    assert all(d.description for d in descriptors.values())
+    assert node.config.cache_size == 16 and node.config.default_frame == 'world'
+
+
+@pytest.mark.parametrize('name, value', [
+    ('time_limit', -1.0), ('marker_scale', 0.0), ('default_frame', ''),
+    ('cache_size', 3), ('surface_tolerance', 'big'),
+])
+def test_invalid_parameter_changes_are_rejected(shared, name, value):
+    before = shared.node.config
+    result, = shared.node.set_parameters([Parameter(name, value=value)])
+    assert not result.successful
+    assert shared.node.config == before
+
+
+def test_valid_parameter_change_updates_the_config(shared):
+    result, = shared.node.set_parameters([Parameter('default_frame', value='base_link')])
+    try:
+        assert result.successful and shared.node.config.default_frame == 'base_link'
+    finally:
+        shared.node.set_parameters([Parameter('default_frame', value='world')])
+
+
+def test_surface_tolerance_change_applies_to_cached_objects(shared):
+    name = 'crossed_grooves'
+    shared.publish_and_wait(mesh_msg(name, 'tolerance_probe'))
+    p1, p2 = (np.array(p) for p in bundled_meshes.BUNDLED[name].demo_grasp)
+    lifted = (p1 + [0.0, 0.0, 2e-4], p2 - [0.0, 0.0, 2e-4])  # 0.2 mm off: ~2e-3 of the size
+    request = compute_request(name, 'tolerance_probe', grasp=lifted)
+    response = shared.call(shared.compute, request)
+    assert not response.success and 'from the surface' in response.message
+    shared.node.set_parameters([Parameter('surface_tolerance', value=1e-2)])
+    try:
+        response = shared.call(shared.compute, request)
+        assert response.success, response.message
+    finally:
+        shared.node.set_parameters([Parameter('surface_tolerance', value=1e-6)])
+    assert not shared.call(shared.compute, request).success
+
+
+# ------------------------------------------------------------------- docs
+def _load_example():
+    path = ROOT / 'docs' / 'examples' / 'client_example.py'
+    spec = importlib.util.spec_from_file_location('client_example', path)
+    example = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(example)
+    return example
+
+
+def test_docs_client_example_runs_against_the_node(shared, capsys):
+    example = _load_example()
+    sets, grasps = example.run(context=shared.context, object_name='crossed_grooves',
+                               namespace=shared.namespace)
+    out = capsys.readouterr().out
+    assert sets.success and sets.result.caged, sets.message
+    assert 'sigma_max = 0.0300 m' in out
+    assert grasps is not None and grasps.success, grasps.message
+    assert 'find_immobilizing_grasps: success=True' in out
+
+
+def test_internal_error_is_reported_and_the_node_keeps_serving(shared, monkeypatch):
+    import cage_planner.node as node_module
+
+    def broken(*args, **kwargs):
+        raise RuntimeError('simulated bug')
+
+    monkeypatch.setattr(node_module, 'plan_cage', broken)
+    response = shared.call(shared.compute, compute_request('crossed_grooves'))
+    assert response.success is False
+    assert response.message.startswith('internal error') and 'simulated bug' in response.message
+    monkeypatch.undo()
+    assert shared.call(shared.compute, compute_request('crossed_grooves')).success
+
+
+def test_parameter_file_overrides_the_defaults(tmp_path):
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    cache_size: 2\n    time_limit: 4.5\n')
+    context = Context()
+    rclpy.init(context=context, args=['--ros-args', '--params-file', str(params)])
+    try:
+        node = CagePlannerNode(context=context, namespace=f'/test_params_{os.getpid()}')
+        assert node.config.cache_size == 2 and node.config.time_limit == 4.5
+        assert node.config.marker_scale == 0.01  # from config/cage_planner.yaml
+        node.destroy_node()
+    finally:
+        context.try_shutdown()
+
+
+def test_yaml_defaults_equal_the_config_dataclass():
+    assert load_defaults() == NodeConfig()
+    assert config_path() == ROOT / 'config' / 'cage_planner.yaml'
+
+
+def test_load_defaults_rejects_unknown_and_out_of_range_values(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('cage_planner:\n  ros__parameters:\n    time_limt: 3.0\n')
+    with pytest.raises(ValueError, match='unknown parameter.*time_limt'):
+        load_defaults(bad)
+    bad.write_text('cage_planner:\n  ros__parameters:\n    marker_scale: -1.0\n')
+    with pytest.raises(ValueError, match='marker_scale must be in'):
+        load_defaults(bad)
+    ok = tmp_path / 'ok.yaml'
+    ok.write_text('cage_planner:\n  ros__parameters:\n    time_limit: 5\n')
+    assert load_defaults(ok).time_limit == 5.0  # an integer is taken as a double
+
+
+def test_console_script_serves_another_process_and_stops_on_sigint():
+    namespace = f'/test_proc_{os.getpid()}'
+    script = Path(sys.executable).parent / 'cage_planner_node'
+    process = subprocess.Popen([str(script), '--ros-args', '-r', f'__ns:={namespace}'],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        example = _load_example()
+        sets, _ = example.run(context=context, object_name='pocket_block', namespace=namespace)
+        assert sets is not None and sets.success and sets.result.caged, sets
+    finally:
+        context.try_shutdown()
+        process.send_signal(signal.SIGINT)
+        try:
+            output, _ = process.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            output, _ = process.communicate()
+    assert process.returncode == 0, output
+    assert 'ready' in output and "stored object 'pocket_block'" in output
+
+
+# --------------------------------------------------------------- the end
+def test_node_alive_after_everything(shared):
+    assert shared.context.ok() and shared.spinner.is_alive()
+    assert shared.compute.service_is_ready() and shared.find.service_is_ready()
+    response = shared.call(shared.compute, compute_request('crossed_grooves'))
+    assert response.success, response.message
+    assert np.isfinite(response.result.planning_time)
+    missing = compute_request('crossed_grooves', object_id='missing')
+    assert not shared.call(shared.compute, missing).success
