@@ -173,9 +173,12 @@ def format_result(result: CagingResult, name: str, poly: Polyhedron) -> str:
                          f"puncture {_grasp(caging_set.puncture)}")
         if result.maximal is result.initial:
             lines.append("maximal caging set: the initial set (one puncture leads to escape)")
-        lines.append(f"requested opening lies in the {result.request_in} caging set"
-                     if result.request_in else
-                     "requested opening is above sigma_max: not caged as requested")
+        holding = next((s for s in sets if req["distance"] < s.sigma), None)
+        lines.append(f"your grasp at opening {req['distance']:.6g} is inside the "
+                     f"{holding.kind} caging set (sigma = {holding.sigma:.6g})" if holding else
+                     f"your grasp at opening {req['distance']:.6g} is above sigma_max = "
+                     f"{result.maximal.sigma:.6g}: not caged at this opening (the object can "
+                     "escape before the fingers close)")
         if result.escape is not None:
             lines.append(f"escape at {_grasp(result.escape)}")
     total = result.nodes_total

@@ -198,9 +198,12 @@ def format_result_msg(msg):
                          f'puncture {_grasp(caging_set.puncture)}')
         if len(sets) == 1:
             lines.append('maximal caging set: the initial set (one puncture leads to escape)')
-        holding = next((names[s.kind] for s in sets if req.opening < s.max_opening), None)
-        lines.append(f'requested opening lies in the {holding} caging set' if holding else
-                     'requested opening is above sigma_max: not caged as requested')
+        holding = next((s for s in sets if req.opening < s.max_opening), None)
+        lines.append(f'your grasp at opening {req.opening:.6g} is inside the '
+                     f'{names[holding.kind]} caging set (sigma = {holding.max_opening:.6g})'
+                     if holding else
+                     f'your grasp at opening {req.opening:.6g} is above sigma_max = '
+                     f'{sets[-1].max_opening:.6g}: not caged at this opening')
     if msg.escape.contact_type:
         lines.append(f'escape at {_grasp(msg.escape)}')
     total = msg.nodes_total
