@@ -19,6 +19,10 @@ import numpy as np
 from .core import CagePlannerError, CagingResult, Polyhedron, find_immobilizing_grasps, plan_cage
 from .core import bundled_meshes
 
+#: Above this many faces ``solve`` skips the O(n^2) count of nodes_total
+#: unless ``--count`` asks for it (about a minute at this size).
+COUNT_MAX_FACES = 20_000
+
 _NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
@@ -46,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument("--plot", metavar="FILE.png", help="write the closed-list plot (Fig. 3)")
     solve.add_argument("--no-count", action="store_true",
                        help="skip counting all nodes of G (nodes_total is then null)")
+    solve.add_argument("--count", action="store_true",
+                       help=f"count all nodes of G even above {COUNT_MAX_FACES} faces "
+                            "(O(n^2) time)")
     solve.add_argument("--time-limit", type=float, default=None, help="seconds for the search")
     solve.set_defaults(func=_solve)
     # argparse takes "-1.5e-05" for an option (its negative-number pattern
@@ -95,7 +102,11 @@ def _solve(args) -> int:
         p1, p2 = map(np.array, bundled_meshes.BUNDLED[args.mesh].demo_grasp)
     else:
         raise CagePlannerError("--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file")
-    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=not args.no_count)
+    count = not args.no_count and (args.count or poly.n_faces <= COUNT_MAX_FACES)
+    if not count and not args.no_count:
+        print(f"cage-planner: note: {poly.n_faces} faces: nodes_total not counted "
+              "(O(n^2); pass --count to count it)", file=sys.stderr)
+    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count)
     if args.plot:
         from .core.plotting import plot_closed_list
         plot_closed_list(result, args.plot, title=name)
@@ -145,7 +156,7 @@ def _demo(args) -> int:
     if args.no_ros:
         name = bundled_meshes.default_name()
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
-                                         no_count=False, time_limit=None))
+                                         no_count=False, count=False, time_limit=None))
     from .demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
 
