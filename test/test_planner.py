@@ -178,3 +178,32 @@ def test_nodes_total_counts_the_whole_graph():
     r = plan_cage(poly, p1, p2, count_total=True)
     from cage_planner.core import count_nodes
     assert r.nodes_total == count_nodes(poly)["total"] > r.nodes_evaluated
+
+
+def test_two_basins_nest_and_agree_from_both_sides():
+    # crossed grooves with every vertex moved by up to 2 mm (seed 2): two
+    # immobilizing grasps A, B whose basins join below the escape. Properties
+    # that must hold (no number is taken from the planner itself):
+    # * each one's initial set is bounded by the same saddle (the lowest
+    #   connection between the two basins is symmetric),
+    # * both see the same sigma_max (they are one component below it),
+    # * the maximal set holds both grasps, the initial one only its own,
+    # * sigma_max lies within the brute-force reference's bounds.
+    from reference_bruteforce import reference_sigma_max
+    from cage_planner.core import find_immobilizing_grasps
+    mesh = bundled_meshes.load("crossed_grooves")
+    vertices = mesh.vertices + np.random.default_rng(2).uniform(-2e-3, 2e-3, mesh.vertices.shape)
+    poly = Polyhedron.from_arrays(vertices, mesh.faces)
+    joined = [r for r in find_immobilizing_grasps(poly)
+              if r.result.initial is not r.result.maximal]
+    assert len(joined) == 2
+    a, b = (r.result for r in joined)
+    assert a.initial.sigma == pytest.approx(b.initial.sigma, abs=1e-12)
+    assert a.maximal.sigma == pytest.approx(b.maximal.sigma, abs=1e-12)
+    assert a.initial.sigma < a.maximal.sigma
+    for r in (a, b):
+        assert len(r.initial.immobilizing) == 1 and len(r.maximal.immobilizing) == 2
+        assert {g.node for g in r.maximal.immobilizing} == {a.immobilizing.node, b.immobilizing.node}
+    ref = reference_sigma_max(vertices, mesh.faces, a.immobilizing.p1, a.immobilizing.p2,
+                              max_edge=0.005)
+    assert ref.lower_bound - 1e-9 <= a.maximal.sigma <= ref.sigma_max + 1e-9
