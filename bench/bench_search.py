@@ -25,8 +25,8 @@ import argparse
 import json
 import resource
 import sys
+import threading
 import time
-import tracemalloc
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -65,6 +65,40 @@ class Row:
     note: str = ""
 
 
+class PeakRSS:
+    """Peak resident memory above the start, sampled every 5 ms (Linux /proc).
+
+    One run measures time and memory together (tracemalloc would slow the
+    search several-fold and miss memory outside Python's allocator).
+    """
+
+    def __enter__(self):
+        self._base = self._peak = _rss_bytes()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self):
+        while not self._stop.wait(0.005):
+            self._peak = max(self._peak, _rss_bytes())
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self._peak = max(self._peak, _rss_bytes())
+        return False
+
+    @property
+    def increase_mb(self) -> float:
+        return (self._peak - self._base) / 2**20
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * resource.getpagesize()
+
+
 class EagerGraph:
     """The naive baseline: every node and every adjacency list built first."""
 
@@ -94,22 +128,20 @@ def measure(case, mesh, grasp, *, time_limit, count_max_faces, eager_max_faces,
     p1, p2 = grasp
     row = Row(case, poly.n_faces, poly.n_vertices, *([None] * 12))
     try:
-        t0 = time.perf_counter()
-        result = plan_cage(poly, p1, p2, time_limit=time_limit)
-        row.seconds = time.perf_counter() - t0
+        with PeakRSS() as peak:
+            t0 = time.perf_counter()
+            result = plan_cage(poly, p1, p2, time_limit=time_limit)
+            row.seconds = time.perf_counter() - t0
     except SearchLimitError as exc:
         row.note = f"stopped: {exc}"
         return row
+    row.peak_mb = peak.increase_mb
     row.caged = result.caged
     row.steps = result.steps
     row.nodes_evaluated = result.nodes_evaluated
     if result.caged:
         row.sigma_0 = result.immobilizing.distance
         row.sigma_max = result.maximal.sigma
-    tracemalloc.start()
-    plan_cage(poly, p1, p2, time_limit=time_limit)
-    row.peak_mb = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
     if poly.n_faces <= count_max_faces:
         t0 = time.perf_counter()
         row.nodes_total = count_nodes(poly)["total"]
@@ -141,7 +173,7 @@ def fmt(value, spec):
 def print_header():
     header = (f"{'case':28s} {'faces':>7s} {'caged':>5s} {'sigma_0':>8s} {'sigma_max':>9s} "
               f"{'steps':>7s} {'evaluated':>9s} {'total':>11s} {'expl%':>6s} "
-              f"{'seconds':>8s} {'peakMB':>7s} {'noBatch':>8s} {'eager':>8s} {'x_eager':>7s}")
+              f"{'seconds':>8s} {'+RSS_MB':>7s} {'noBatch':>8s} {'eager':>8s} {'x_eager':>7s}")
     print(header)
     print("-" * len(header))
 
@@ -168,6 +200,8 @@ def main(argv=None):
                         help="count nodes_total (O(n^2)) up to this size")
     parser.add_argument("--eager-max-faces", type=int, default=1_000)
     parser.add_argument("--no-batch-max-faces", type=int, default=20_000)
+    parser.add_argument("--only", nargs="+", metavar="CASE",
+                        help="run only these cases, e.g. 'local_cage(100000)'")
     args = parser.parse_args(argv)
     local_sizes = QUICK_SIZES if args.quick else LOCAL_SIZES
     worst_sizes = QUICK_SIZES[:3] if args.quick else WORST_SIZES
@@ -182,6 +216,8 @@ def main(argv=None):
         cases.append((f"local_cage({size})", lambda s=size: mesh_families.local_cage(s)))
     for size in worst_sizes:
         cases.append((f"worst_case({size})", lambda s=size: mesh_families.worst_case(s)))
+    if args.only:
+        cases = [c for c in cases if c[0] in args.only]
     rows = []
     print(f"cage_planner search benchmark, {time.strftime('%Y-%m-%d %H:%M')}")
     # warm-up: first-call costs of numpy and of the imports are not the planner's

@@ -1,10 +1,10 @@
 """Search against the brute-force contact-space reference on every bundled mesh
 and on seeded random perturbations of each.
 
-For each mesh variant the start is the immobilizing grasp the planner
-squeezes the demo grasp to, or, when that slips out, the pair of extreme
-vertices along the longest axis (the search's bottleneck from any node is
-the same minimax quantity). Both sides are contact-space values
+For each mesh variant the start is its contact-space immobilizing grasp with
+the largest cage (``find_immobilizing_grasps(..., tunnels=False)``), or, on
+an object without one, the pair of extreme vertices along the longest axis
+(the search's bottleneck from any node is the same minimax quantity). Both sides are contact-space values
 (``tunnels=False``): the reference samples contact space only.
 
 Prints, per case, the search's sigma, the reference's upper value and its
@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "test"))
 
 from cage_planner.core import (CagingGraph, Polyhedron, best_first_search,  # noqa: E402
-                               plan_cage)
+                               find_immobilizing_grasps)
 from cage_planner.core import bundled_meshes  # noqa: E402
 from reference_bruteforce import reference_sigma_max  # noqa: E402
 
@@ -38,15 +38,16 @@ EDGE = {"crossed_grooves": 0.005, "pocket_block": 0.005, "dimpled_dumbbell": 0.0
         "convex_generic": 0.008, "ring": 0.008}
 
 
-def start_of(poly, grasp):
-    """(start key, its opening, graph, label) for one mesh variant."""
+def start_of(poly):
+    """(start key, its opening, graph, label) for one mesh variant.
+
+    The contact-space immobilizing grasp with the largest cage, if there is
+    one (a non-trivial bottleneck), else the extreme vertex pair.
+    """
     graph = CagingGraph(poly)
-    try:
-        result = plan_cage(poly, *grasp, tunnels=False)
-    except ValueError:
-        result = None  # a perturbed mesh can move the demo points off the surface
-    if result is not None and result.caged:
-        return result.immobilizing.node, result.immobilizing.distance, graph, "q0"
+    ranked = find_immobilizing_grasps(poly, 1, tunnels=False)
+    if ranked:
+        return ranked[0].grasp.node, ranked[0].grasp.distance, graph, "q0"
     axis = np.argmax(np.ptp(poly.vertices, axis=0))
     u, v = int(np.argmin(poly.vertices[:, axis])), int(np.argmax(poly.vertices[:, axis]))
     key = graph.key(u, v)
@@ -64,14 +65,13 @@ def main(argv=None):
     worst = (0.0, None)
     for name in bundled_meshes.names():
         mesh = bundled_meshes.load(name)
-        grasp = bundled_meshes.BUNDLED[name].demo_grasp
         for seed in [None] + list(range(args.seeds)):
             vertices = np.array(mesh.vertices)
             if seed is not None:
                 rng = np.random.default_rng(seed)
                 vertices += rng.uniform(-args.amplitude, args.amplitude, vertices.shape)
             poly = Polyhedron.from_arrays(vertices, mesh.faces)
-            key, d0, graph, label = start_of(poly, grasp)
+            key, d0, graph, label = start_of(poly)
             trace = best_first_search(graph, key, d0)
             search = float(trace.d.max())
             record = graph.record(key)
