@@ -217,14 +217,14 @@ def count_nodes(poly: Polyhedron, chunk: int = 2_000_000) -> dict[str, int]:
             (EE, edge_ids, edge_ids, edge_edge))
     for kind, first, second, closed_form in jobs:
         total = 0
-        for x, y in _pair_chunks(first, second, chunk, upper=kind == EE):
+        for x, y in pair_chunks(first, second, chunk, upper=kind == EE):
             total += int(np.count_nonzero(closed_form(poly, x, y)[0]))
         counts[NODE_TYPE_NAMES[kind]] = total
     counts["total"] = sum(counts.values())
     return counts
 
 
-def _pair_chunks(first, second, chunk, upper):
+def pair_chunks(first, second, chunk, upper):
     """Yield (x, y) id arrays covering first x second (x < y only if ``upper``)."""
     rows = max(1, chunk // max(1, len(second)))
     for start in range(0, len(first), rows):

@@ -45,7 +45,7 @@ import numpy as np
 
 from .caging_graph import CagingGraph
 from .classification import classify_node
-from .critical_points import CLOSED_FORMS, EE, VE, VF, VV, _pair_chunks
+from .critical_points import CLOSED_FORMS, EE, VE, VF, VV, pair_chunks
 from .exceptions import SearchLimitError
 from .planner import CagingResult, Grasp, plan_cage_at_node
 from .polyhedron import Polyhedron
@@ -137,7 +137,7 @@ def screen_minima(poly: Polyhedron, graph: CagingGraph, chunk: int = 1_000_000,
     keys, openings = [], []
     n = poly.n_features
     for kind, first, second in jobs:
-        for a, b in _pair_chunks(first, second, chunk, upper=kind in (VV, EE)):
+        for a, b in pair_chunks(first, second, chunk, upper=kind in (VV, EE)):
             _check_deadline(deadline, None)
             ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
             g = p1 - p2
