@@ -186,3 +186,25 @@ def test_prism_slips_out_without_nan():
     result = plan_cage(poly, p1, p2)
     assert_finite(result)
     assert not result.caged
+
+
+def test_random_requests_never_crash_or_give_nan():
+    # seeded random finger pairs on every bundled mesh and the hand-made
+    # CAD-like parts: each request is answered (caged or not), never NaN
+    from cage_planner.core import bundled_meshes
+    from mesh_builders import c_bracket
+    meshes = [bundled_meshes.load(n) for n in bundled_meshes.names()]
+    meshes += [trimesh.Trimesh(*c_bracket(), process=False),
+               trimesh.Trimesh(*terraced_block(), process=False),
+               trimesh.creation.annulus(0.02, 0.04, 0.02, sections=12)]
+    answered = 0
+    for mesh in meshes:
+        poly = Polyhedron.from_trimesh(mesh)
+        points, _ = trimesh.sample.sample_surface(trimesh.Trimesh(poly.vertices, poly.faces),
+                                                  16, seed=7)
+        for p1, p2 in zip(points[::2], points[1::2]):
+            result = plan_cage(poly, p1, p2)
+            assert_finite(result)
+            assert result.caged == (result.maximal is not None)
+            answered += 1
+    assert answered == 8 * len(meshes)
