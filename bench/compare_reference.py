@@ -4,8 +4,9 @@ and on seeded random perturbations of each.
 For each mesh variant the start is its contact-space immobilizing grasp with
 the largest cage (``find_immobilizing_grasps(..., tunnels=False)``), or, on
 an object without one, the pair of extreme vertices along the longest axis
-(the search's bottleneck from any node is the same minimax quantity). Both sides are contact-space values
-(``tunnels=False``): the reference samples contact space only.
+(the search's bottleneck from any node is the same minimax quantity). Both
+sides are contact-space values (``tunnels=False``): the reference samples
+contact space only.
 
 Prints, per case, the search's sigma, the reference's upper value and its
 certified lower bound, and the disagreement ``reference - search`` (>= 0

@@ -35,3 +35,18 @@ def test_flake8():
     rc, errors = main_with_errors(argv=[str(ROOT / p) for p in ROS_LAYER])
     assert rc == 0, f'found {len(errors)} code style errors / warnings:\n' + '\n'.join(
         map(str, errors))
+
+
+@pytest.mark.linter
+def test_pyflakes_everywhere():
+    # The whole tree (core, CLI, bench, tests): no unused imports or names, no
+    # undefined names, no syntax errors; the core and bench also within 100
+    # columns. (The ament style above covers the ROS layer only.)
+    pytest.importorskip('flake8', reason='flake8 is not installed in the venv')
+    from flake8.api import legacy
+    everything = legacy.get_style_guide(select=['F', 'E9'])
+    report = everything.check_files([str(ROOT / p) for p in
+                                     ('cage_planner', 'bench', 'test', 'conftest.py')])
+    assert report.total_errors == 0
+    columns = legacy.get_style_guide(select=['E501'], max_line_length=100)
+    assert columns.check_files([str(ROOT / 'cage_planner'), str(ROOT / 'bench')]).total_errors == 0

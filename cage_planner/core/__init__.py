@@ -28,8 +28,9 @@ from .tolerances import TOL, Tolerances
 from .tunnels import Tunnel
 
 __all__ = [
-    "CagePlannerError", "CagingGraph", "NodeClass", "Tunnel", "classify", "classify_node", "CagingResult", "CagingSet", "Grasp",
-    "GraspRequestError", "MeshValidationError", "Polyhedron", "RankedCage", "SearchLimitError",
-    "TOL", "Tolerances", "best_first_search", "count_nodes", "evaluate_pairs",
-    "find_immobilizing_grasps", "plan_cage", "plan_cage_at_node",
+    "CagePlannerError", "CagingGraph", "CagingResult", "CagingSet", "Grasp",
+    "GraspRequestError", "MeshValidationError", "NodeClass", "Polyhedron", "RankedCage",
+    "SearchLimitError", "TOL", "Tolerances", "Tunnel", "best_first_search", "classify",
+    "classify_node", "count_nodes", "evaluate_pairs", "find_immobilizing_grasps",
+    "plan_cage", "plan_cage_at_node",
 ]

@@ -349,7 +349,8 @@ def _merge_and_compact(vertices, faces, tol):
 
 
 def _validate_faces(vertices, faces, tol):
-    repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
+    repeated = ((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2])
+                | (faces[:, 2] == faces[:, 0]))
     if repeated.any():
         raise MeshValidationError(
             f"{int(repeated.sum())} degenerate faces repeat a vertex "
@@ -362,7 +363,8 @@ def _validate_faces(vertices, faces, tol):
         raise MeshValidationError(
             f"{int(thin.sum())} faces have (near-)zero area "
             f"(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0]:.3g})")
-    _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True, return_counts=True)
+    _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
+                                 return_counts=True)
     if (counts > 1).any():
         raise MeshValidationError(
             f"{int((counts > 1).sum())} faces are duplicated "
