@@ -71,6 +71,7 @@ class CagingGraph:
         self.poly = poly
         self.n_features = poly.n_features
         self._stars: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._incident: dict[int, tuple[int, ...]] = {}
         self._extra_edges: dict[int, dict[int, float]] = {}
         self._escape_below = poly.tol.zero * poly.scale
         #: Candidate feature pairs whose closed form was evaluated (with repeats).
@@ -178,7 +179,56 @@ class CagingGraph:
             VE: _products(v1 + v2, e2 + e1, k),
             VF: _products(v1 + v2, f2 + f1, k),
         }
+        return self._evaluate_blocks(blocks, k)
 
+    # ------------------------------------------------------------ polychora
+    def polychora(self, key: int) -> list[int]:
+        """Ids ``i * n_faces + j`` (``i <= j``) of the polychora P_ij holding node ``key``.
+
+        Node (x, y) lies on P_ij for every face i at x and j at y (Definition 9).
+        """
+        x, y = self.features(key)
+        nf = self.poly.n_faces
+        fi, fj = self._faces_at(x), self._faces_at(y)
+        return list({(i * nf + j) if i <= j else (j * nf + i) for i in fi for j in fj})
+
+    def _faces_at(self, fid: int) -> tuple[int, ...]:
+        faces = self._incident.get(fid)
+        if faces is None:
+            faces = tuple(self.poly.incident_faces(fid).tolist())
+            self._incident[fid] = faces
+        return faces
+
+    def nodes_on_polychora(self, ids) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Keys and openings of the nodes on each polychoron's boundary.
+
+        The boundary cells of P_ij are the products of closure(i) and
+        closure(j) (``face_closure``, columns: 3 vertices, 3 edges, the face),
+        so each kind pair is one fixed block of columns, sliced for all the
+        polychora at once.
+        """
+        ids = np.asarray(ids, dtype=np.int64)
+        poly = self.poly
+        nv, nve = poly.n_vertices, poly.n_vertices + poly.n_edges
+        first, second = np.divmod(ids, poly.n_faces)
+        a, b = poly.face_closure[first], poly.face_closure[second]
+        va, ea, fa = a[:, :3], a[:, 3:6] - nv, a[:, 6:] - nve
+        vb, eb, fb = b[:, :3], b[:, 3:6] - nv, b[:, 6:] - nve
+        m = len(ids)
+        blocks = {
+            VV: _column_products(va, vb),
+            EE: _column_products(ea, eb),
+            VE: _joined(_column_products(va, eb), _column_products(vb, ea)),
+            VF: _joined(_column_products(va, fb), _column_products(vb, fa)),
+        }
+        return self._evaluate_blocks(blocks, m)
+
+    def _evaluate_blocks(self, blocks, n_owners) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Closed forms of ``blocks[kind] = (a, b, owner)``, grouped by owner.
+
+        a, b are LOCAL indices of the kind pair; returns, for each owner, the
+        unique keys of the valid nodes and their openings.
+        """
         poly = self.poly
         nv, nve, n = poly.n_vertices, poly.n_vertices + poly.n_edges, self.n_features
         offsets = {VV: (0, 0), VE: (0, nv), VF: (0, nve), EE: (nv, nv)}
@@ -198,7 +248,7 @@ class CagingGraph:
             all_d.append(d)
         if not all_key:
             empty = np.empty(0, dtype=np.int64)
-            return [(empty, np.empty(0)) for _ in first]
+            return [(empty, np.empty(0)) for _ in range(n_owners)]
         key = np.concatenate(all_key)
         owner = np.concatenate(all_owner)
         d = np.concatenate(all_d)
@@ -206,9 +256,9 @@ class CagingGraph:
         span = np.int64(n) * n
         combined, index = np.unique(owner * span + key, return_index=True)
         key, d = key[index], d[index]
-        bounds = np.searchsorted(combined, np.arange(len(first) + 1) * span)
+        bounds = np.searchsorted(combined, np.arange(n_owners + 1) * span)
         return [(key[bounds[k]:bounds[k + 1]], d[bounds[k]:bounds[k + 1]])
-                for k in range(len(first))]
+                for k in range(n_owners)]
 
     # ---------------------------------------------------------------- eager
     def all_nodes(self, chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
@@ -257,3 +307,21 @@ def _products(first: list[np.ndarray], second: list[np.ndarray], period: int):
     a = np.concatenate(first)[a_start[owner] + rank // n[owner]]
     b = np.concatenate(second)[b_start[owner] + rank % n[owner]]
     return a, b, owner % period
+
+
+def _column_products(first: np.ndarray, second: np.ndarray):
+    """Row-wise products: all pairs ``(first[r, i], second[r, j])``, owner r.
+
+    first : (m, p) int, second : (m, q) int. Returns a, b, owner, each (m p q,).
+    """
+    m, p = first.shape
+    q = second.shape[1]
+    a = np.repeat(first, q, axis=1).ravel()
+    b = np.tile(second, (1, p)).ravel()
+    owner = np.repeat(np.arange(m), p * q)
+    return a, b, owner
+
+
+def _joined(*blocks):
+    """Concatenate (a, b, owner) blocks."""
+    return tuple(np.concatenate(parts) for parts in zip(*blocks))

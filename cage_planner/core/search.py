@@ -21,9 +21,9 @@ from .caging_graph import CagingGraph
 from .exceptions import SearchLimitError
 
 
-#: Open nodes whose neighbourhoods are evaluated together with the popped
-#: one (look-ahead batching). It changes no result, only the work per call:
-#: the nodes at the top of the heap are the next to be popped.
+#: Open nodes whose polychora are evaluated together with the popped node's
+#: (look-ahead batching). It changes no result, only the work per call: the
+#: nodes at the top of the heap are the next to be popped.
 LOOKAHEAD = 16
 
 
@@ -40,8 +40,10 @@ class SearchTrace:
     parent : (k,) int
         Position in X of the node that first pushed each node (-1 for v0).
     min_neighbour_d : (k,) float
-        Smallest opening among each popped node's neighbours (inf if none):
-        tells graph-local minima apart (see :mod:`analysis`).
+        The opening of a lower neighbour of each popped node when it has one
+        (its parent, when that is lower), else the smallest opening among its
+        neighbours (inf if none): tells graph-local minima apart (see
+        :mod:`analysis`).
     escaped : bool
         The last node of X is an escape.
     nodes_evaluated : int
@@ -105,7 +107,11 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
     # heap entries: (d, tie-breaking counter, node key, parent position in X)
     open_heap = [(float(start_d), next(counter), int(start), -1)]
     seen = {int(start)}
-    pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    # Each polychoron's boundary nodes are pushed once, when the first node on
+    # it is popped: any later node on it finds them seen already, so the set
+    # of pushed nodes (and Prim's order) is that of full neighbourhoods.
+    pushed: set[int] = set()
+    cached: dict[int, tuple[np.ndarray, np.ndarray]] = {}
     order, openings, parents, min_nb = [], [], [], []
     escaped = False
     while open_heap:
@@ -118,26 +124,22 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
             min_nb.append(np.inf)
             escaped = True
             break
-        neighbours = pending.pop(node, None)
-        if neighbours is None:
-            batch = [node] + [entry[2] for entry in open_heap[:lookahead - 1]
-                              if entry[2] not in pending]
-            found = graph.neighbourhoods(batch)
-            neighbours = found[0]
-            pending.update(zip(batch[1:], found[1:]))
-        keys, nd = neighbours
-        lowest = float(nd.min()) if len(nd) else np.inf
-        if at_minimum is not None and lowest >= d - eps:
-            extra = at_minimum(node, d)
-            if extra:
-                keys = np.concatenate([keys, np.array([k for k, _ in extra], dtype=np.int64)])
-                nd = np.concatenate([nd, np.array([v for _, v in extra])])
-                lowest = float(nd.min())
-        min_nb.append(lowest)
-        for nb, value in zip(keys.tolist(), nd.tolist()):
-            if nb not in seen:
-                seen.add(nb)
-                heapq.heappush(open_heap, (value, next(counter), nb, position))
+        fresh = [p for p in graph.polychora(node) if p not in pushed]
+        missing = [p for p in fresh if p not in cached]
+        if missing:
+            ahead = {p for entry in open_heap[:lookahead - 1] for p in graph.polychora(entry[2])
+                     if p not in pushed and p not in cached}
+            batch = missing + sorted(ahead.difference(missing))
+            cached.update(zip(batch, graph.nodes_on_polychora(batch)))
+        for p in fresh:
+            pushed.add(p)
+            keys, nd = cached.pop(p)
+            for nb, value in zip(keys.tolist(), nd.tolist()):
+                if nb not in seen:
+                    seen.add(nb)
+                    heapq.heappush(open_heap, (value, next(counter), nb, position))
+        min_nb.append(_lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum,
+                                        open_heap, seen, counter, position))
         if max_steps is not None and len(order) >= max_steps:
             raise SearchLimitError(f"search exceeded {max_steps} steps without escaping")
         if deadline is not None and time.perf_counter() > deadline:
@@ -153,3 +155,25 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
         pairs_evaluated=graph.pairs_evaluated - pairs_before,
         seconds=time.perf_counter() - t0,
     )
+
+
+def _lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum, open_heap, seen,
+                      counter, position) -> float:
+    """Opening of a lower neighbour of ``node``, or its lowest one (see SearchTrace).
+
+    The parent is a neighbour: when it is lower, ``node`` is no minimum and its
+    opening says so. Otherwise the full neighbourhood decides, and at a
+    contact-space minimum ``at_minimum`` may add tunnel-curve neighbours,
+    pushed here like any other.
+    """
+    if parent >= 0 and openings[parent] < d - eps:
+        return openings[parent]
+    keys, nd = graph.neighbours(node)
+    lowest = float(nd.min()) if len(nd) else np.inf
+    if at_minimum is not None and lowest >= d - eps:
+        for nb, value in at_minimum(node, d):
+            lowest = min(lowest, value)
+            if nb not in seen:
+                seen.add(nb)
+                heapq.heappush(open_heap, (value, next(counter), nb, position))
+    return lowest
