@@ -54,6 +54,9 @@ def _parser() -> argparse.ArgumentParser:
                        help=f"count all nodes of G even above {COUNT_MAX_FACES} faces "
                             "(O(n^2) time)")
     solve.add_argument("--time-limit", type=float, default=None, help="seconds for the search")
+    solve.add_argument("--all-tunnels", action="store_true",
+                       help="find every false immobilizing grasp first, so tunnel curves are "
+                            "known from both ends (O(n^2) extra work)")
     solve.set_defaults(func=_solve)
     # argparse takes "-1.5e-05" for an option (its negative-number pattern
     # has no exponent); coordinates print that way, so accept them.
@@ -106,7 +109,8 @@ def _solve(args) -> int:
     if not count and not args.no_count:
         print(f"cage-planner: note: {poly.n_faces} faces: nodes_total not counted "
               "(O(n^2); pass --count to count it)", file=sys.stderr)
-    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count)
+    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count,
+                       all_tunnels=args.all_tunnels)
     if args.plot:
         from .core.plotting import plot_closed_list
         plot_closed_list(result, args.plot, title=name)
@@ -156,7 +160,8 @@ def _demo(args) -> int:
     if args.no_ros:
         name = bundled_meshes.default_name()
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
-                                         no_count=False, count=False, time_limit=None))
+                                         no_count=False, count=False, time_limit=None,
+                                         all_tunnels=False))
     from .demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
 

@@ -110,3 +110,20 @@ def test_enumeration_drops_false_immobilizing_grasps(bracket):
     as_pair = lambda r: set(r.grasp.feature_ids)  # noqa: E731
     assert any(as_pair(r) == apexes for r in contact)
     assert not any(as_pair(r) == apexes for r in free)
+
+
+def test_all_tunnels_up_front_give_the_same_answers(bracket):
+    # every false minimum found first (tunnel edges usable from both ends):
+    # on these objects the lazy tunnels already give the exact answer
+    from cage_planner.core import bundled_meshes
+    lazy = plan_cage(bracket, APEX_LOW, APEX_HIGH)
+    eager = plan_cage(bracket, APEX_LOW, APEX_HIGH, all_tunnels=True)
+    assert lazy.caged == eager.caged is False
+    assert eager.tunnels
+    for name in ("crossed_grooves", "ring"):
+        poly = Polyhedron.from_trimesh(bundled_meshes.load(name))
+        grasp = bundled_meshes.BUNDLED[name].demo_grasp
+        a, b = plan_cage(poly, *grasp), plan_cage(poly, *grasp, all_tunnels=True)
+        assert a.caged == b.caged
+        if a.caged:
+            assert a.maximal.sigma == b.maximal.sigma

@@ -140,6 +140,10 @@ class CagingGraph:
         """
         return self._nodes_in_products([self._split(first_ids)], [self._split(second_ids)])[0]
 
+    def extra_neighbours(self, key: int) -> list[tuple[int, float]]:
+        """Neighbours of ``key`` through added (tunnel) edges, with their openings."""
+        return list(self._extra_edges.get(int(key), {}).items())
+
     def add_edge(self, a: int, b: int) -> None:
         """Add an edge outside Definition 9 (a tunnel curve, Section IX.E)."""
         da, db = self.record(a).d, self.record(b).d

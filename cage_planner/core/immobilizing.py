@@ -50,6 +50,7 @@ from .exceptions import SearchLimitError
 from .planner import CagingResult, Grasp, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .squeeze import plateau_exit
+from .tunnels import tunnels_at
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,30 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                                  robustness / result.immobilizing.distance))
     ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
     return ranked if max_results is None else ranked[:max_results]
+
+
+def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
+    """Find every false immobilizing grasp of the object and add its tunnel edges.
+
+    With the tunnels known from both ends, a search that reaches a tunnel's
+    lower end can climb it before it meets the false minimum through contact
+    space (Section IX.E adds every tunnel to G). Cost: the O(n^2) screen of
+    :func:`screen_minima`.
+
+    Returns
+    -------
+    list of tunnels.Tunnel
+    """
+    poly = graph.poly
+    eps = poly.tol.plateau * poly.scale
+    keys, openings = screen_minima(poly, graph, chunk)
+    added = []
+    for key, level in zip(keys.tolist(), openings.tolist()):
+        if plateau_exit(graph, key, level, eps)[0] is None:
+            for tunnel in tunnels_at(graph, key):
+                graph.add_edge(key, tunnel.end)
+                added.append(tunnel)
+    return added
 
 
 def screen_minima(poly: Polyhedron, graph: CagingGraph, chunk: int = 1_000_000,

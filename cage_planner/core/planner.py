@@ -144,7 +144,7 @@ class CagingResult:
 
 def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
               max_steps: int | None = None, count_total: bool = False,
-              tunnels: bool = True) -> CagingResult:
+              tunnels: bool = True, all_tunnels: bool = False) -> CagingResult:
     """Caging sets for the grasp requested at finger points ``p1``, ``p2``.
 
     Parameters
@@ -162,6 +162,13 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         Classify contact-space minima (Theorem 1) and add tunnel curves at
         false immobilizing grasps (Section IX.E), so the answer holds in free
         space. False gives the plain contact-space search.
+    all_tunnels : bool
+        With ``tunnels``: first find every false immobilizing grasp of the
+        object (an O(n^2) screen) so each tunnel is an edge from both ends.
+        By default a tunnel is added when the squeeze or the search meets its
+        false minimum, which misses only a tunnel whose lower end the search
+        reaches first and whose upper end it would otherwise reach later, at
+        a higher level (then sigma_max comes out too high).
 
     Raises
     ------
@@ -177,6 +184,9 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
                  "distance": float(np.linalg.norm(s1.point - s2.point))}
     graph = CagingGraph(poly)
     found: list[Tunnel] = []
+    if tunnels and all_tunnels:
+        from .immobilizing import add_all_tunnels  # imports the planner itself
+        found.extend(add_all_tunnels(graph))
     at_minimum = _tunnel_hook(graph, found) if tunnels else None
     squeezed = squeeze(graph, s1.face, s2.face, s1.point, at_minimum=at_minimum)
     start = squeezed.node
@@ -193,7 +203,7 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
 
 def _tunnel_hook(graph: CagingGraph, found: list):
     """``at_minimum`` for the search: tunnel curves of false immobilizing grasps."""
-    done: set[int] = set()
+    done: set[int] = {t.start for t in found}
 
     def at_minimum(key: int, d: float) -> list[tuple[int, float]]:
         if key not in done:

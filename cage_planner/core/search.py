@@ -138,6 +138,10 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
                 if nb not in seen:
                     seen.add(nb)
                     heapq.heappush(open_heap, (value, next(counter), nb, position))
+        for nb, value in graph.extra_neighbours(node):  # tunnel edges known up front
+            if nb not in seen:
+                seen.add(nb)
+                heapq.heappush(open_heap, (value, next(counter), nb, position))
         min_nb.append(_lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum,
                                         open_heap, seen, counter, position))
         if max_steps is not None and len(order) >= max_steps:

@@ -10,6 +10,12 @@ node; if the fingers meet first, the curve ends at an escape. d decreases
 along the whole curve, so the tunnel is an edge of G from q0 to a lower node
 and the sublevel equivalence of F, U and G is restored (IX.E).
 
+When tunnels are known. The planner adds a tunnel when the squeeze or the
+search meets its false minimum (lazily, at no cost elsewhere);
+``plan_cage(..., all_tunnels=True)`` first finds every false minimum of the
+object (``immobilizing.add_all_tunnels``, an O(n^2) screen) so each tunnel is
+usable from its lower end too, as G with all tunnel edges of Section IX.E.
+
 Which finger moves. With M_i' empty the surface near p_i lies outside the
 open medial hemisphere H_i, so H_i is all free or all solid; M_i non-empty
 means it is all free and the straight move towards the other finger is
