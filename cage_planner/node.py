@@ -280,7 +280,8 @@ class CagePlannerNode(Node):
         stored = self._resolve(request.object_id, request.object, config)
         p1 = conversions.point_to_array(request.finger1)
         p2 = conversions.point_to_array(request.finger2)
-        result = plan_cage(stored.poly, p1, p2, time_limit=config.time_limit_or_none)
+        result = plan_cage(stored.poly, p1, p2, time_limit=config.time_limit_or_none,
+                           all_tunnels=config.all_tunnels)
         response.result = conversions.result_to_msg(
             result, self._header(stored, config), stored.object_id, stored.poly)
         response.success = True

@@ -51,6 +51,10 @@ class NodeConfig:
         ``caging_results``.
     default_frame : str
         frame_id used when an ObjectMesh carries none.
+    all_tunnels : bool
+        compute_caging_sets finds every false immobilizing grasp first
+        (``plan_cage(all_tunnels=True)``: O(n^2) more work), so tunnel curves
+        serve the search from both ends.
 
     """
 
@@ -60,6 +64,7 @@ class NodeConfig:
     marker_scale: float = 0.01
     qos_depth: int = 10
     default_frame: str = 'world'
+    all_tunnels: bool = False
 
     @property
     def time_limit_or_none(self):
@@ -95,6 +100,7 @@ class ParameterSpec:
 _DOUBLE = ParameterType.PARAMETER_DOUBLE
 _INTEGER = ParameterType.PARAMETER_INTEGER
 _STRING = ParameterType.PARAMETER_STRING
+_BOOL = ParameterType.PARAMETER_BOOL
 
 #: Every parameter of the node; the order is the order of declaration.
 PARAMETERS = (
@@ -124,6 +130,11 @@ PARAMETERS = (
     ParameterSpec(
         'default_frame', _STRING,
         'frame_id of results and markers for an ObjectMesh whose header has none.'),
+    ParameterSpec(
+        'all_tunnels', _BOOL,
+        'compute_caging_sets: find every false immobilizing grasp of the object first '
+        '(O(n^2) more work) so tunnel curves are usable from both ends; false adds a '
+        'tunnel where the search meets its false minimum.'),
 )
 
 SPECS = {spec.name: spec for spec in PARAMETERS}
@@ -223,6 +234,9 @@ def validate_parameter(name, value):
             return f'{name} must be an integer, got {value!r}'
         if not spec.low <= value <= spec.high:
             return f'{name} must be in [{spec.low}, {spec.high}], got {value}'
+    elif spec.param_type == _BOOL:
+        if not isinstance(value, bool):
+            return f'{name} must be a boolean, got {value!r}'
     elif spec.param_type == _STRING:
         if not isinstance(value, str):
             return f'{name} must be a string, got {value!r}'

@@ -11,3 +11,4 @@ cage_planner:
     marker_scale: 0.01          # metres (absolute): finger sphere diameter on caging_markers; lines are a quarter of it wide
     qos_depth: 10               # history depth of the objects subscription and of caging_results (read-only)
     default_frame: "world"      # frame_id of results and markers when an ObjectMesh header has none
+    all_tunnels: false          # find every false immobilizing grasp first (O(n^2)); false: tunnels where the search meets them

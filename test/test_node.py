@@ -407,7 +407,7 @@ def test_parameters_are_declared_with_descriptors(shared):
     node = shared.node
     descriptors = {d.name: d for d in node.describe_parameters(
         ['surface_tolerance', 'cache_size', 'time_limit', 'marker_scale', 'qos_depth',
-         'default_frame'])}
+         'default_frame', 'all_tunnels'])}
     assert descriptors['cache_size'].read_only and descriptors['qos_depth'].read_only
     assert not descriptors['time_limit'].read_only
     assert descriptors['time_limit'].floating_point_range[0].from_value == 0.0
@@ -418,7 +418,7 @@ def test_parameters_are_declared_with_descriptors(shared):
 
 @pytest.mark.parametrize('name, value', [
     ('time_limit', -1.0), ('marker_scale', 0.0), ('default_frame', ''),
-    ('cache_size', 3), ('surface_tolerance', 'big'),
+    ('cache_size', 3), ('surface_tolerance', 'big'), ('all_tunnels', 'yes'),
 ])
 def test_invalid_parameter_changes_are_rejected(shared, name, value):
     before = shared.node.config
@@ -433,6 +433,29 @@ def test_valid_parameter_change_updates_the_config(shared):
         assert result.successful and shared.node.config.default_frame == 'base_link'
     finally:
         shared.node.set_parameters([Parameter('default_frame', value='world')])
+
+
+def test_all_tunnels_parameter_reaches_the_planner(shared, monkeypatch):
+    import cage_planner.node as node_module
+    seen = []
+    real = node_module.plan_cage
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get('all_tunnels'))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(node_module, 'plan_cage', spy)
+    name = 'crossed_grooves'
+    shared.publish_and_wait(mesh_msg(name, 'tunnels_probe'))
+    result, = shared.node.set_parameters([Parameter('all_tunnels', value=True)])
+    try:
+        assert result.successful and shared.node.config.all_tunnels
+        response = shared.call(shared.compute, compute_request(name, 'tunnels_probe'))
+        assert response.success, response.message
+        assert response.result.maximal.max_opening == pytest.approx(0.030)
+        assert seen[-1] is True
+    finally:
+        shared.node.set_parameters([Parameter('all_tunnels', value=False)])
 
 
 def test_surface_tolerance_change_applies_to_cached_objects(shared):
