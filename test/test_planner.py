@@ -145,12 +145,16 @@ def test_request_at_the_immobilizing_grasp_is_accepted(results):
 
 def test_request_above_sigma_max_is_not_in_a_set():
     poly, _, _ = bundled("pocket_block")
-    # a grasp across the block's side faces far from the pits: squeezing it
-    # slides the fingers together or into the pits; either way the requested
-    # opening (6 cm) exceeds every caging set bound found
-    r = plan_cage(poly, [0.03, 0.0, 0.0], [-0.03, 0.0, 0.0])
-    if r.caged:
-        assert r.request_in is None or r.requested["distance"] < r.maximal.sigma
+    # fingers on opposite rim corners of the two pits (top pit half-side
+    # b1 = 0.012 at z = c, bottom b2 = 0.015 at z = -c): the opening is
+    # sqrt(0.027^2 + 0.027^2 + 0.04^2) = 0.0553 m, above the block's
+    # sigma_max = 2c = 0.040 m. Squeezing still ends in the apex grasp, but the
+    # requested grasp itself lies in no caging set.
+    r = plan_cage(poly, [0.012, 0.012, 0.02], [-0.015, -0.015, -0.02])
+    assert r.requested["distance"] == pytest.approx(np.sqrt(2 * 0.027 ** 2 + 0.04 ** 2))
+    assert r.caged and r.immobilizing.distance == pytest.approx(0.024)
+    assert r.maximal.sigma == pytest.approx(0.040, abs=1e-12)
+    assert r.request_in is None
 
 
 @pytest.mark.parametrize("p1, message", [

@@ -53,14 +53,11 @@ class Puncture:
         Node key of the puncture grasp.
     sigma : float
         Its opening: the caging set it bounds is ``[sigma_0, sigma)``.
-    event : int
-        Index in X of the first node popped below it (entry to the new basin).
     """
 
     position: int
     node: int
     sigma: float
-    event: int
 
 
 @dataclass(frozen=True)
@@ -105,7 +102,7 @@ def _punctures(trace: SearchTrace, eps: float) -> list[Puncture]:
         if level <= last_level + eps:
             continue
         position = _saddle_on_tree_path(trace, event, level - eps)
-        punctures.append(Puncture(position, int(trace.nodes[position]), float(d[position]), event))
+        punctures.append(Puncture(position, int(trace.nodes[position]), float(d[position])))
         last_level = level
     return punctures
 

@@ -118,7 +118,7 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
     swapped = _orientation(graph, current, closure1, closure2, p1)
     path = [current]
     while not graph.is_escape(level):
-        step = _lower_neighbour_of_plateau(graph, current, level, eps)
+        step = plateau_exit(graph, current, level, eps)[0]
         if step is None and at_minimum is not None:
             below = [(k, v) for k, v in at_minimum(current, level) if v < level - eps]
             step = min(below, key=lambda kv: kv[1]) if below else None
@@ -133,15 +133,6 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
         swapped = _orientation(graph, current, star1, star2, finger1)
         path.append(current)
     return SqueezeResult(current, level, swapped, path)
-
-
-def _lower_neighbour_of_plateau(graph: CagingGraph, key: int, level: float,
-                                eps: float) -> tuple[int, float] | None:
-    """Lowest neighbour below ``level - eps`` of the plateau containing ``key``.
-
-    Returns None when the plateau is a minimum (see :func:`plateau_exit`).
-    """
-    return plateau_exit(graph, key, level, eps)[0]
 
 
 def plateau_exit(graph: CagingGraph, key: int, level: float,
