@@ -11,13 +11,15 @@ Interfaces (docs/ros.md has the details):
 * publishes every result on ``caging_results`` (CagingResult) and its
   markers on ``caging_markers`` (visualization_msgs/MarkerArray).
 
-Threading: the services are in a ReentrantCallbackGroup, the subscription
-in its own MutuallyExclusiveCallbackGroup, and :func:`main` spins a
-MultiThreadedExecutor, so a long search neither blocks the subscription
-nor other clients (the core is pure Python: threads interleave under the
-GIL, which rclpy releases while waiting). The cache is guarded by a lock;
-``plan_cage`` builds its own graph per call, so concurrent calls on one
-Polyhedron are safe.
+Concurrency: queries run in worker processes (:mod:`cage_planner.compute_pool`,
+``worker_processes`` of them): a search holds the GIL nearly all the time,
+and in a thread of this process it delayed the subscription by seconds.
+The service callbacks are coroutines in a ReentrantCallbackGroup: each
+submits its query and awaits it without holding an executor thread, so
+any number of requests may wait while the subscription (its own
+MutuallyExclusiveCallbackGroup) and new clients are served at once. Queries
+beyond ``worker_processes`` queue in the pool. The cache is guarded by a
+lock.
 
 Callbacks only convert (:mod:`cage_planner.conversions`), call the core and
 convert back; domain errors become ``success = False`` with the reason.
@@ -37,18 +39,21 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
 from std_msgs.msg import Header
 from visualization_msgs.msg import MarkerArray
 
 from . import conversions
 from . import markers as marker_builder
-from .core import CagePlannerError, find_immobilizing_grasps, MeshValidationError
-from .core import GraspRequestError, plan_cage, Polyhedron, SearchLimitError, Tolerances
+from .compute_pool import ComputePool, WorkerCrashedError
+from .core import CagePlannerError, GraspRequestError, MeshValidationError, Polyhedron
+from .core import SearchLimitError, Tolerances
 from .node_config import (config_from_values, declare_parameters, load_defaults, NODE_NAME,
                           SPECS, validate_parameter)
 
-#: Threads of the executor :func:`main` spins: services and the subscription
-#: each need a free thread to run concurrently.
+#: Threads of the executor :func:`main` spins. Callbacks only convert and
+#: dispatch (queries run in worker processes and are awaited without a
+#: thread), so a few suffice for the subscription and new requests at once.
 MIN_EXECUTOR_THREADS = 4
 
 
@@ -204,6 +209,8 @@ class CagePlannerNode(Node):
         self._cache = MeshCache(config.cache_size)
         self._marker_lock = threading.Lock()
         self._marker_keys = set()
+        self._pool = ComputePool(config.worker_processes)
+        self._pool.warm_up()
 
         services = ReentrantCallbackGroup()
         objects = MutuallyExclusiveCallbackGroup()
@@ -232,7 +239,8 @@ class CagePlannerNode(Node):
         self.get_logger().info(
             f'ready: cache_size {config.cache_size}, time_limit {config.time_limit:g} s, '
             f'surface_tolerance {config.surface_tolerance:g}, marker_scale '
-            f'{config.marker_scale:g} m, default_frame {config.default_frame!r}')
+            f'{config.marker_scale:g} m, default_frame {config.default_frame!r}, '
+            f'worker_processes {config.worker_processes}')
 
     # ------------------------------------------------------------ accessors
     @property
@@ -270,18 +278,19 @@ class CagePlannerNode(Node):
             f'{stored.poly.n_faces} faces, frame {msg.header.frame_id!r}'
             + (f'; evicted {evicted!r}' if evicted is not None else ''))
 
-    def _on_compute(self, request, response):
-        return self._answer('compute_caging_sets', self._compute, request, response)
+    async def _on_compute(self, request, response):
+        return await self._answer('compute_caging_sets', self._compute, request, response)
 
-    def _on_find(self, request, response):
-        return self._answer('find_immobilizing_grasps', self._find, request, response)
+    async def _on_find(self, request, response):
+        return await self._answer('find_immobilizing_grasps', self._find, request, response)
 
-    def _compute(self, request, response, config):
+    async def _compute(self, request, response, config):
         stored = self._resolve(request.object_id, request.object, config)
         p1 = conversions.point_to_array(request.finger1)
         p2 = conversions.point_to_array(request.finger2)
-        result = plan_cage(stored.poly, p1, p2, time_limit=config.time_limit_or_none,
-                           all_tunnels=config.all_tunnels)
+        result = await self._run(self._pool.plan(
+            stored.poly, p1, p2, time_limit=config.time_limit_or_none,
+            all_tunnels=config.all_tunnels))
         response.result = conversions.result_to_msg(
             result, self._header(stored, config), stored.object_id, stored.poly)
         response.success = True
@@ -289,11 +298,10 @@ class CagePlannerNode(Node):
         self._publish(stored, [response.result], config)
         return stored.object_id
 
-    def _find(self, request, response, config):
+    async def _find(self, request, response, config):
         stored = self._resolve(request.object_id, request.object, config)
-        ranked = find_immobilizing_grasps(
-            stored.poly, max_results=request.max_results or None,
-            time_limit=config.time_limit_or_none)
+        ranked = await self._run(self._pool.find(
+            stored.poly, request.max_results or None, time_limit=config.time_limit_or_none))
         response.grasps, response.max_openings = conversions.ranked_cages_to_msgs(
             ranked, stored.poly)
         response.success = True
@@ -304,19 +312,20 @@ class CagePlannerNode(Node):
         self._publish(stored, results, config, immobilizing=response.grasps)
         return stored.object_id
 
-    def _answer(self, service, compute, request, response):
+    async def _answer(self, service, compute, request, response):
         """
-        Run ``compute`` for a service call; turn errors into a failed response.
+        Run the coroutine ``compute`` for a service call; errors become a failed response.
 
-        Domain errors (bad mesh, bad points, unknown id, time limit) become
-        ``success = False`` with the reason; anything else is a bug, logged
-        with its traceback and reported as an internal error, so that the
-        executor never unwinds and the node keeps serving.
+        Domain errors (bad mesh, bad points, unknown id, time limit) and a
+        dead worker process become ``success = False`` with the reason;
+        anything else is a bug, logged with its traceback and reported as an
+        internal error, so that the executor never unwinds and the node
+        keeps serving.
         """
         config = self._config  # one snapshot for the whole request
         try:
-            object_id = compute(request, response, config)
-        except CagePlannerError as exc:
+            object_id = await compute(request, response, config)
+        except (CagePlannerError, WorkerCrashedError) as exc:
             response.success = False
             response.message = _failure_message(exc, config)
             self.get_logger().warning(f'{service} failed: {response.message}')
@@ -342,7 +351,31 @@ class CagePlannerNode(Node):
         self._config = config_from_values(
             {p.name: p.value for p in parameters if p.name in SPECS}, self._config)
 
+    def destroy_node(self):
+        """Stop the worker processes (running queries are abandoned), then destroy the node."""
+        self._pool.shutdown(wait=False, terminate=True)
+        return super().destroy_node()
+
     # -------------------------------------------------------------- helpers
+    async def _run(self, query):
+        """
+        Await a pool query (a concurrent.futures.Future) without holding a thread.
+
+        The rclpy Future is completed from the pool's thread, which then
+        wakes the executor so that it resumes this coroutine.
+        """
+        done = Future()
+
+        def finished(_):
+            done.set_result(None)
+            executor = self.executor
+            if executor is not None:
+                executor.wake()
+
+        query.add_done_callback(finished)
+        await done
+        return query.result()
+
     def _resolve(self, object_id, inline, config):
         """Return the object a request names, with the current surface tolerance."""
         if object_id:

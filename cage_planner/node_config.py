@@ -55,6 +55,9 @@ class NodeConfig:
         compute_caging_sets finds every false immobilizing grasp first
         (``plan_cage(all_tunnels=True)``: O(n^2) more work), so tunnel curves
         serve the search from both ends.
+    worker_processes : int
+        Processes that run queries (:mod:`cage_planner.compute_pool`);
+        0 runs them in threads of the node's process (GIL-shared).
 
     """
 
@@ -65,6 +68,7 @@ class NodeConfig:
     qos_depth: int = 10
     default_frame: str = 'world'
     all_tunnels: bool = False
+    worker_processes: int = 2
 
     @property
     def time_limit_or_none(self):
@@ -135,6 +139,11 @@ PARAMETERS = (
         'compute_caging_sets: find every false immobilizing grasp of the object first '
         '(O(n^2) more work) so tunnel curves are usable from both ends; false adds a '
         'tunnel where the search meets its false minimum.'),
+    ParameterSpec(
+        'worker_processes', _INTEGER,
+        'Processes that run queries in parallel (more requests wait in a queue); 0 runs '
+        "them in threads of the node's process, where a search slows the node's callbacks.",
+        read_only=True, low=0, high=256),
 )
 
 SPECS = {spec.name: spec for spec in PARAMETERS}

@@ -12,3 +12,4 @@ cage_planner:
     qos_depth: 10               # history depth of the objects subscription and of caging_results (read-only)
     default_frame: "world"      # frame_id of results and markers when an ObjectMesh header has none
     all_tunnels: false          # find every false immobilizing grasp first (O(n^2)); false: tunnels where the search meets them
+    worker_processes: 2         # processes that run queries in parallel, more wait in a queue; 0: threads of the node process (read-only)

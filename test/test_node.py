@@ -9,6 +9,7 @@ client node by a SingleThreadedExecutor that the test drives with
 
 import importlib.util
 import itertools
+import operator
 import os
 from pathlib import Path
 import signal
@@ -407,8 +408,9 @@ def test_parameters_are_declared_with_descriptors(shared):
     node = shared.node
     descriptors = {d.name: d for d in node.describe_parameters(
         ['surface_tolerance', 'cache_size', 'time_limit', 'marker_scale', 'qos_depth',
-         'default_frame', 'all_tunnels'])}
+         'default_frame', 'all_tunnels', 'worker_processes'])}
     assert descriptors['cache_size'].read_only and descriptors['qos_depth'].read_only
+    assert descriptors['worker_processes'].read_only
     assert not descriptors['time_limit'].read_only
     assert descriptors['time_limit'].floating_point_range[0].from_value == 0.0
     assert descriptors['cache_size'].integer_range[0].from_value == 1
@@ -419,6 +421,7 @@ def test_parameters_are_declared_with_descriptors(shared):
 @pytest.mark.parametrize('name, value', [
     ('time_limit', -1.0), ('marker_scale', 0.0), ('default_frame', ''),
     ('cache_size', 3), ('surface_tolerance', 'big'), ('all_tunnels', 'yes'),
+    ('worker_processes', 4),
 ])
 def test_invalid_parameter_changes_are_rejected(shared, name, value):
     before = shared.node.config
@@ -436,15 +439,15 @@ def test_valid_parameter_change_updates_the_config(shared):
 
 
 def test_all_tunnels_parameter_reaches_the_planner(shared, monkeypatch):
-    import cage_planner.node as node_module
+    pool = shared.node._pool
     seen = []
-    real = node_module.plan_cage
+    real = pool.plan
 
     def spy(*args, **kwargs):
         seen.append(kwargs.get('all_tunnels'))
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(node_module, 'plan_cage', spy)
+    monkeypatch.setattr(pool, 'plan', spy)
     name = 'crossed_grooves'
     shared.publish_and_wait(mesh_msg(name, 'tunnels_probe'))
     result, = shared.node.set_parameters([Parameter('all_tunnels', value=True)])
@@ -496,17 +499,29 @@ def test_docs_client_example_runs_against_the_node(shared, capsys):
 
 
 def test_internal_error_is_reported_and_the_node_keeps_serving(shared, monkeypatch):
-    import cage_planner.node as node_module
-
-    def broken(*args, **kwargs):
-        raise RuntimeError('simulated bug')
-
-    monkeypatch.setattr(node_module, 'plan_cage', broken)
+    # A bug inside the worker (here a ZeroDivisionError raised there) reaches
+    # the node as an exception of the query and is reported, not raised.
+    pool = shared.node._pool
+    monkeypatch.setattr(pool, 'plan', lambda *args, **kwargs: pool.submit(operator.truediv, 1, 0))
     response = shared.call(shared.compute, compute_request('crossed_grooves'))
     assert response.success is False
-    assert response.message.startswith('internal error') and 'simulated bug' in response.message
+    assert response.message.startswith('internal error')
+    assert 'ZeroDivisionError' in response.message
     monkeypatch.undo()
     assert shared.call(shared.compute, compute_request('crossed_grooves')).success
+
+
+def test_a_worker_that_dies_fails_its_request_and_the_pool_restarts(shared, monkeypatch):
+    pool = shared.node._pool
+    monkeypatch.setattr(pool, 'plan', lambda *args, **kwargs: pool.submit(os._exit, 3))
+    response = shared.call(shared.compute, compute_request('crossed_grooves'))
+    assert response.success is False
+    assert 'worker process died' in response.message and 'restarted' in response.message
+    monkeypatch.undo()
+    response = shared.call(shared.compute, compute_request('crossed_grooves'))
+    assert response.success, response.message
+    _, expected = core_result('crossed_grooves')
+    assert response.result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
 
 
 def test_parameter_file_overrides_the_defaults(tmp_path):

@@ -219,7 +219,8 @@ def test_parameter_file_declares_the_node_parameters():
     assert params == {
         'surface_tolerance': 1.0e-6, 'cache_size': 16, 'time_limit': 30.0,
         'marker_scale': 0.01, 'qos_depth': 10, 'default_frame': 'world',
-        'all_tunnels': False}
+        'all_tunnels': False, 'worker_processes': 2}
     assert all(isinstance(params[k], float)
                for k in ('surface_tolerance', 'time_limit', 'marker_scale'))
-    assert all(isinstance(params[k], int) for k in ('cache_size', 'qos_depth'))
+    assert all(isinstance(params[k], int)
+               for k in ('cache_size', 'qos_depth', 'worker_processes'))
