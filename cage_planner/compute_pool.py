@@ -150,9 +150,20 @@ class ComputePool:
         return outer
 
     def warm_up(self):
-        """Start the workers now (non-blocking), so the first query does not pay for it."""
-        for _ in range(max(self.processes, 1)):
-            self.submit(_ready)
+        """
+        Start the workers in the background, so the first query does not wait for them.
+
+        Returns at once: the first pool of a process starts the forkserver,
+        which imports the core (about a second) before it forks a worker.
+        """
+        def start():
+            try:
+                for _ in range(max(self.processes, 1)):
+                    self.submit(_ready)
+            except RuntimeError:
+                pass  # shut down before the workers started: nothing to warm
+
+        threading.Thread(target=start, name='cage_planner_warm_up', daemon=True).start()
 
     def shutdown(self, wait=True, terminate=False):
         """
