@@ -93,3 +93,53 @@ def c_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005):
             for y, n in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
                 mesh.polygon([(x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)], n)
     return mesh.arrays()
+
+
+def pit_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005, hp=0.003):
+    """A C-shaped bracket with a bump inside the bottom plate and a pit on top of the top plate.
+
+    The frame is ``c_bracket``'s: bottom plate z in [-c - t, -c] and top plate
+    z in [c, c + t] over x in [-a, a + t], y in [-a, a], joined by the wall
+    x in [a, a + t]. The bottom plate's inner face carries a pyramidal bump
+    (square base half-width b, height hb, apex (0, 0, -c + hb)) pointing up;
+    the top plate's inner face z = c is flat and its OUTER face z = c + t has
+    a pyramidal pit (half-width b, depth hp < t, bottom (0, 0, c + t - hp)).
+    Fingers on the bump apex and the pit bottom have air and then the top
+    plate between them.
+    """
+    mesh = RectMesh()
+    xs, ys = [-a, -b, b, a, a + t], [-a, -b, b, a]
+    inner = range(3)  # x-cells under the open gap (x < a)
+    for i in range(4):
+        for j in range(3):
+            x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
+            cell = lambda z: [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]  # noqa: E731
+            mesh.polygon(cell(-c - t), (0, 0, -1))
+            if not (i == 1 and j == 1):
+                mesh.polygon(cell(c + t), (0, 0, 1))
+            if i in inner:
+                mesh.polygon(cell(c), (0, 0, -1))
+                if not (i == 1 and j == 1):
+                    mesh.polygon(cell(-c), (0, 0, 1))
+    square = lambda z: [(-b, -b, z), (b, -b, z), (b, b, z), (-b, b, z)]  # noqa: E731
+    pyramid(mesh, square(-c), (0, 0, -c + hb), (0, 0, 1))
+    pyramid(mesh, square(c + t), (0, 0, c + t - hp), (0, 0, 1), bump=False)
+    levels = [-c - t, -c, c, c + t]
+    for j in range(3):
+        y0, y1 = ys[j], ys[j + 1]
+        for z0, z1 in ((-c - t, -c), (c, c + t)):
+            mesh.polygon([(-a, y0, z0), (-a, y1, z0), (-a, y1, z1), (-a, y0, z1)], (-1, 0, 0))
+        mesh.polygon([(a, y0, -c), (a, y1, -c), (a, y1, c), (a, y0, c)], (-1, 0, 0))
+        for k in range(3):
+            z0, z1 = levels[k], levels[k + 1]
+            mesh.polygon([(a + t, y0, z0), (a + t, y1, z0), (a + t, y1, z1), (a + t, y0, z1)],
+                         (1, 0, 0))
+    for i in range(4):
+        x0, x1 = xs[i], xs[i + 1]
+        for k in range(3):
+            if k == 1 and i in inner:
+                continue
+            z0, z1 = levels[k], levels[k + 1]
+            for y, n in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
+                mesh.polygon([(x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)], n)
+    return mesh.arrays()

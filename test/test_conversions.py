@@ -45,7 +45,7 @@ def convex():
 
 def test_conversions_do_not_import_rclpy():
     code = ('import sys, cage_planner.conversions, cage_planner.markers, '
-            'cage_planner.node_config; '
+            'cage_planner.node_config, cage_planner.compute_pool; '
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))")
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60)

@@ -24,7 +24,7 @@ import pytest
 from cage_planner.core import (CagingGraph, Polyhedron, classify_node,
                                find_immobilizing_grasps, plan_cage)
 from cage_planner.core.tunnels import tunnel_from, tunnels_at
-from mesh_builders import c_bracket
+from mesh_builders import c_bracket, pit_bracket
 from reference_bruteforce import reference_sigma_max
 
 A, C, T, B, HB = 0.03, 0.02, 0.006, 0.008, 0.005
@@ -127,3 +127,113 @@ def test_all_tunnels_up_front_give_the_same_answers(bracket):
         assert a.caged == b.caged
         if a.caged:
             assert a.maximal.sigma == b.maximal.sigma
+
+
+# -- A tunnel into material: a different, TRUE cage (mesh_builders.pit_bracket) ------------------
+#
+# The bracket frame of c_bracket with new sizes, a = 0.03, c = 0.01, t = 0.012: bottom plate
+# z in [-c - t, -c] = [-0.022, -0.010], top plate z in [c, c + t] = [0.010, 0.022], both over
+# x in [-a, a + t] = [-0.030, 0.042], y in [-a, a]; wall x in [a, a + t]. A bump (half-width
+# b = 0.008, height hb = 0.004) on the bottom plate's inner face, apex L = (0, 0, -c + hb) =
+# (0, 0, -0.006); the top plate's inner face z = c is flat; its OUTER face z = c + t has a pit
+# (half-width b, depth hp = 0.006), bottom P = (0, 0, c + t - hp) = (0, 0, 0.016). Between L
+# and P: air, then the top plate.
+#
+# Request: finger 1 on the bump's +x side, finger 2 on the pit's -x side (off the tips).
+#
+# Contact space alone (tunnels=False).
+# * Squeeze: on these two faces the vertical gap grows away from the axis on both, so the
+#   lowest node is (L, P): sigma_0 = 2c + t - hp - hb = 0.022. It is an isolated minimum of U
+#   (finger 1 leaving the tip goes down, finger 2 leaving the pit bottom goes up).
+# * sigma_max = 2c + t = 0.032. Lower bound: while finger 1 is on the bottom inner face
+#   (bump included) and finger 2 on the top outer face (pit included) they cannot meet, so
+#   one must reach the edge of its face. Finger 1 on that edge (|x| or |y| = a, z = -c):
+#   finger 2 outside the pit is >= 2c + t higher, in the pit it is >= 2c + t - hp = 0.026
+#   higher and >= a - b = 0.022 aside, d >= 0.034. Finger 2 on its edge (x = -a, x = a + t
+#   or |y| = a, z = c + t): finger 1 is >= 2c + t lower, or on the bump >= 2c + t - hb =
+#   0.028 lower and >= 0.022 aside, d >= 0.035. So sigma_max >= 2c + t. Upper bound: leave
+#   tip and pit together along y = 0 (d rises to 2c + t at the bases), slide together to the
+#   open end x = -a at 2c + t, finger 2 goes down the end face onto the top inner face
+#   (d falls to 2c), both slide at y = a / 2 to the wall at 2c, finger 1 climbs the wall to
+#   finger 2: d falls to 0.
+#
+# With tunnels (the default). (L, P) is a false immobilizing grasp: above the tip is air
+# (M_1 non-empty), below the pit bottom is the top plate (M_2 empty), so only finger 1
+# retracts, along +z. Its ray hits the top plate's inner face at H = (0, 0, c) after
+# 2c - hb = 0.016 < 0.022: material between the fingers. The squeeze on (that face, the pit)
+# ends at the pit bottom over its foot H (on the central square's diagonal: an edge-vertex
+# node), d = t - hp = 0.006, and no lower node follows: v0 = (H, P), a TRUE immobilizing
+# grasp (both fingers press into the top plate), sigma_0 = t - hp = 0.006.
+# * sigma_max = t = 0.012: the same argument on the top plate. While finger 1 is on its
+#   inner face (flat) and finger 2 on its outer face, d >= t at either face's edge (finger 2
+#   in the pit is >= t - hp higher but >= a - b aside: d >= 0.0228); and moving together to
+#   x = -a at d = t, finger 2 slides down the end face onto finger 1. No false minimum lies
+#   below t, so the contact-space search from (H, P) gives the same t.
+PA, PC, PT, PB, PHB, PHP = 0.03, 0.01, 0.012, 0.008, 0.004, 0.006
+PIT_APEX = np.array([0, 0, -PC + PHB])          # L
+PIT_BOTTOM = np.array([0, 0, PC + PT - PHP])    # P
+PIT_FOOT = np.array([0, 0, PC])                 # H
+PIT_REQUEST = (np.array([0.004, 0.001, -PC + PHB / 2]),          # bump's +x side, halfway down
+               np.array([-0.004, -0.001, PC + PT - PHP / 2]))    # pit's -x side, halfway up
+
+
+@pytest.fixture(scope="module")
+def pit_bracket_poly():
+    return Polyhedron.from_arrays(*pit_bracket(PA, PC, PT, PB, PHB, PHP))
+
+
+def test_pit_bracket_contact_space_alone_cages_at_the_false_grasp(pit_bracket_poly):
+    poly = pit_bracket_poly
+    result = plan_cage(poly, *PIT_REQUEST, tunnels=False)
+    assert result.caged and result.tunnels == []
+    q0 = result.immobilizing
+    assert np.allclose(q0.p1, PIT_APEX, atol=1e-12) and np.allclose(q0.p2, PIT_BOTTOM, atol=1e-12)
+    assert q0.contact_type == "vertex-vertex"
+    assert q0.distance == pytest.approx(2 * PC + PT - PHP - PHB)       # 0.022
+    assert result.maximal.sigma_0 == pytest.approx(2 * PC + PT - PHP - PHB)
+    assert result.maximal.sigma == pytest.approx(2 * PC + PT)          # 0.032, by hand
+    node_class = classify_node(CagingGraph(poly), q0.node)
+    assert node_class.false_immobilizing and not node_class.regular
+    assert node_class.m1.components > 0 and node_class.m2.components == 0
+
+
+def test_pit_bracket_tunnel_hits_the_top_plate_and_finds_a_true_cage(pit_bracket_poly):
+    poly = pit_bracket_poly
+    result = plan_cage(poly, *PIT_REQUEST)
+    assert result.caged
+    assert result.escape.distance == 0.0  # the search went on to an escape above sigma_max
+    # one tunnel, finger 1 retracted from the false grasp, stopped by the top plate at H
+    assert len(result.tunnels) == 1
+    tunnel = result.tunnels[0]
+    assert tunnel["moved_finger"] == 1 and not tunnel["fingers_meet"]
+    assert np.allclose(tunnel["start"]["p1"], PIT_APEX, atol=1e-12)
+    assert np.allclose(tunnel["start"]["p2"], PIT_BOTTOM, atol=1e-12)
+    assert np.allclose(tunnel["hit"], PIT_FOOT, atol=1e-12)
+    # the squeeze went through it: false grasp (0.022), then the new polychoron's lowest node
+    assert [g.distance for g in result.squeeze_path] == pytest.approx(
+        [2 * PC + PT - PHP - PHB, PT - PHP])
+    q0 = result.immobilizing
+    assert np.allclose(q0.p1, PIT_FOOT, atol=1e-12) and np.allclose(q0.p2, PIT_BOTTOM, atol=1e-12)
+    assert q0.contact_type == "edge-vertex"
+    node_class = classify_node(CagingGraph(poly), q0.node)
+    assert node_class.free == node_class.contact == "immobilizing"
+    assert node_class.regular and not node_class.false_immobilizing
+    assert result.maximal.sigma_0 == pytest.approx(PT - PHP)           # 0.006, by hand
+    assert result.maximal.sigma == pytest.approx(PT)                   # 0.012, by hand
+    # the contact-space search started at the true grasp's own fingers agrees: no tunnel there
+    plain = plan_cage(poly, q0.p1, q0.p2, tunnels=False)
+    assert plain.immobilizing.node == q0.node
+    assert plain.maximal.sigma == pytest.approx(PT)
+
+
+def test_pit_bracket_against_the_brute_force_reference(pit_bracket_poly):
+    # contact space (the reference has no tunnels): from the false grasp it brackets 2c + t
+    # and its lower bound already excludes the tunnel's answer t; from the true grasp it
+    # brackets t (and excludes 0: the fingers do not slip out at once)
+    v, f = pit_bracket_poly.vertices, pit_bracket_poly.faces
+    false = reference_sigma_max(v, f, PIT_APEX, PIT_BOTTOM, max_edge=0.008)
+    assert false.lower_bound - 1e-9 <= 2 * PC + PT <= false.sigma_max + 1e-9
+    assert false.lower_bound > PT
+    true = reference_sigma_max(v, f, PIT_FOOT, PIT_BOTTOM, max_edge=0.006)
+    assert true.lower_bound - 1e-9 <= PT <= true.sigma_max + 1e-9
+    assert true.lower_bound > 0 and true.sigma_max < 2 * PC + PT - PHP - PHB
