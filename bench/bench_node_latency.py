@@ -1,4 +1,5 @@
-"""Benchmark of the node's responsiveness while a long query runs.
+"""
+Benchmark of the node's responsiveness while a long query runs.
 
 Starts the cage_planner node in-process (a MultiThreadedExecutor in a
 thread, as ``main`` does), sends one long ``compute_caging_sets`` request
@@ -141,7 +142,7 @@ def measure(worker_processes, seconds):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--seconds', type=float, default=4.0,
                         help='time_limit of the long query (default 4 s)')
     parser.add_argument('--json', type=Path, help='also write the figures to this file')

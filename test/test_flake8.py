@@ -1,7 +1,7 @@
 """
 flake8 with the ROS 2 (ament_flake8) configuration, on the ROS layer.
 
-The ROS layer (node, conversions, markers, parameters, demo, their tests
+The ROS layer (node, conversions, markers, parameters, demo, compute pool, their tests
 and the docs example) follows the ament style: single quotes, Google
 import order, 99 columns. The caging core and cli.py predate it (double
 quotes throughout), so they are not checked here.
@@ -20,8 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 ROS_LAYER = [
     'cage_planner/node.py', 'cage_planner/conversions.py', 'cage_planner/markers.py',
     'cage_planner/node_config.py', 'cage_planner/demo.py',
-    'docs/examples/client_example.py',
-    'test/test_node.py', 'test/test_conversions.py', 'test/test_markers.py',
+    'cage_planner/compute_pool.py',
+    'docs/examples/client_example.py', 'bench/bench_node_latency.py',
+    'test/test_node.py', 'test/test_compute_pool.py', 'test/test_conversions.py',
+    'test/test_markers.py',
     'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
 ]
 

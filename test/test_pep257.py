@@ -17,8 +17,10 @@ ROOT = Path(__file__).resolve().parents[1]
 ROS_LAYER = [
     'cage_planner/node.py', 'cage_planner/conversions.py', 'cage_planner/markers.py',
     'cage_planner/node_config.py', 'cage_planner/demo.py',
+    'cage_planner/compute_pool.py', 'bench/bench_node_latency.py',
     'docs/examples/client_example.py',
-    'test/test_node.py', 'test/test_conversions.py', 'test/test_markers.py',
+    'test/test_node.py', 'test/test_compute_pool.py', 'test/test_conversions.py',
+    'test/test_markers.py',
     'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
 ]
 
