@@ -15,18 +15,23 @@ paper's example: 729 of 136,632 nodes).
 A node is named by its *pair key* ``x * n_features + y`` (canonical feature
 ids ``x <= y``, see critical_points), an int64. Keys need no table: a key
 decodes to its features, and the closed forms give its opening and finger
-points again whenever a report needs them. The hot path evaluates a whole
-neighbourhood in a handful of numpy calls (one per kind pair), and can do so
-for several nodes at once (:meth:`CagingGraph.neighbourhoods`).
+points again whenever a report needs them. A whole neighbourhood is
+evaluated in a handful of numpy calls (one per kind pair), and so are several
+at once (:meth:`CagingGraph.neighbourhoods`). The search's hot path works per
+polychoron instead (:meth:`CagingGraph.polychoron_node_lists`): one kernel
+call per kind pair for a whole batch of polychora, on per-face tables.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from .critical_points import EE, NODE_TYPE_NAMES, VE, VF, VV, CLOSED_FORMS, evaluate_pairs
+from .critical_points import (EE, NODE_TYPE_NAMES, VE, VF, VV, CLOSED_FORMS, EdgeData,
+                              FaceData, dot, edge_parameter, edge_parameters,
+                              evaluate_pairs, face_height)
 from .polyhedron import Polyhedron
 
 
@@ -71,7 +76,8 @@ class CagingGraph:
         self.poly = poly
         self.n_features = poly.n_features
         self._stars: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._incident: dict[int, tuple[int, ...]] = {}
+        self._incident: dict[int, tuple[tuple[int, ...], tuple[int, ...], int, int]] = {}
+        self._face_tables: _FaceTables | None = None
         self._extra_edges: dict[int, dict[int, float]] = {}
         self._escape_below = poly.tol.zero * poly.scale
         #: Candidate feature pairs whose closed form was evaluated (with repeats).
@@ -190,42 +196,116 @@ class CagingGraph:
         """Ids ``i * n_faces + j`` (``i <= j``) of the polychora P_ij holding node ``key``.
 
         Node (x, y) lies on P_ij for every face i at x and j at y (Definition 9).
+        The list is in the iteration order of the set of these ids built in
+        the order ``for i in faces(x) for j in faces(y)`` (the search's push
+        order depends on it).
         """
-        x, y = self.features(key)
+        x, y = divmod(int(key), self.n_features)
+        fi, si, lo_i, hi_i = self._faces_at(x)
+        fj, sj, lo_j, hi_j = self._faces_at(y)
+        # the same ids inserted in the same order (so the same set), without
+        # the per-pair min/max when one side's faces all come first
+        if hi_i <= lo_j:
+            return list({a + j for a in si for j in fj})
+        if hi_j <= lo_i:
+            return list({i + b for i in fi for b in sj})
         nf = self.poly.n_faces
-        fi, fj = self._faces_at(x), self._faces_at(y)
         return list({(i * nf + j) if i <= j else (j * nf + i) for i in fi for j in fj})
 
-    def _faces_at(self, fid: int) -> tuple[int, ...]:
-        faces = self._incident.get(fid)
-        if faces is None:
+    def _faces_at(self, fid: int) -> tuple[tuple[int, ...], tuple[int, ...], int, int]:
+        """Faces at feature ``fid``: ``(faces, faces * n_faces, min, max)``."""
+        entry = self._incident.get(fid)
+        if entry is None:
             faces = tuple(self.poly.incident_faces(fid).tolist())
-            self._incident[fid] = faces
-        return faces
+            nf = self.poly.n_faces
+            entry = (faces, tuple(f * nf for f in faces), min(faces), max(faces))
+            self._incident[fid] = entry
+        return entry
 
     def nodes_on_polychora(self, ids) -> list[tuple[np.ndarray, np.ndarray]]:
         """Keys and openings of the nodes on each polychoron's boundary.
 
+        Returns, for each id, ``(keys (k,) int64 sorted, d (k,) float)``.
+        """
+        keys, d, bounds = self._polychoron_nodes(ids)
+        bounds = bounds.tolist()
+        return [(keys[lo:hi], d[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
+
+    def polychoron_node_lists(self, ids) -> list[tuple[list[int], list[float]]]:
+        """:meth:`nodes_on_polychora` as Python lists (for the search's push loop)."""
+        keys, d, bounds = self._polychoron_nodes(ids)
+        keys, d, bounds = keys.tolist(), d.tolist(), bounds.tolist()
+        return [(keys[lo:hi], d[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
+
+    def _polychoron_nodes(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Valid nodes of m polychora, concatenated: ``keys (t,), d (t,), bounds (m + 1,)``.
+
+        Polychoron r owns ``keys[bounds[r]:bounds[r + 1]]`` (sorted, unique).
         The boundary cells of P_ij are the products of closure(i) and
-        closure(j) (``face_closure``, columns: 3 vertices, 3 edges, the face),
-        so each kind pair is one fixed block of columns, sliced for all the
-        polychora at once.
+        closure(j) (3 vertices, 3 edges, the face each), so every kind pair
+        is a fixed 3 x 3 (or 3 x 1) block per polychoron: the closed-form
+        kernels run once per kind on broadcast (rows, 3, 3) blocks of per-face
+        constants (:class:`_FaceTables`), 42 candidate pairs per polychoron.
+        Vertex-edge and vertex-face pairs come from both sides: the face rows
+        are stacked as ``[i; j]`` against ``[j; i]`` (2m rows), one call each.
+        Finger points and openings are computed for the valid pairs only.
         """
         ids = np.asarray(ids, dtype=np.int64)
-        poly = self.poly
-        nv, nve = poly.n_vertices, poly.n_vertices + poly.n_edges
-        first, second = np.divmod(ids, poly.n_faces)
-        a, b = poly.face_closure[first], poly.face_closure[second]
-        va, ea, fa = a[:, :3], a[:, 3:6] - nv, a[:, 6:] - nve
-        vb, eb, fb = b[:, :3], b[:, 3:6] - nv, b[:, 6:] - nve
-        m = len(ids)
-        blocks = {
-            VV: _column_products(va, vb),
-            EE: _column_products(ea, eb),
-            VE: _joined(_column_products(va, eb), _column_products(vb, ea)),
-            VF: _joined(_column_products(va, fb), _column_products(vb, fa)),
-        }
-        return self._evaluate_blocks(blocks, m)
+        if self._face_tables is None:
+            self._face_tables = _FaceTables(self.poly)
+        tol, n, m = self.poly.tol, self.n_features, len(ids)
+        first, second = np.divmod(ids, self.poly.n_faces)
+        a = self._face_tables.gather(np.concatenate([first, second]))  # rows [i; j]
+        b = self._face_tables.gather(np.concatenate([second, first]))  # rows [j; i]
+        owners, keys, openings = [], [], []
+        # VV, all valid: face i (rows < m) against face j
+        openings.append(_distance(a.points[:m, :, None] - b.points[:m, None]).ravel())
+        keys.append(_pair_key(a.vertex[:m, :, None], b.vertex[:m, None], n).ravel())
+        owners.append(np.repeat(np.arange(m, dtype=np.int64), 9))
+        # EE: an edge of face i (first, as in edge_edge) against one of face j
+        ee_a, ee_b = a.edges, b.edges
+        ok, s, t = edge_parameters(tol, EdgeData._make(x[:m, :, None] for x in ee_a),
+                                   EdgeData._make(x[:m, None] for x in ee_b))
+        r, i, j = np.nonzero(ok)  # the valid cells (row, i, j) of the (rows, 3, 3) block
+        p1 = ee_a.start[r, i] + s[r, i, j][:, None] * ee_a.vector[r, i]
+        p2 = ee_b.start[r, j] + t[r, i, j][:, None] * ee_b.vector[r, j]
+        openings.append(_distance(p1 - p2))
+        keys.append(_pair_key(a.edge_id[r, i], b.edge_id[r, j], n))
+        owners.append(r)
+        # VE: a vertex of one face against an edge of the other (2m rows; vertex
+        # ids are below edge and face ids, so the key needs no min/max)
+        ok, t = edge_parameter(tol.interior, a.points[:, :, None], a.vertex[:, :, None],
+                               EdgeData._make(x[:, None] for x in ee_b))
+        r, i, j = np.nonzero(ok)
+        foot = ee_b.start[r, j] + t[r, i, j][:, None] * ee_b.vector[r, j]
+        openings.append(_distance(a.points[r, i] - foot))
+        keys.append(a.vertex[r, i] * n + b.edge_id[r, j])
+        owners.append(r % m)
+        # VF: a vertex of one face against the other face (2m rows)
+        ok, height = face_height(tol.interior, a.points, a.vertex,
+                                 FaceData._make(x[:, None] for x in b.face))
+        r, i = np.nonzero(ok)
+        point = a.points[r, i]
+        openings.append(_distance(point - (point - height[r, i][:, None] * b.face.normal[r])))
+        keys.append(a.vertex[r, i] * n + b.face_id[r])
+        owners.append(r % m)
+        self.pairs_evaluated += 42 * m   # 9 VV + 9 EE + 18 VE + 6 VF candidates each
+
+        key = np.concatenate(keys)
+        d = np.concatenate(openings)
+        # one sort groups by polychoron and drops a pair met twice in one (both
+        # orders of a pair shared by faces i and j: the same value, so any
+        # copy will do and the sort need not be stable)
+        span = np.int64(n) * n
+        combined = np.concatenate(owners) * span + key
+        order = combined.argsort()
+        combined = combined[order]
+        first_copy = np.empty(len(combined), dtype=bool)
+        first_copy[:1] = True
+        np.not_equal(combined[1:], combined[:-1], out=first_copy[1:])
+        order = order[first_copy]
+        bounds = np.searchsorted(combined[first_copy], np.arange(m + 1) * span)
+        return key[order], d[order], bounds
 
     def _evaluate_blocks(self, blocks, n_owners) -> list[tuple[np.ndarray, np.ndarray]]:
         """Closed forms of ``blocks[kind] = (a, b, owner)``, grouped by owner.
@@ -313,19 +393,62 @@ def _products(first: list[np.ndarray], second: list[np.ndarray], period: int):
     return a, b, owner % period
 
 
-def _column_products(first: np.ndarray, second: np.ndarray):
-    """Row-wise products: all pairs ``(first[r, i], second[r, j])``, owner r.
+def _distance(diff: np.ndarray) -> np.ndarray:
+    """Lengths of vectors ``diff`` (..., 3): shape (...), as ``sqrt(((diff ** 2).sum(-1))``."""
+    return np.sqrt(dot(diff, diff))
 
-    first : (m, p) int, second : (m, q) int. Returns a, b, owner, each (m p q,).
+
+def _pair_key(x: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
+    """Pair keys of broadcastable global id arrays x, y (either order)."""
+    return np.minimum(x, y) * n + np.maximum(x, y)
+
+
+class _Side(NamedTuple):
+    """Constants of k faces, for the closed forms on polychoron blocks.
+
+    points : (k, 3, 3) corner coordinates; vertex : (k, 3) corner ids;
+    edges : EdgeData of the face edges, fields (k, 3, 3) and (k, 3);
+    edge_id : (k, 3) global edge ids; face : FaceData of the face, fields
+    (k, 3) and (k,); face_id : (k,) global face id.
     """
-    m, p = first.shape
-    q = second.shape[1]
-    a = np.repeat(first, q, axis=1).ravel()
-    b = np.tile(second, (1, p)).ravel()
-    owner = np.repeat(np.arange(m), p * q)
-    return a, b, owner
+
+    points: np.ndarray
+    vertex: np.ndarray
+    edges: EdgeData
+    edge_id: np.ndarray
+    face: FaceData
+    face_id: np.ndarray
 
 
-def _joined(*blocks):
-    """Concatenate (a, b, owner) blocks."""
-    return tuple(np.concatenate(parts) for parts in zip(*blocks))
+class _FaceTables:
+    """Per-face constants packed in one float and one int table (nf rows).
+
+    One fancy index per table fetches everything the closed forms need for
+    k faces; :meth:`gather` hands out named views of the rows.
+    Float columns: corners (9), edge starts (9), edge vectors (9), edge
+    |b - a|^2 (3) and inverse (3), face origin, normal, e0, e1 (3 each),
+    g00, g01, g11, inv_det. Int columns: corner ids (3), global edge ids
+    (3), global face id, edge end a (3), edge end b (3).
+    """
+
+    def __init__(self, poly: Polyhedron):
+        geo = poly.geometry
+        nf, fe = poly.n_faces, poly.face_edges
+        ends = poly.edges[fe]                                   # (nf, 3, 2)
+        self.floats = np.hstack([
+            poly.vertices[poly.faces].reshape(nf, 9), geo.edge_start[fe].reshape(nf, 9),
+            geo.edge_vector[fe].reshape(nf, 9), geo.edge_length2[fe], geo.edge_inv_length2[fe],
+            geo.face_origin, poly.face_normals, geo.face_e0, geo.face_e1,
+            np.stack([geo.face_g00, geo.face_g01, geo.face_g11, geo.face_inv_det], axis=1),
+        ])
+        self.ints = np.hstack([poly.face_closure, ends[:, :, 0], ends[:, :, 1]])
+
+    def gather(self, faces: np.ndarray) -> _Side:
+        """Views of the rows of ``faces`` (k,)."""
+        f, i = self.floats[faces], self.ints[faces]
+        k = len(faces)
+        edges = EdgeData(f[:, 9:18].reshape(k, 3, 3), f[:, 18:27].reshape(k, 3, 3),
+                         f[:, 27:30], f[:, 30:33], i[:, 7:10], i[:, 10:13])
+        face = FaceData(f[:, 33:36], f[:, 36:39], f[:, 39:42], f[:, 42:45],
+                        f[:, 45], f[:, 46], f[:, 47], f[:, 48], i[:, 0], i[:, 1], i[:, 2])
+        return _Side(f[:, :9].reshape(k, 3, 3), i[:, :3], edges, i[:, 3:6], face, i[:, 6])

@@ -34,6 +34,7 @@ faces) the lower id is also the lower-dimensional feature.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -113,8 +114,74 @@ def evaluate_pairs(poly: Polyhedron, x, y) -> PairBatch:
 
 # ------------------------------------------------------------- closed forms
 # Each takes LOCAL indices of one kind pair (vertex index, edge index, face
-# index) and returns (ok (k,) bool, p1 (k, 3), p2 (k, 3)); the hot path of the
-# search calls them directly, one call per kind pair and neighbourhood.
+# index) and returns (ok (k,) bool, p1 (k, 3), p2 (k, 3)). The arithmetic
+# lives in the shape-generic kernels below (``edge_parameter`` etc.), shared with
+# ``CagingGraph.nodes_on_polychora``: they broadcast over any leading axes (points
+# (..., 3), scalars (...)), and every value is the same IEEE operation on the
+# same operands whatever the shapes, so both paths give bit-identical results.
+
+def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of broadcastable (..., 3) arrays: shape (...).
+
+    Summed left to right, ``(x0 y0 + x1 y1) + x2 y2``: the order numpy's
+    ``(x * y).sum(axis=-1)`` uses for 3 terms (so the same bits), without its
+    slow per-row reduction loop (one product, two adds: few calls on small arrays).
+    """
+    product = x * y
+    return product[..., 0] + product[..., 1] + product[..., 2]
+
+
+class EdgeData(NamedTuple):
+    """Constants of edges, gathered or broadcast (``...`` any leading shape).
+
+    start, vector : (..., 3) float (``a``, ``b - a``); length2, inv_length2 :
+    (...) float; end0, end1 : (...) int, the vertex indices a and b.
+    """
+
+    start: np.ndarray
+    vector: np.ndarray
+    length2: np.ndarray
+    inv_length2: np.ndarray
+    end0: np.ndarray
+    end1: np.ndarray
+
+
+class FaceData(NamedTuple):
+    """Constants of faces (``...`` any leading shape; see ``GeometryTables``).
+
+    origin, normal, e0, e1 : (..., 3) float; g00, g01, g11, inv_det : (...)
+    float; corner0, corner1, corner2 : (...) int vertex indices.
+    """
+
+    origin: np.ndarray
+    normal: np.ndarray
+    e0: np.ndarray
+    e1: np.ndarray
+    g00: np.ndarray
+    g01: np.ndarray
+    g11: np.ndarray
+    inv_det: np.ndarray
+    corner0: np.ndarray
+    corner1: np.ndarray
+    corner2: np.ndarray
+
+
+def edge_data(poly, e) -> EdgeData:
+    """:class:`EdgeData` of local edge indices ``e`` (k,)."""
+    geo = poly.geometry
+    ends = poly.edges[e]
+    return EdgeData(geo.edge_start[e], geo.edge_vector[e], geo.edge_length2[e],
+                    geo.edge_inv_length2[e], ends[:, 0], ends[:, 1])
+
+
+def face_data(poly, f) -> FaceData:
+    """:class:`FaceData` of local face indices ``f`` (k,)."""
+    geo = poly.geometry
+    corners = poly.faces[f]
+    return FaceData(geo.face_origin[f], poly.face_normals[f], geo.face_e0[f], geo.face_e1[f],
+                    geo.face_g00[f], geo.face_g01[f], geo.face_g11[f], geo.face_inv_det[f],
+                    corners[:, 0], corners[:, 1], corners[:, 2])
+
 
 def vertex_vertex(poly, u, v):
     """Any vertex pair is a node; u = v is an escape."""
@@ -123,15 +190,20 @@ def vertex_vertex(poly, u, v):
 
 def vertex_edge(poly, u, e):
     """Foot of vertex u on edge e = (a, b): t = (u - a).(b - a) / |b - a|^2."""
-    tol = poly.tol.interior
-    geo = poly.geometry
-    ends = poly.edges[e]
-    a = geo.edge_start[e]
-    ab = geo.edge_vector[e]
     point = poly.vertices[u]
-    t = ((point - a) * ab).sum(axis=1) * geo.edge_inv_length2[e]
-    ok = (u != ends[:, 0]) & (u != ends[:, 1]) & (t > tol) & (t < 1.0 - tol)
-    return ok, point, a + t[:, None] * ab
+    edge = edge_data(poly, e)
+    ok, t = edge_parameter(poly.tol.interior, point, u, edge)
+    return ok, point, edge.start + t[:, None] * edge.vector
+
+
+def edge_parameter(tol, point, u, edge: EdgeData):
+    """Kernel of :func:`vertex_edge`: ``(ok, t)`` of points (..., 3) with vertex ids u.
+
+    The foot is ``edge.start + t[..., None] * edge.vector``.
+    """
+    t = dot(point - edge.start, edge.vector) * edge.inv_length2
+    ok = (u != edge.end0) & (u != edge.end1) & (t > tol) & (t < 1.0 - tol)
+    return ok, t
 
 
 def vertex_face(poly, u, f):
@@ -140,20 +212,26 @@ def vertex_face(poly, u, f):
     Barycentric coordinates of the foot from the face's precomputed Gram
     matrix (``Polyhedron.geometry``); the normal component drops out.
     """
-    tol = poly.tol.interior
-    geo = poly.geometry
     point = poly.vertices[u]
-    rel = point - geo.face_origin[f]
-    normal = poly.face_normals[f]
-    foot = point - (rel * normal).sum(axis=1)[:, None] * normal
-    d20 = (rel * geo.face_e0[f]).sum(axis=1)
-    d21 = (rel * geo.face_e1[f]).sum(axis=1)
-    beta = (geo.face_g11[f] * d20 - geo.face_g01[f] * d21) * geo.face_inv_det[f]
-    gamma = (geo.face_g00[f] * d21 - geo.face_g01[f] * d20) * geo.face_inv_det[f]
-    corners = poly.faces[f]
+    face = face_data(poly, f)
+    ok, height = face_height(poly.tol.interior, point, u, face)
+    return ok, point, point - height[:, None] * face.normal
+
+
+def face_height(tol, point, u, face: FaceData):
+    """Kernel of :func:`vertex_face`: ``(ok, h)`` of points (..., 3) with vertex ids u.
+
+    h is the height over the face plane: the foot is ``point - h[..., None] * face.normal``.
+    """
+    rel = point - face.origin
+    height = dot(rel, face.normal)
+    d20 = dot(rel, face.e0)
+    d21 = dot(rel, face.e1)
+    beta = (face.g11 * d20 - face.g01 * d21) * face.inv_det
+    gamma = (face.g00 * d21 - face.g01 * d20) * face.inv_det
     ok = ((beta > tol) & (gamma > tol) & (1.0 - beta - gamma > tol)
-          & (corners[:, 0] != u) & (corners[:, 1] != u) & (corners[:, 2] != u))
-    return ok, point, foot
+          & (face.corner0 != u) & (face.corner1 != u) & (face.corner2 != u))
+    return ok, height
 
 
 def edge_edge(poly, e1, e2):
@@ -164,30 +242,33 @@ def edge_edge(poly, e1, e2):
     A C sin^2(angle). Parallel edges (sin below ``tol.parallel``) have no
     unique closest pair; their minimum lies on a VE or VV cell (module doc).
     """
-    tol = poly.tol
-    geo = poly.geometry
-    ends1 = poly.edges[e1]
-    ends2 = poly.edges[e2]
-    a = geo.edge_start[e1]
-    u = geo.edge_vector[e1]
-    c = geo.edge_start[e2]
-    v = geo.edge_vector[e2]
+    first, second = edge_data(poly, e1), edge_data(poly, e2)
+    ok, s, t = edge_parameters(poly.tol, first, second)
+    return (ok, first.start + s[:, None] * first.vector,
+            second.start + t[:, None] * second.vector)
+
+
+def edge_parameters(tol, first: EdgeData, second: EdgeData):
+    """Kernel of :func:`edge_edge`: ``(ok, s, t)`` of two broadcastable edge sets.
+
+    The closest points are ``start + s[..., None] * vector`` on each.
+    """
+    a, u, A = first.start, first.vector, first.length2
+    c, v, C = second.start, second.vector, second.length2
     w = a - c
-    A = geo.edge_length2[e1]
-    C = geo.edge_length2[e2]
-    B = (u * v).sum(axis=1)
-    D = (u * w).sum(axis=1)
-    E = (v * w).sum(axis=1)
+    B = dot(u, v)
+    D = dot(u, w)
+    E = dot(v, w)
     den = A * C - B * B
-    shared = ((ends1[:, 0] == ends2[:, 0]) | (ends1[:, 0] == ends2[:, 1])
-              | (ends1[:, 1] == ends2[:, 0]) | (ends1[:, 1] == ends2[:, 1]))
+    shared = ((first.end0 == second.end0) | (first.end0 == second.end1)
+              | (first.end1 == second.end0) | (first.end1 == second.end1))
     not_parallel = den > (tol.parallel ** 2) * A * C
     safe = np.where(not_parallel, den, 1.0)
     s = (B * E - C * D) / safe
     t = (A * E - B * D) / safe
     ok = (~shared & not_parallel & (s > tol.interior) & (s < 1.0 - tol.interior)
           & (t > tol.interior) & (t < 1.0 - tol.interior))
-    return ok, a + s[:, None] * u, c + t[:, None] * v
+    return ok, s, t
 
 
 CLOSED_FORMS = {VV: vertex_vertex, VE: vertex_edge, VF: vertex_face, EE: edge_edge}

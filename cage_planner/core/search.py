@@ -26,6 +26,13 @@ from .exceptions import SearchLimitError
 #: nodes at the top of the heap are the next to be popped.
 LOOKAHEAD = 16
 
+#: A search still running after LONG_SEARCH pops is a big cage: it looks
+#: further ahead (LOOKAHEAD_LONG), for fewer, larger numpy batches. Short
+#: searches keep LOOKAHEAD, where a wide look-ahead evaluates polychora the
+#: search never reaches (the 672-face demo: 2.3x the pairs at 128).
+LONG_SEARCH = 1024
+LOOKAHEAD_LONG = 128
+
 
 @dataclass(frozen=True)
 class SearchTrace:
@@ -72,7 +79,7 @@ class SearchTrace:
 
 def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
                       time_limit: float | None = None, max_steps: int | None = None,
-                      lookahead: int = LOOKAHEAD,
+                      lookahead: int | None = None,
                       at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None
                       ) -> SearchTrace:
     """Search G from node ``start`` until the first escape.
@@ -88,8 +95,10 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
         Seconds; exceeding it raises :class:`SearchLimitError`.
     max_steps : int, optional
         Pops; exceeding it raises :class:`SearchLimitError`.
-    lookahead : int
-        Neighbourhoods evaluated per batch (>= 1); see :data:`LOOKAHEAD`.
+    lookahead : int, optional
+        Open nodes whose polychora join each batch (>= 1, fixed); default:
+        :data:`LOOKAHEAD`, then :data:`LOOKAHEAD_LONG` after
+        :data:`LONG_SEARCH` pops. No value changes the result.
     at_minimum : callable, optional
         Called as ``at_minimum(key, d)`` for every popped node none of whose
         neighbours is lower (a contact-space local minimum); returns extra
@@ -103,7 +112,9 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
     pairs_before = graph.pairs_evaluated
     deadline = None if time_limit is None else t0 + time_limit
     counter = itertools.count()
+    window = LOOKAHEAD if lookahead is None else lookahead
     eps = graph.poly.tol.plateau * graph.poly.scale
+    heappush, heappop = heapq.heappush, heapq.heappop
     # heap entries: (d, tie-breaking counter, node key, parent position in X)
     open_heap = [(float(start_d), next(counter), int(start), -1)]
     seen = {int(start)}
@@ -111,11 +122,19 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
     # it is popped: any later node on it finds them seen already, so the set
     # of pushed nodes (and Prim's order) is that of full neighbourhoods.
     pushed: set[int] = set()
-    cached: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    # polychoron id -> (node keys, openings) as lists, evaluated, not yet pushed
+    cached: dict[int, tuple[list[int], list[float]]] = {}
+    evaluated: set[int] = set()  # pushed | cached: never evaluated twice
+    # open node -> graph.polychora(node), computed once (the look-ahead asks
+    # for the same heap-top nodes again and again); dropped when it is popped
+    polychora_of: dict[int, list[int]] = {}
+    # open nodes whose polychora are all evaluated already (a look-ahead took
+    # them): they add nothing to a later look-ahead, so it skips them
+    covered: set[int] = set()
     order, openings, parents, min_nb = [], [], [], []
     escaped = False
     while open_heap:
-        d, _, node, parent = heapq.heappop(open_heap)
+        d, _, node, parent = heappop(open_heap)
         position = len(order)
         order.append(node)
         openings.append(d)
@@ -124,26 +143,48 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
             min_nb.append(np.inf)
             escaped = True
             break
-        fresh = [p for p in graph.polychora(node) if p not in pushed]
+        polychora = polychora_of.pop(node, None)
+        if polychora is None:
+            polychora = graph.polychora(node)
+        covered.discard(node)
+        fresh = [p for p in polychora if p not in pushed]
         missing = [p for p in fresh if p not in cached]
         if missing:
-            ahead = {p for entry in open_heap[:lookahead - 1] for p in graph.polychora(entry[2])
-                     if p not in pushed and p not in cached}
+            # the polychora of the nodes next in line (heap order) join the batch
+            ahead = set()
+            if lookahead is None and position >= LONG_SEARCH:
+                window = LOOKAHEAD_LONG
+            for entry in open_heap[:window - 1]:
+                key = entry[2]
+                if key in covered:
+                    continue
+                polys = polychora_of.get(key)
+                if polys is None:
+                    polys = polychora_of[key] = graph.polychora(key)
+                ahead.update(polys)
+                covered.add(key)
+            ahead = ahead - evaluated
             batch = missing + sorted(ahead.difference(missing))
-            cached.update(zip(batch, graph.nodes_on_polychora(batch)))
+            cached.update(zip(batch, graph.polychoron_node_lists(batch)))
+            evaluated.update(batch)
         for p in fresh:
             pushed.add(p)
             keys, nd = cached.pop(p)
-            for nb, value in zip(keys.tolist(), nd.tolist()):
+            if seen.issuperset(keys):  # the common case, checked at C speed
+                continue
+            for nb, value in zip(keys, nd):
                 if nb not in seen:
                     seen.add(nb)
-                    heapq.heappush(open_heap, (value, next(counter), nb, position))
+                    heappush(open_heap, (value, next(counter), nb, position))
         for nb, value in graph.extra_neighbours(node):  # tunnel edges known up front
             if nb not in seen:
                 seen.add(nb)
-                heapq.heappush(open_heap, (value, next(counter), nb, position))
-        min_nb.append(_lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum,
-                                        open_heap, seen, counter, position))
+                heappush(open_heap, (value, next(counter), nb, position))
+        if parent >= 0 and openings[parent] < d - eps:  # the common case, inline
+            min_nb.append(openings[parent])
+        else:
+            min_nb.append(_lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum,
+                                            open_heap, seen, counter, position))
         if max_steps is not None and len(order) >= max_steps:
             raise SearchLimitError(f"search exceeded {max_steps} steps without escaping")
         if deadline is not None and time.perf_counter() > deadline:
