@@ -99,7 +99,13 @@ def _rss_bytes() -> int:
 
 
 class EagerGraph:
-    """The naive baseline: every node and every adjacency list built first."""
+    """The naive baseline: every node and every adjacency list built first.
+
+    It offers the search's graph interface with each node's whole
+    neighbourhood as its one "polychoron" (id = the node's key), so
+    :func:`best_first_search` pushes the same nodes (those of full
+    neighbourhoods) from tables built up front instead of lazily.
+    """
 
     def __init__(self, poly: Polyhedron, batch: int = 512):
         lazy = CagingGraph(poly)
@@ -114,8 +120,17 @@ class EagerGraph:
         self.pairs_evaluated = lazy.pairs_evaluated
         self._escape_below = poly.tol.zero * poly.scale
 
-    def neighbourhoods(self, keys):
-        return [self.adjacency[k] for k in keys]
+    def polychora(self, key):
+        return [int(key)]
+
+    def polychoron_node_lists(self, ids):
+        return [tuple(a.tolist() for a in self.adjacency[k]) for k in ids]
+
+    def neighbours(self, key):
+        return self.adjacency[int(key)]
+
+    def extra_neighbours(self, key):
+        return []
 
     def is_escape(self, d):
         return d <= self._escape_below
@@ -160,8 +175,10 @@ def measure(case, mesh, grasp, *, time_limit, count_max_faces, eager_max_faces,
     if result.caged and poly.n_faces <= eager_max_faces:
         t0 = time.perf_counter()
         eager = EagerGraph(poly)
-        best_first_search(eager, result.immobilizing.node, result.immobilizing.distance)
+        trace = best_first_search(eager, result.immobilizing.node, result.immobilizing.distance)
         row.eager_seconds = time.perf_counter() - t0
+        if trace.steps != result.steps or trace.d.max() != result.closed_list_openings.max():
+            row.note += f"eager baseline differs: {trace.steps} steps; "
     return row
 
 
