@@ -1,4 +1,5 @@
-"""Command line: ``cage-planner solve | grasps | meshes | demo``.
+"""
+Command line: ``cage-planner solve | grasps | meshes | demo``.
 
 A stable contract (other tools parse it): ``solve --json`` prints one JSON
 object on stdout (README, "Output format"); errors go to stderr with exit
@@ -10,20 +11,20 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import re
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from .core import CagePlannerError, CagingResult, Polyhedron, find_immobilizing_grasps, plan_cage
 from .core import bundled_meshes
+from .core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
 
 #: Above this many faces ``solve`` skips the O(n^2) count of nodes_total
 #: unless ``--count`` asks for it (about a minute at this size).
 COUNT_MAX_FACES = 20_000
 
-_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+_NEGATIVE_NUMBER = re.compile(r'^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$')
 
 
 def main(argv=None) -> int:
@@ -32,68 +33,70 @@ def main(argv=None) -> int:
     try:
         return args.func(args)
     except CagePlannerError as exc:
-        print(f"cage-planner: error: {exc}", file=sys.stderr)
+        print(f'cage-planner: error: {exc}', file=sys.stderr)
         return 2
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="cage-planner",
-        description="Two-finger squeezing caging sets of a polyhedron by contact-space search.")
-    sub = parser.add_subparsers(dest="command", required=True)
+        prog='cage-planner',
+        description='Two-finger squeezing caging sets of a polyhedron by contact-space search.')
+    sub = parser.add_subparsers(dest='command', required=True)
 
-    solve = sub.add_parser("solve", help="caging sets for a requested two-finger grasp")
-    solve.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled mesh name")
-    solve.add_argument("--grasp", nargs=6, type=float, metavar=("X1", "Y1", "Z1", "X2", "Y2", "Z2"),
-                       help="finger points on the surface (default: the bundled mesh's demo grasp)")
-    solve.add_argument("--json", action="store_true", help="print one JSON object")
-    solve.add_argument("--plot", metavar="FILE.png", help="write the closed-list plot (Fig. 3)")
-    solve.add_argument("--no-count", action="store_true",
-                       help="skip counting all nodes of G (nodes_total is then null)")
-    solve.add_argument("--count", action="store_true",
-                       help=f"count all nodes of G even above {COUNT_MAX_FACES} faces "
-                            "(O(n^2) time)")
-    solve.add_argument("--time-limit", type=float, default=None, help="seconds for the search")
-    solve.add_argument("--all-tunnels", action="store_true",
-                       help="find every false immobilizing grasp first, so tunnel curves are "
-                            "known from both ends (O(n^2) extra work)")
+    solve = sub.add_parser('solve', help='caging sets for a requested two-finger grasp')
+    solve.add_argument('mesh', help='mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled mesh name')
+    solve.add_argument('--grasp', nargs=6, type=float,
+                       metavar=('X1', 'Y1', 'Z1', 'X2', 'Y2', 'Z2'),
+                       help="finger points on the surface (default: the bundled mesh's "
+                            'demo grasp)')
+    solve.add_argument('--json', action='store_true', help='print one JSON object')
+    solve.add_argument('--plot', metavar='FILE.png', help='write the closed-list plot (Fig. 3)')
+    solve.add_argument('--no-count', action='store_true',
+                       help='skip counting all nodes of G (nodes_total is then null)')
+    solve.add_argument('--count', action='store_true',
+                       help=f'count all nodes of G even above {COUNT_MAX_FACES} faces '
+                            '(O(n^2) time)')
+    solve.add_argument('--time-limit', type=float, default=None, help='seconds for the search')
+    solve.add_argument('--all-tunnels', action='store_true',
+                       help='find every false immobilizing grasp first, so tunnel curves are '
+                            'known from both ends (O(n^2) extra work)')
     solve.set_defaults(func=_solve)
     # argparse takes "-1.5e-05" for an option (its negative-number pattern
     # has no exponent); coordinates print that way, so accept them.
     solve._negative_number_matcher = _NEGATIVE_NUMBER
 
-    grasps = sub.add_parser("grasps", help="enumerate the immobilizing grasps, ranked by "
-                            "cage robustness (sigma_max - sigma_0)")
-    grasps.add_argument("mesh", help="mesh file or bundled mesh name")
-    grasps.add_argument("--top", type=int, default=None, metavar="N", help="best N only")
-    grasps.add_argument("--json", action="store_true", help="print one JSON object")
-    grasps.add_argument("--contact-space", action="store_true",
-                        help="keep false immobilizing grasps and skip tunnel curves "
-                             "(the plain contact-space answer)")
-    grasps.add_argument("--time-limit", type=float, default=None, help="seconds in all")
+    grasps = sub.add_parser('grasps', help='enumerate the immobilizing grasps, ranked by '
+                            'cage robustness (sigma_max - sigma_0)')
+    grasps.add_argument('mesh', help='mesh file or bundled mesh name')
+    grasps.add_argument('--top', type=int, default=None, metavar='N', help='best N only')
+    grasps.add_argument('--json', action='store_true', help='print one JSON object')
+    grasps.add_argument('--contact-space', action='store_true',
+                        help='keep false immobilizing grasps and skip tunnel curves '
+                             '(the plain contact-space answer)')
+    grasps.add_argument('--time-limit', type=float, default=None, help='seconds in all')
     grasps.set_defaults(func=_grasps)
 
-    meshes = sub.add_parser("meshes", help="list the bundled meshes")
+    meshes = sub.add_parser('meshes', help='list the bundled meshes')
     meshes.set_defaults(func=_meshes)
 
-    demo = sub.add_parser("demo", help="the ROS 2 node and a client in one process on the "
-                          "default bundled object, with markers and the plot")
-    demo.add_argument("--plot", default="out/closed_list.png", metavar="FILE.png")
-    demo.add_argument("--no-ros", action="store_true",
-                      help="solve with the caging core only (no ROS node)")
+    demo = sub.add_parser('demo', help='the ROS 2 node and a client in one process on the '
+                          'default bundled object, with markers and the plot')
+    demo.add_argument('--plot', default='out/closed_list.png', metavar='FILE.png')
+    demo.add_argument('--no-ros', action='store_true',
+                      help='solve with the caging core only (no ROS node)')
     demo.set_defaults(func=_demo)
     return parser
 
 
 def load_mesh(name_or_path: str) -> tuple[Polyhedron, str]:
-    """A Polyhedron from a file path or a bundled mesh name, and its display name."""
+    """Return a Polyhedron from a file path or a bundled mesh name, and its display name."""
     path = Path(name_or_path)
     if path.is_file():
         return Polyhedron.load(path), str(path)
     if name_or_path in bundled_meshes.names():
         return Polyhedron.from_trimesh(bundled_meshes.load(name_or_path)), name_or_path
     raise CagePlannerError(
-        f"{name_or_path!r} is neither a mesh file nor a bundled mesh "
+        f'{name_or_path!r} is neither a mesh file nor a bundled mesh '
         f"(bundled: {', '.join(bundled_meshes.names())})")
 
 
@@ -104,11 +107,11 @@ def _solve(args) -> int:
     elif args.mesh in bundled_meshes.names():
         p1, p2 = map(np.array, bundled_meshes.BUNDLED[args.mesh].demo_grasp)
     else:
-        raise CagePlannerError("--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file")
+        raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
     count = not args.no_count and (args.count or poly.n_faces <= COUNT_MAX_FACES)
     if not count and not args.no_count:
-        print(f"cage-planner: note: {poly.n_faces} faces: nodes_total not counted "
-              "(O(n^2); pass --count to count it)", file=sys.stderr)
+        print(f'cage-planner: note: {poly.n_faces} faces: nodes_total not counted '
+              '(O(n^2); pass --count to count it)', file=sys.stderr)
     result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count,
                        all_tunnels=args.all_tunnels)
     if args.plot:
@@ -119,31 +122,31 @@ def _solve(args) -> int:
     else:
         print(format_result(result, name, poly))
         if args.plot:
-            print(f"plot: {args.plot}")
+            print(f'plot: {args.plot}')
     return 0
 
 
 def _grasps(args) -> int:
     poly, name = load_mesh(args.mesh)
     if args.top is not None and args.top < 1:
-        raise CagePlannerError("--top must be at least 1")
+        raise CagePlannerError('--top must be at least 1')
     ranked = find_immobilizing_grasps(poly, args.top, time_limit=args.time_limit,
                                       tunnels=not args.contact_space)
     if args.json:
-        print(json.dumps({"object": name, "grasps": [
-            {"grasp": r.grasp.to_dict(), "sigma_0": r.grasp.distance,
-             "sigma_max": r.result.maximal.sigma, "robustness": r.robustness,
-             "relative_robustness": r.relative_robustness,
-             "initial": r.result.initial.to_dict(),
-             "intermediate": [s.to_dict() for s in r.result.intermediate],
-             "maximal": r.result.maximal.to_dict()} for r in ranked]}))
+        print(json.dumps({'object': name, 'grasps': [
+            {'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
+             'sigma_max': r.result.maximal.sigma, 'robustness': r.robustness,
+             'relative_robustness': r.relative_robustness,
+             'initial': r.result.initial.to_dict(),
+             'intermediate': [s.to_dict() for s in r.result.intermediate],
+             'maximal': r.result.maximal.to_dict()} for r in ranked]}))
         return 0
-    print(f"object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): "
-          f"{len(ranked)} immobilizing grasp(s)")
+    print(f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): '
+          f'{len(ranked)} immobilizing grasp(s)')
     for k, r in enumerate(ranked, 1):
-        print(f"{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  "
-              f"robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  "
-              f"{_grasp(r.grasp)}")
+        print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '
+              f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  '
+              f'{_grasp(r.grasp)}')
     return 0
 
 
@@ -151,8 +154,8 @@ def _meshes(args) -> int:
     for name in bundled_meshes.names():
         entry = bundled_meshes.BUNDLED[name]
         mesh = bundled_meshes.load(name)
-        print(f"{name:20s} {len(mesh.vertices):6d} vertices {len(mesh.faces):6d} faces  "
-              f"{entry.description}")
+        print(f'{name:20s} {len(mesh.vertices):6d} vertices {len(mesh.faces):6d} faces  '
+              f'{entry.description}')
     return 0
 
 
@@ -169,48 +172,48 @@ def _demo(args) -> int:
 def format_result(result: CagingResult, name: str, poly: Polyhedron) -> str:
     """Human-readable summary of a result (not a parsing contract: use --json)."""
     req = result.requested
-    lines = [f"object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)",
+    lines = [f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)',
              f"requested grasp: p1 {_pt(req['p1'])}  p2 {_pt(req['p2'])}  "
              f"opening {req['distance']:.6g}"]
     if not result.caged:
-        lines.append("squeezing from this grasp lets the object slip out: the fingers "
-                     "reach each other (no immobilizing grasp, no caging set)")
+        lines.append('squeezing from this grasp lets the object slip out: the fingers '
+                     'reach each other (no immobilizing grasp, no caging set)')
         if result.escape is not None:
-            lines.append(f"escape at {_grasp(result.escape)}")
+            lines.append(f'escape at {_grasp(result.escape)}')
     else:
-        lines.append(f"immobilizing grasp reached by squeezing: {_grasp(result.immobilizing)}")
+        lines.append(f'immobilizing grasp reached by squeezing: {_grasp(result.immobilizing)}')
         sets = [result.initial, *result.intermediate]
         if result.maximal is not result.initial:
             sets.append(result.maximal)
         for caging_set in sets:
-            lines.append(f"{caging_set.kind} caging set: openings "
-                         f"[{caging_set.sigma_0:.6g}, {caging_set.sigma:.6g})  "
-                         f"{len(caging_set.immobilizing)} immobilizing grasp(s); "
-                         f"puncture {_grasp(caging_set.puncture)}")
+            lines.append(f'{caging_set.kind} caging set: openings '
+                         f'[{caging_set.sigma_0:.6g}, {caging_set.sigma:.6g})  '
+                         f'{len(caging_set.immobilizing)} immobilizing grasp(s); '
+                         f'puncture {_grasp(caging_set.puncture)}')
         if result.maximal is result.initial:
-            lines.append("maximal caging set: the initial set (one puncture leads to escape)")
-        holding = next((s for s in sets if req["distance"] < s.sigma), None)
+            lines.append('maximal caging set: the initial set (one puncture leads to escape)')
+        holding = next((s for s in sets if req['distance'] < s.sigma), None)
         lines.append(f"your grasp at opening {req['distance']:.6g} is inside the "
-                     f"{holding.kind} caging set (sigma = {holding.sigma:.6g})" if holding else
+                     f'{holding.kind} caging set (sigma = {holding.sigma:.6g})' if holding else
                      f"your grasp at opening {req['distance']:.6g} is above sigma_max = "
-                     f"{result.maximal.sigma:.6g}: not caged at this opening (the object can "
-                     "escape before the fingers close)")
+                     f'{result.maximal.sigma:.6g}: not caged at this opening (the object can '
+                     'escape before the fingers close)')
         if result.escape is not None:
-            lines.append(f"escape at {_grasp(result.escape)}")
+            lines.append(f'escape at {_grasp(result.escape)}')
     total = result.nodes_total
-    share = f" of {total} ({100.0 * result.nodes_evaluated / total:.2f}%)" if total else ""
-    lines.append(f"search: {result.steps} steps, {result.nodes_evaluated} nodes evaluated"
-                 f"{share}, {result.seconds:.3f} s")
-    return "\n".join(lines)
+    share = f' of {total} ({100.0 * result.nodes_evaluated / total:.2f}%)' if total else ''
+    lines.append(f'search: {result.steps} steps, {result.nodes_evaluated} nodes evaluated'
+                 f'{share}, {result.seconds:.3f} s')
+    return '\n'.join(lines)
 
 
 def _pt(p) -> str:
-    return "(" + ", ".join(f"{v:.5g}" for v in p) + ")"
+    return '(' + ', '.join(f'{v:.5g}' for v in p) + ')'
 
 
 def _grasp(g) -> str:
-    return f"{g.features[0]} {_pt(g.p1)} - {g.features[1]} {_pt(g.p2)}  d = {g.distance:.6g}"
+    return f'{g.features[0]} {_pt(g.p1)} - {g.features[1]} {_pt(g.p2)}  d = {g.distance:.6g}'
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

@@ -1,10 +1,11 @@
 """
-flake8 with the ROS 2 (ament_flake8) configuration, on the ROS layer.
+flake8 with the ROS 2 (ament_flake8) configuration, on the whole package.
 
-The ROS layer (node, conversions, markers, parameters, demo, compute pool, their tests
-and the docs example) follows the ament style: single quotes, Google
-import order, 99 columns. The caging core and cli.py predate it (double
-quotes throughout), so they are not checked here.
+The package (the ROS layer: node, conversions, markers, parameters, demo,
+compute pool; the caging core, every module of cage_planner/core; the CLI
+and the package __init__), the ROS layer's tests, the latency bench and the
+docs example follow the ament style: single quotes, Google import order,
+99 columns, docstrings with the summary on the second line.
 
 ament_flake8 imports flake8, which the ros-jazzy-ament-flake8 wheel does not
 require: without flake8 (and its plugins flake8-quotes, flake8-import-order,
@@ -17,7 +18,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ROS_LAYER = [
+# Files and directories in the ament style (a directory: every .py file in it).
+AMENT_STYLE = [
+    'cage_planner/__init__.py', 'cage_planner/cli.py', 'cage_planner/core',
     'cage_planner/node.py', 'cage_planner/conversions.py', 'cage_planner/markers.py',
     'cage_planner/node_config.py', 'cage_planner/demo.py',
     'cage_planner/compute_pool.py',
@@ -34,7 +37,7 @@ def test_flake8():
     pytest.importorskip(
         'flake8', reason='flake8 is not installed in the venv (ament_flake8 needs it)')
     from ament_flake8.main import main_with_errors
-    rc, errors = main_with_errors(argv=[str(ROOT / p) for p in ROS_LAYER])
+    rc, errors = main_with_errors(argv=[str(ROOT / p) for p in AMENT_STYLE])
     assert rc == 0, f'found {len(errors)} code style errors / warnings:\n' + '\n'.join(
         map(str, errors))
 
@@ -42,8 +45,9 @@ def test_flake8():
 @pytest.mark.linter
 def test_pyflakes_everywhere():
     # The whole tree (core, CLI, bench, tests): no unused imports or names, no
-    # undefined names, no syntax errors; the core and bench also within 100
-    # columns. (The ament style above covers the ROS layer only.)
+    # undefined names, no syntax errors; the package and bench also within 100
+    # columns. (The ament style above covers the package, not all tests and
+    # benches.)
     pytest.importorskip('flake8', reason='flake8 is not installed in the venv')
     from flake8.api import legacy
     everything = legacy.get_style_guide(select=['F', 'E9'])

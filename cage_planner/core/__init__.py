@@ -1,4 +1,5 @@
-"""The caging core: ROS-independent (numpy, scipy, trimesh only).
+"""
+The caging core: ROS-independent (numpy, scipy, trimesh only).
 
 Typical use::
 
@@ -17,10 +18,10 @@ immobilizing grasps), :mod:`classification` (Theorem 1) and :mod:`tunnels`
 """
 
 from .caging_graph import CagingGraph
-from .classification import NodeClass, classify, classify_node
+from .classification import classify, classify_node, NodeClass
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
-from .immobilizing import RankedCage, find_immobilizing_grasps
+from .immobilizing import find_immobilizing_grasps, RankedCage
 from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .search import best_first_search
@@ -28,9 +29,9 @@ from .tolerances import TOL, Tolerances
 from .tunnels import Tunnel
 
 __all__ = [
-    "CagePlannerError", "CagingGraph", "CagingResult", "CagingSet", "Grasp",
-    "GraspRequestError", "MeshValidationError", "NodeClass", "Polyhedron", "RankedCage",
-    "SearchLimitError", "TOL", "Tolerances", "Tunnel", "best_first_search", "classify",
-    "classify_node", "count_nodes", "evaluate_pairs", "find_immobilizing_grasps",
-    "plan_cage", "plan_cage_at_node",
+    'CagePlannerError', 'CagingGraph', 'CagingResult', 'CagingSet', 'Grasp',
+    'GraspRequestError', 'MeshValidationError', 'NodeClass', 'Polyhedron', 'RankedCage',
+    'SearchLimitError', 'TOL', 'Tolerances', 'Tunnel', 'best_first_search', 'classify',
+    'classify_node', 'count_nodes', 'evaluate_pairs', 'find_immobilizing_grasps',
+    'plan_cage', 'plan_cage_at_node',
 ]

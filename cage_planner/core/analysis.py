@@ -1,4 +1,5 @@
-"""Closed-list analysis: immobilizing grasps, punctures, caging sets (Section V.A).
+"""
+Closed-list analysis: immobilizing grasps, punctures, caging sets (Section V.A).
 
 Definitions 11-13 read the closed list X as a sequence of openings d(v_i).
 Two refinements make them exact and tie-safe (DESIGN.md section 3):
@@ -43,7 +44,8 @@ from .search import SearchTrace
 
 @dataclass(frozen=True)
 class Puncture:
-    """One puncture found in the closed list.
+    """
+    One puncture found in the closed list.
 
     Attributes
     ----------
@@ -53,6 +55,7 @@ class Puncture:
         Node key of the puncture grasp.
     sigma : float
         Its opening: the caging set it bounds is ``[sigma_0, sigma)``.
+
     """
 
     position: int
@@ -62,7 +65,8 @@ class Puncture:
 
 @dataclass(frozen=True)
 class ClosedListAnalysis:
-    """Punctures and immobilizing grasps read off a search trace.
+    """
+    Punctures and immobilizing grasps read off a search trace.
 
     Attributes
     ----------
@@ -70,6 +74,7 @@ class ClosedListAnalysis:
         In increasing sigma; the last one has sigma = max(d over X).
     minima_positions : (m,) int
         Positions in X of immobilizing grasps (graph-local minima), v0 first.
+
     """
 
     punctures: list[Puncture]
@@ -114,7 +119,7 @@ def _saddle_on_tree_path(trace: SearchTrace, event: int, floor: float) -> int:
         if trace.d[position] >= floor:
             return position
         position = int(trace.parent[position])
-    raise AssertionError("search tree path to a new basin must cross its saddle")
+    raise AssertionError('search tree path to a new basin must cross its saddle')
 
 
 def _minima(graph: CagingGraph, trace: SearchTrace, eps: float) -> np.ndarray:

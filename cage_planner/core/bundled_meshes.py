@@ -1,4 +1,5 @@
-"""Bundled test objects: deterministic, clean triangle meshes with known cages.
+"""
+Bundled test objects: deterministic, clean triangle meshes with known cages.
 
 Every generator here returns a closed, 2-manifold, outward-wound
 (positive volume) :class:`trimesh.Trimesh` in metres, without degenerate,
@@ -23,19 +24,19 @@ construction usable at any resolution: :func:`build_dimpled_revolution`
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import functools
 import math
-from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
 import trimesh
 
 __all__ = [
-    "BUNDLED", "BundledMesh", "CrossedGrooves", "Dimple", "DimpledRevolution",
-    "PocketBlock", "RevolutionProfile", "build_convex_generic", "build_dimpled_dumbbell",
-    "build_dimpled_revolution", "build_revolution", "build_ring", "default_name",
-    "load", "names", "CROSSED_GROOVES", "POCKET_BLOCK", "DIMPLED_DUMBBELL",
+    'BUNDLED', 'BundledMesh', 'CrossedGrooves', 'Dimple', 'DimpledRevolution',
+    'PocketBlock', 'RevolutionProfile', 'build_convex_generic', 'build_dimpled_dumbbell',
+    'build_dimpled_revolution', 'build_revolution', 'build_ring', 'default_name',
+    'load', 'names', 'CROSSED_GROOVES', 'POCKET_BLOCK', 'DIMPLED_DUMBBELL',
 ]
 
 Point = tuple[float, float, float]
@@ -47,7 +48,8 @@ Grasp = tuple[Point, Point]
 # ---------------------------------------------------------------------------
 
 class _MeshBuilder:
-    """Indexed triangle soup with exact-coordinate vertex sharing.
+    """
+    Indexed triangle soup with exact-coordinate vertex sharing.
 
     Polygons are added as loops of 3D points; a vertex is shared whenever two
     polygons use bit-identical coordinates (every generator here computes
@@ -70,7 +72,8 @@ class _MeshBuilder:
 
     def fan(self, loop: Sequence[Sequence[float]], outward: Sequence[float],
             apex: int = 0) -> None:
-        """Triangulate a planar polygon as a fan from one of its corners.
+        """
+        Triangulate a planar polygon as a fan from one of its corners.
 
         Parameters
         ----------
@@ -83,6 +86,7 @@ class _MeshBuilder:
             Index in ``loop`` of the fan centre. The polygon must be
             star-shaped with respect to it (true for every polygon used here:
             rectangles, and notched rectangles fanned from the notch tip).
+
         """
         pts = [np.asarray(p, dtype=float) for p in loop]
         order = [(apex + k) % len(pts) for k in range(len(pts))]
@@ -94,17 +98,20 @@ class _MeshBuilder:
             self._faces.append(tuple(self.vertex(pts[i]) for i in tri))
 
     def mesh(self) -> trimesh.Trimesh:
-        """The assembled mesh, validated by :func:`_validated`."""
+        """Return the assembled mesh, validated by :func:`_validated`."""
         return _validated(np.array(self._vertices), np.array(self._faces, dtype=np.int64))
 
 
 def _validated(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
-    """Wrap arrays in a Trimesh without processing and check it is clean.
+    """
+    Wrap arrays in a Trimesh without processing and check it is clean.
 
     Parameters
     ----------
     vertices : (n, 3) float array, metres
+        Vertex positions.
     faces : (m, 3) int array, outward (counter-clockwise seen from outside)
+        Vertex indices per triangle.
 
     Returns
     -------
@@ -116,25 +123,26 @@ def _validated(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
     RuntimeError
         If a generator bug produced an open, inconsistently wound, inside-out,
         degenerate or duplicated mesh (never expected for the fixed inputs).
+
     """
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
     # Relative area floor: far below any triangle a generator here produces.
     min_area = 1e-9 * float(np.sum(mesh.extents ** 2))
     problems = []
     if not mesh.is_watertight:
-        problems.append("not watertight")
+        problems.append('not watertight')
     if not mesh.is_winding_consistent:
-        problems.append("inconsistent winding")
+        problems.append('inconsistent winding')
     if not mesh.volume > 0.0:
-        problems.append(f"non-positive volume {mesh.volume}")
+        problems.append(f'non-positive volume {mesh.volume}')
     if np.any(mesh.area_faces < min_area):
-        problems.append("degenerate face")
+        problems.append('degenerate face')
     if len(np.unique(np.sort(faces, axis=1), axis=0)) != len(faces):
-        problems.append("duplicate face")
+        problems.append('duplicate face')
     if len(np.unique(faces)) != len(vertices):
-        problems.append("unreferenced vertex")
+        problems.append('unreferenced vertex')
     if problems:
-        raise RuntimeError("bundled mesh generator produced a bad mesh: " + ", ".join(problems))
+        raise RuntimeError('bundled mesh generator produced a bad mesh: ' + ', '.join(problems))
     return mesh
 
 
@@ -152,7 +160,8 @@ def _barycentric_point(mesh: trimesh.Trimesh, face: int,
 
 @dataclass(frozen=True)
 class CrossedGrooves:
-    """A block with a V-groove along x on top and one along y underneath.
+    """
+    A block with a V-groove along x on top and one along y underneath.
 
     The block is ``[-a, a] x [-a, a] x [-c, c]``. The top groove has its
     valley on the line ``y = 0, z = c - top_depth`` and its rims at
@@ -192,12 +201,13 @@ class CrossedGrooves:
 
     @property
     def sigma_0(self) -> float:
-        """Opening at the EE immobilizing grasp, ``2c - h1 - h2`` (m)."""
+        """Return the opening at the EE immobilizing grasp, ``2c - h1 - h2`` (m)."""
         return 2.0 * self.c - self.top_depth - self.bottom_depth
 
     @property
     def sigma_max(self) -> float:
-        """Contact-space sigma_max, ``sigma_0 + min(h1, h2)`` (m).
+        """
+        Contact-space sigma_max, ``sigma_0 + min(h1, h2)`` (m).
 
         A finger climbing out over its groove's rim costs its groove depth on
         top of sigma_0; for these dimensions leaving through a groove end
@@ -213,7 +223,7 @@ class CrossedGrooves:
         return top, bottom
 
     def build(self) -> trimesh.Trimesh:
-        """The mesh: 20 vertices, 36 faces."""
+        """Build the mesh: 20 vertices, 36 faces."""
         a, c = self.a, self.c
         w1, h1 = self.top_half_width, self.top_depth
         w2, h2 = self.bottom_half_width, self.bottom_depth
@@ -286,7 +296,8 @@ edges); squeezing must slide both to the EE node (d from 0.02311 to 0.022)."""
 
 @dataclass(frozen=True)
 class PocketBlock:
-    """A block with an inverted square pyramid pit in its top and bottom.
+    """
+    A block with an inverted square pyramid pit in its top and bottom.
 
     Block ``[-a, a]^2 x [-c, c]``; the top pit has base half-side ``b1`` at
     ``z = c`` and apex ``(0, 0, c - h1)``; the bottom pit has base half-side
@@ -329,7 +340,8 @@ class PocketBlock:
 
     @property
     def sigma_max(self) -> float:
-        """Contact-space sigma_max, the block thickness ``2c`` (m).
+        """
+        Contact-space sigma_max, the block thickness ``2c`` (m).
 
         Derived in the module notes: one finger must cross the side band while
         the other is on its own (top or bottom) part, which costs d >= 2c, and
@@ -338,7 +350,7 @@ class PocketBlock:
         return 2.0 * self.c
 
     def build(self) -> trimesh.Trimesh:
-        """The mesh: 18 vertices, 32 faces."""
+        """Build the mesh: 18 vertices, 32 faces."""
         b = _MeshBuilder()
         a, c = self.a, self.c
         # Square corners counter-clockwise seen from +z; (sx, sy) unit signs.
@@ -433,8 +445,12 @@ def _max_abs_cos_offdiag(u: np.ndarray) -> float:
 
 
 def _is_generic_convex(mesh: trimesh.Trimesh) -> bool:
-    """No parallel faces, no parallel edges, no edge parallel to a face it is
-    not on, and no sliver faces (thresholds at module level)."""
+    """
+    Return True if the convex mesh is generic.
+
+    No parallel faces, no parallel edges, no edge parallel to a face it is
+    not on, and no sliver faces (thresholds at module level).
+    """
     normals = mesh.face_normals
     edges = mesh.edges_unique
     directions = _unit_rows(mesh.vertices[edges[:, 1]] - mesh.vertices[edges[:, 0]])
@@ -461,7 +477,8 @@ def _convex_hull_of(points: np.ndarray) -> trimesh.Trimesh:
 
 
 def build_convex_generic() -> trimesh.Trimesh:
-    """Convex hull of 14 seeded random points on an ellipsoid.
+    """
+    Convex hull of 14 seeded random points on an ellipsoid.
 
     The seed is the first one from ``_CONVEX_FIRST_SEED`` whose hull is
     generic (:func:`_is_generic_convex`) and uses all 14 points; the search is
@@ -471,6 +488,7 @@ def build_convex_generic() -> trimesh.Trimesh:
     -------
     trimesh.Trimesh
         14 vertices, 24 faces (every point of an ellipsoid is extreme).
+
     """
     for seed in range(_CONVEX_FIRST_SEED, _CONVEX_FIRST_SEED + 1000):
         rng = np.random.default_rng(seed)
@@ -478,7 +496,7 @@ def build_convex_generic() -> trimesh.Trimesh:
         mesh = _convex_hull_of(directions * np.array(_CONVEX_SEMI_AXES))
         if len(mesh.vertices) == _CONVEX_N_POINTS and _is_generic_convex(mesh):
             return mesh
-    raise RuntimeError("no generic convex hull found")  # not reached for the fixed inputs
+    raise RuntimeError('no generic convex hull found')  # not reached for the fixed inputs
 
 
 def _most_opposite_faces(mesh: trimesh.Trimesh) -> tuple[int, int]:
@@ -527,7 +545,8 @@ _RING_JITTER = 0.06    # angle jitter, in units of one segment: breaks the
 
 
 def _ring_angles() -> tuple[np.ndarray, np.ndarray]:
-    """Jittered grid angles: theta (n_around,) and phi (n_around, n_tube), rad.
+    """
+    Jittered grid angles: theta (n_around,) and phi (n_around, n_tube), rad.
 
     phi is offset by half a segment so the innermost and outermost parts of
     the tube are face strips (not ridges) and the demo grasp sits on faces.
@@ -542,7 +561,8 @@ def _ring_angles() -> tuple[np.ndarray, np.ndarray]:
 
 
 def build_ring() -> trimesh.Trimesh:
-    """A jittered 12 x 6 polyhedral torus around the z axis.
+    """
+    Build a jittered 12 x 6 polyhedral torus around the z axis.
 
     Vertex (i, j) is at ``((R + r cos phi_ij) cos theta_i,
     (R + r cos phi_ij) sin theta_i, r sin phi_ij)``; each grid quad is split
@@ -552,13 +572,14 @@ def build_ring() -> trimesh.Trimesh:
     -------
     trimesh.Trimesh
         72 vertices, 144 faces, genus 1; about 13 x 13 x 3 cm.
+
     """
     theta, phi = _ring_angles()
     n, m = _RING_N_AROUND, _RING_N_TUBE
     radial = _RING_MAJOR + _RING_MINOR * np.cos(phi)
     vertices = np.stack([radial * np.cos(theta)[:, None], radial * np.sin(theta)[:, None],
                          _RING_MINOR * np.sin(phi)], axis=-1).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    i, j = np.meshgrid(np.arange(n), np.arange(m), indexing='ij')
     v00 = i * m + j
     v10 = ((i + 1) % n) * m + j
     v01 = i * m + (j + 1) % m
@@ -604,7 +625,8 @@ genus-1 topology and parallel-free but near-symmetric geometry."""
 
 @dataclass(frozen=True)
 class RevolutionProfile:
-    """Meridian of a body of revolution about the z axis.
+    """
+    Meridian of a body of revolution about the z axis.
 
     ``rho_z(t)`` maps the meridian parameter ``t`` in ``[0, pi]`` (array) to
     the radius rho(t) >= 0 and height z(t) (metres), with ``t = 0`` the bottom
@@ -622,9 +644,12 @@ class RevolutionProfile:
         return float(rho[0])
 
     def cell_aspect(self) -> float:
-        """Longitudes per meridian segment that make grid cells about square:
-        the arc-length mean of the circumference 2 pi rho over the meridian
-        length (dimensionless)."""
+        """
+        Return the longitudes per meridian segment that make grid cells about square.
+
+        That is the arc-length mean of the circumference 2 pi rho over the
+        meridian length (dimensionless).
+        """
         halves = [_meridian_half(self, upper) for upper in (False, True)]
         length = sum(s[-1] for _, s in halves)
         area = sum(np.trapezoid(self.rho_z(t)[0], s) for t, s in halves)
@@ -633,7 +658,8 @@ class RevolutionProfile:
 
 @dataclass(frozen=True)
 class Dimple:
-    """A spherical-cap dimple on the waist ring z = 0, centred on the x axis.
+    """
+    A spherical-cap dimple on the waist ring z = 0, centred on the x axis.
 
     The dimple is the body minus a ball of radius ``ball_radius`` whose point
     nearest the z axis (the dimple bottom) lies ``depth`` inside the waist
@@ -646,7 +672,8 @@ class Dimple:
 
 @dataclass(frozen=True)
 class DimpledRevolution:
-    """A body of revolution with two opposite dimples on its waist.
+    """
+    A body of revolution with two opposite dimples on its waist.
 
     ``dimples[0]`` sits at theta = 0 (bottom ``(rho_w - depth_0, 0, 0)``),
     ``dimples[1]`` at theta = pi (bottom ``(-(rho_w - depth_1), 0, 0)``).
@@ -670,14 +697,14 @@ class DimpledRevolution:
     dimple_refinement: float = 2.0
 
     def bottoms(self) -> np.ndarray:
-        """The two dimple bottoms, shape (2, 3), metres."""
+        """Return the two dimple bottoms, shape (2, 3), metres."""
         rho_w = self.profile.waist_radius()
         return np.array([[rho_w - self.dimples[0].depth, 0.0, 0.0],
                          [-(rho_w - self.dimples[1].depth), 0.0, 0.0]])
 
     @property
     def sigma_0(self) -> float:
-        """Opening at the dimple-bottom grasp (m)."""
+        """Return the opening at the dimple-bottom grasp (m)."""
         bottoms = self.bottoms()
         return float(bottoms[0, 0] - bottoms[1, 0])
 
@@ -692,7 +719,8 @@ class DimpledRevolution:
         return bottoms + self.ball_radii()[:, None] * outward
 
     def waist_half_angles(self) -> tuple[float, float]:
-        """Angular half-widths (rad) of the two dimples along the ring z = 0.
+        """
+        Angular half-widths (rad) of the two dimples along the ring z = 0.
 
         Intersection of the waist circle (radius rho_w) with a ball's circle
         (radius a, centre at distance C on the x axis):
@@ -710,7 +738,8 @@ _DENSE_MERIDIAN = 4001   # samples per meridian half for arc length (rel. error 
 
 
 def _meridian_half(profile: RevolutionProfile, upper: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Dense samples of one meridian half: parameter t and arc length s.
+    """
+    Dense samples of one meridian half: parameter t and arc length s.
 
     Returns
     -------
@@ -718,6 +747,7 @@ def _meridian_half(profile: RevolutionProfile, upper: bool) -> tuple[np.ndarray,
         From pi/2 (waist) to 0 (lower half) or to pi (upper half).
     s : (n,) array, metres
         Arc length from the waist, increasing.
+
     """
     t = np.linspace(0.5 * np.pi, np.pi if upper else 0.0, _DENSE_MERIDIAN)
     rho, z = profile.rho_z(t)
@@ -727,27 +757,34 @@ def _meridian_half(profile: RevolutionProfile, upper: bool) -> tuple[np.ndarray,
 
 def _dimple_extent_along_meridian(body: DimpledRevolution, t: np.ndarray,
                                   s: np.ndarray) -> float:
-    """Arc length from the waist to the nearer dimple rim along the meridian
-    through the dimple bottoms (the smaller of the two dimples' extents).
+    """
+    Return the arc length from the waist to the nearer dimple rim.
+
+    Measured along the meridian through the dimple bottoms (the smaller of
+    the two dimples' extents).
 
     Parameters
     ----------
+    body : DimpledRevolution
+        The body whose dimples are measured.
     t, s : (n,) arrays
         One meridian half, as returned by :func:`_meridian_half`.
+
     """
     rho, z = body.profile.rho_z(t)
     extents = []
     for centre, a in zip(np.abs(body.ball_centres()[:, 0]), body.ball_radii()):
         outside = np.flatnonzero((rho - centre) ** 2 + z ** 2 >= a ** 2)
         if outside.size == 0 or outside[0] == 0:
-            raise ValueError("dimple does not fit on the body")
+            raise ValueError('dimple does not fit on the body')
         extents.append(float(s[outside[0] - 1]))
     return min(extents)
 
 
 def _allocate(lengths: Sequence[float], weights: Sequence[float], total: int,
               filler: int) -> list[int]:
-    """Split ``total`` segments over intervals, at least one each.
+    """
+    Split ``total`` segments over intervals, at least one each.
 
     Interval k gets ``round(total * share_k)`` segments (at least 1), with
     ``share_k`` proportional to ``lengths[k] * weights[k]``; the ``filler``
@@ -759,6 +796,7 @@ def _allocate(lengths: Sequence[float], weights: Sequence[float], total: int,
     ------
     ValueError
         If ``total`` cannot give every interval a segment.
+
     """
     share = np.asarray(lengths, float) * np.asarray(weights, float)
     share = share / share.sum()
@@ -769,15 +807,18 @@ def _allocate(lengths: Sequence[float], weights: Sequence[float], total: int,
         counts[int(np.argmax(counts))] -= 1      # coarse grids: shrink the busiest
         counts[filler] += 1
     if counts[filler] < 1:
-        raise ValueError(f"need at least {len(counts)} segments, got {total}")
+        raise ValueError(f'need at least {len(counts)} segments, got {total}')
     return [int(c) for c in counts]
 
 
 def _graded(breaks: Sequence[float], weights: Sequence[float], total: int,
             filler: int) -> np.ndarray:
-    """Points from ``breaks[0]`` to ``breaks[-1]`` (inclusive), uniform inside
-    each interval, with segment counts from :func:`_allocate`; every
-    breakpoint is one of the points, exactly."""
+    """
+    Return points from ``breaks[0]`` to ``breaks[-1]`` (inclusive).
+
+    They are uniform inside each interval, with segment counts from
+    :func:`_allocate`; every breakpoint is one of the points, exactly.
+    """
     lengths = np.diff(breaks)
     counts = _allocate(lengths, weights, total, filler)
     pieces = [np.linspace(lo, hi, n + 1)[:-1]
@@ -787,7 +828,8 @@ def _graded(breaks: Sequence[float], weights: Sequence[float], total: int,
 
 def _graded_dimpled(full: tuple[list[float], list[float], int],
                     reduced: tuple[list[float], list[float], int], total: int) -> np.ndarray:
-    """:func:`_graded` with rim breakpoints when the grid can afford them.
+    """
+    :func:`_graded` with rim breakpoints when the grid can afford them.
 
     Parameters
     ----------
@@ -807,6 +849,7 @@ def _graded_dimpled(full: tuple[list[float], list[float], int],
         all the segments and the rest of the body would collapse into a few
         long faces. The half-width breakpoints are always kept: they put the
         bottoms' neighbours inside the dimples.
+
     """
     breaks, weights, filler = full
     if total >= len(weights):
@@ -818,7 +861,8 @@ def _graded_dimpled(full: tuple[list[float], list[float], int],
 
 
 def _theta_grid(body: DimpledRevolution, n_theta: int) -> np.ndarray:
-    """Base longitudes (n_theta,), rad, increasing in [0, 2 pi).
+    """
+    Return the base longitudes (n_theta,), rad, increasing in [0, 2 pi).
 
     0 and pi (the dimple axes) are grid values, with breakpoints at half of
     each dimple's width and (if affordable, :func:`_graded_dimpled`) at its
@@ -826,7 +870,7 @@ def _theta_grid(body: DimpledRevolution, n_theta: int) -> np.ndarray:
     (theta -> -theta) of (0, pi).
     """
     if n_theta % 2 or n_theta < 6:
-        raise ValueError("n_theta must be even and >= 6")
+        raise ValueError('n_theta must be even and >= 6')
     rim0, rim1 = body.waist_half_angles()
     w = body.dimple_refinement
     full = ([0.0, rim0 / 2, rim0, np.pi - rim1, np.pi - rim1 / 2, np.pi], [w, w, 1.0, w, w], 2)
@@ -836,7 +880,8 @@ def _theta_grid(body: DimpledRevolution, n_theta: int) -> np.ndarray:
 
 
 def _ring_params(body: DimpledRevolution, n_rings: int) -> tuple[np.ndarray, int]:
-    """Meridian parameters of the rings (bottom to top) and the waist index.
+    """
+    Meridian parameters of the rings (bottom to top) and the waist index.
 
     The rings are spaced by arc length, with breakpoints at the waist, at half
     the dimple extent and (if affordable, :func:`_graded_dimpled`) at the
@@ -844,7 +889,7 @@ def _ring_params(body: DimpledRevolution, n_rings: int) -> tuple[np.ndarray, int
     ``(t (n_rings,), index of the waist ring)``.
     """
     if n_rings < 3:
-        raise ValueError("n_rings must be >= 3")
+        raise ValueError('n_rings must be >= 3')
     w = body.dimple_refinement
     halves = []
     for upper in (False, True):
@@ -870,7 +915,8 @@ def _ring_params(body: DimpledRevolution, n_rings: int) -> tuple[np.ndarray, int
 
 
 def _carve(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """Move points inside the dimple balls onto the ball surfaces.
+    """
+    Move points inside the dimple balls onto the ball surfaces.
 
     Each point p = (rho u, z) with u horizontal is moved along its horizontal
     ray from the axis point (0, 0, z) to the first intersection with the ball
@@ -879,12 +925,16 @@ def _carve(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.nda
     Parameters
     ----------
     points : (n, 3) array, metres
+        The points to carve.
     centres : (k, 3) array, metres
+        Centres of the dimple balls.
     radii : (k,) array, metres
+        Radii of the dimple balls.
 
     Returns
     -------
     (n, 3) array, metres
+
     """
     out = points.copy()
     rho = np.hypot(points[:, 0], points[:, 1])
@@ -892,8 +942,8 @@ def _carve(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.nda
     u[:, :2] = points[:, :2] / np.maximum(rho, 1e-300)[:, None]   # poles: rho = 0, never carved
     for centre, radius in zip(centres, radii):
         w = centre[None, :] - points * np.array([0.0, 0.0, 1.0])   # centre - (0, 0, z)
-        b = np.einsum("ij,ij->i", u, w)
-        disc = b ** 2 - (np.einsum("ij,ij->i", w, w) - radius ** 2)
+        b = np.einsum('ij,ij->i', u, w)
+        disc = b ** 2 - (np.einsum('ij,ij->i', w, w) - radius ** 2)
         root = np.sqrt(np.maximum(disc, 0.0))
         s_in, s_out = b - root, b + root
         carve = (disc > 0.0) & (s_in < rho) & (rho < s_out)
@@ -902,7 +952,8 @@ def _carve(points: np.ndarray, centres: np.ndarray, radii: np.ndarray) -> np.nda
 
 
 def _staggered_strip(lower: np.ndarray, upper: np.ndarray, upper_shifted: bool) -> np.ndarray:
-    """Triangles between two rings of ``n`` vertices each, staggered.
+    """
+    Triangles between two rings of ``n`` vertices each, staggered.
 
     Parameters
     ----------
@@ -917,6 +968,7 @@ def _staggered_strip(lower: np.ndarray, upper: np.ndarray, upper_shifted: bool) 
     -------
     (2n, 3) int array
         Outward triangles (theta and z increasing: e_theta x e_z is outward).
+
     """
     l0, l1 = lower, np.roll(lower, -1)
     u0, u1 = upper, np.roll(upper, -1)
@@ -930,7 +982,8 @@ def _staggered_strip(lower: np.ndarray, upper: np.ndarray, upper_shifted: bool) 
 
 
 def _revolution_faces(n_rings: int, n_theta: int, waist: int) -> np.ndarray:
-    """Faces of the staggered UV grid.
+    """
+    Faces of the staggered UV grid.
 
     Ring k, slot i is vertex ``1 + k n_theta + i``; vertex 0 is the bottom
     pole and the last vertex the top pole. Rings with ``k - waist`` even use
@@ -955,7 +1008,8 @@ _JITTER_SEED = 20240611   # fixed seed: the jitter is random-looking but reprodu
 
 def _vertex_parameters(theta: np.ndarray, t: np.ndarray, waist: int,
                        fixed: Sequence[tuple[int, int]] = ()) -> tuple[np.ndarray, np.ndarray]:
-    """Longitude and meridian parameter of every grid vertex.
+    """
+    Longitude and meridian parameter of every grid vertex.
 
     Parameters
     ----------
@@ -980,6 +1034,7 @@ def _vertex_parameters(theta: np.ndarray, t: np.ndarray, waist: int,
         mirror, horizontal rings) make many edges exactly parallel. A
         low-discrepancy sequence (k * golden mod 1) is not enough: its
         additive coincidences keep some edges parallel.
+
     """
     n_rings, n_theta = t.size, theta.size
     step = np.diff(np.append(theta, theta[0] + 2.0 * np.pi))
@@ -997,10 +1052,13 @@ def _vertex_parameters(theta: np.ndarray, t: np.ndarray, waist: int,
 
 def _revolution_vertices(profile: RevolutionProfile, theta_v: np.ndarray,
                          t_v: np.ndarray) -> np.ndarray:
-    """Vertices of the grid: bottom pole, rings in order, top pole.
+    """
+    Vertices of the grid: bottom pole, rings in order, top pole.
 
     Parameters
     ----------
+    profile : RevolutionProfile
+        The meridian profile ``rho(t), z(t)``.
     theta_v, t_v : (n_rings, n_theta) arrays, rad
         Per-vertex parameters (:func:`_vertex_parameters`).
 
@@ -1008,6 +1066,7 @@ def _revolution_vertices(profile: RevolutionProfile, theta_v: np.ndarray,
     -------
     (n_rings * n_theta + 2, 3) array, metres
         The poles are exactly ``(0, 0, z(0))`` and ``(0, 0, z(pi))``.
+
     """
     rho, z = profile.rho_z(t_v.ravel())
     ring_pts = np.stack([rho * np.cos(theta_v.ravel()), rho * np.sin(theta_v.ravel()), z], -1)
@@ -1026,7 +1085,8 @@ def _uniform_ring_params(profile: RevolutionProfile, n_rings: int) -> np.ndarray
 
 
 def build_revolution(profile: RevolutionProfile, n_theta: int, n_rings: int) -> trimesh.Trimesh:
-    """Mesh a plain body of revolution about z on a staggered, jittered grid.
+    """
+    Mesh a plain body of revolution about z on a staggered, jittered grid.
 
     Parameters
     ----------
@@ -1043,6 +1103,7 @@ def build_revolution(profile: RevolutionProfile, n_theta: int, n_rings: int) -> 
         ``n_theta * n_rings + 2`` vertices, ``2 n_theta n_rings`` faces;
         vertex 0 is the bottom pole and the last vertex the top pole, both
         exactly on the z axis.
+
     """
     theta = 2.0 * np.pi * np.arange(n_theta) / n_theta
     t = _uniform_ring_params(profile, n_rings)
@@ -1053,11 +1114,13 @@ def build_revolution(profile: RevolutionProfile, n_theta: int, n_rings: int) -> 
 
 def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
                              n_rings: int) -> tuple[trimesh.Trimesh, tuple[int, int]]:
-    """Mesh a dimpled body of revolution on a graded UV grid.
+    """
+    Mesh a dimpled body of revolution on a graded UV grid.
 
     Parameters
     ----------
     body : DimpledRevolution
+        The body: profile, dimples and grid grading.
     n_theta : int
         Longitudes (even, >= 6); 0 and pi are among them.
     n_rings : int
@@ -1077,6 +1140,7 @@ def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
         If the grid is too coarse for the breakpoints, or a dimple bottom's
         neighbours are not all inside its dimple (the local-minimum proof
         would not apply).
+
     """
     theta = _theta_grid(body, n_theta)
     t, waist = _ring_params(body, n_rings)
@@ -1093,12 +1157,15 @@ def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
 
 def _check_dimple_stars(mesh: trimesh.Trimesh, uncarved: np.ndarray,
                         bottoms: tuple[int, int]) -> None:
-    """Every neighbour of a dimple bottom must have been carved (moved onto
-    the ball), so the bottom's star lies in the ball."""
+    """
+    Check that every neighbour of a dimple bottom has been carved.
+
+    Carved means moved onto the ball, so the bottom's star lies in the ball.
+    """
     moved = np.linalg.norm(mesh.vertices - uncarved, axis=1) > 0.0
     for b in bottoms:
         if not np.all(moved[mesh.vertex_neighbors[b]]):
-            raise ValueError("grid too coarse: a dimple bottom has a neighbour outside the dimple")
+            raise ValueError('grid too coarse: a dimple bottom has a neighbour outside the dimple')
 
 
 def _grasp_near(mesh: trimesh.Trimesh, bottoms: tuple[int, int]) -> Grasp:
@@ -1133,7 +1200,7 @@ DIMPLED_DUMBBELL = DimpledRevolution(
 
 
 def build_dimpled_dumbbell() -> trimesh.Trimesh:
-    """The bundled dumbbell: 338 vertices, 672 faces."""
+    """Build the bundled dumbbell: 338 vertices, 672 faces."""
     return build_dimpled_revolution(DIMPLED_DUMBBELL, _DB_N_THETA, _DB_N_RINGS)[0]
 
 
@@ -1180,7 +1247,7 @@ def _vertex_id(mesh: trimesh.Trimesh, point: Sequence[float]) -> int:
     """Index of the mesh vertex exactly at ``point`` (3,), metres."""
     hits = np.flatnonzero(np.all(mesh.vertices == np.asarray(point, float), axis=1))
     if hits.size != 1:
-        raise RuntimeError(f"expected one vertex at {tuple(point)}, found {hits.size}")
+        raise RuntimeError(f'expected one vertex at {tuple(point)}, found {hits.size}')
     return int(hits[0])
 
 
@@ -1188,14 +1255,19 @@ _NEAR_VERTEX_WEIGHT = 0.8   # barycentric weight of the vertex: 10% towards each
 
 
 def _near_vertex_point(mesh: trimesh.Trimesh, vertex: int, pick: int) -> Point:
-    """A point on a face incident to ``vertex``, close to it.
+    """
+    Return a point on a face incident to ``vertex``, close to it.
 
     Parameters
     ----------
+    mesh : trimesh.Trimesh
+        The mesh ``vertex`` belongs to.
     vertex : int
+        Index of the vertex.
     pick : int
         Which incident face (index into the sorted incident-face list; 0 and
         -1 give two different faces for the two fingers).
+
     """
     incident = sorted(int(f) for f in np.flatnonzero(np.any(mesh.faces == vertex, axis=1)))
     face = incident[pick]
@@ -1212,7 +1284,8 @@ def _near_vertex_point(mesh: trimesh.Trimesh, vertex: int, pick: int) -> Point:
 
 @dataclass(frozen=True)
 class BundledMesh:
-    """One bundled object.
+    """
+    One bundled object.
 
     Attributes
     ----------
@@ -1224,6 +1297,7 @@ class BundledMesh:
         Two points on the surface (within 1e-9 m), metres.
     notes : str
         What is known about its caging (hand derivations, expected results).
+
     """
 
     name: str
@@ -1234,22 +1308,26 @@ class BundledMesh:
 
 
 def _registry() -> dict[str, BundledMesh]:
-    """Build the registry; demo grasps that depend on the mesh are derived
-    from one build of it (a few milliseconds in all)."""
+    """
+    Build the registry.
+
+    Demo grasps that depend on the mesh are derived from one build of it (a
+    few milliseconds in all).
+    """
     entries = [
-        BundledMesh("crossed_grooves", "block with perpendicular V-grooves on top and bottom "
-                    "(edge-edge immobilizing grasp)", CROSSED_GROOVES.build,
+        BundledMesh('crossed_grooves', 'block with perpendicular V-grooves on top and bottom '
+                    '(edge-edge immobilizing grasp)', CROSSED_GROOVES.build,
                     CROSSED_GROOVES.demo_grasp(), _CROSSED_GROOVES_NOTES),
-        BundledMesh("convex_generic", "generic convex polyhedron, no parallel faces or edges "
-                    "(no cage)", build_convex_generic,
+        BundledMesh('convex_generic', 'generic convex polyhedron, no parallel faces or edges '
+                    '(no cage)', build_convex_generic,
                     _convex_demo(build_convex_generic()), _CONVEX_NOTES),
-        BundledMesh("pocket_block", "block with opposite pyramidal pits "
-                    "(vertex-vertex immobilizing grasp)", POCKET_BLOCK.build,
+        BundledMesh('pocket_block', 'block with opposite pyramidal pits '
+                    '(vertex-vertex immobilizing grasp)', POCKET_BLOCK.build,
                     POCKET_BLOCK.demo_grasp(POCKET_BLOCK.build()), _POCKET_BLOCK_NOTES),
-        BundledMesh("ring", "polyhedral torus, 12 x 6 segments (genus 1, no squeezing cage)",
+        BundledMesh('ring', 'polyhedral torus, 12 x 6 segments (genus 1, no squeezing cage)',
                     build_ring, _ring_demo(build_ring()), _RING_NOTES),
-        BundledMesh("dimpled_dumbbell", "dumbbell with two opposite dimples on its neck "
-                    "(paper-sized, ~340 vertices)", build_dimpled_dumbbell,
+        BundledMesh('dimpled_dumbbell', 'dumbbell with two opposite dimples on its neck '
+                    '(paper-sized, ~340 vertices)', build_dimpled_dumbbell,
                     _dumbbell_demo(build_dimpled_dumbbell()), _DUMBBELL_NOTES),
     ]
     return {e.name: e for e in entries}
@@ -1264,8 +1342,8 @@ def names() -> list[str]:
 
 
 def default_name() -> str:
-    """The object the main job uses by default."""
-    return "dimpled_dumbbell"
+    """Return the name of the object the main job uses by default."""
+    return 'dimpled_dumbbell'
 
 
 @functools.lru_cache(maxsize=None)
@@ -1274,12 +1352,14 @@ def _cached(name: str) -> trimesh.Trimesh:
 
 
 def load(name: str) -> trimesh.Trimesh:
-    """A copy of the (cached) bundled mesh ``name``.
+    """
+    Return a copy of the (cached) bundled mesh ``name``.
 
     Raises
     ------
     ValueError
         For an unknown name.
+
     """
     if name not in BUNDLED:
         raise ValueError(f"unknown bundled mesh {name!r}; known: {', '.join(BUNDLED)}")

@@ -1,4 +1,5 @@
-"""The caging graph G (Definition 9), implicit and lazily evaluated.
+"""
+The caging graph G (Definition 9), implicit and lazily evaluated.
 
 Nodes are the critical points of :mod:`critical_points`. Two nodes are
 adjacent when they lie on the boundary of the same polychoron P_ij. Node
@@ -29,15 +30,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .critical_points import (EE, NODE_TYPE_NAMES, VE, VF, VV, CLOSED_FORMS, EdgeData,
-                              FaceData, dot, edge_parameter, edge_parameters,
-                              evaluate_pairs, face_height)
+from .critical_points import (CLOSED_FORMS, dot, edge_parameter, edge_parameters, EdgeData,
+                              EE, evaluate_pairs, face_height, FaceData, NODE_TYPE_NAMES, VE,
+                              VF, VV)
 from .polyhedron import Polyhedron
 
 
 @dataclass(frozen=True)
 class NodeRecord:
-    """One node of G in full (for reports; the search only needs keys and d).
+    """
+    One node of G in full (for reports; the search only needs keys and d).
 
     Attributes
     ----------
@@ -50,6 +52,7 @@ class NodeRecord:
         Opening (metres).
     p1, p2 : (3,) float
         Finger points on feature x and on feature y.
+
     """
 
     key: int
@@ -62,7 +65,8 @@ class NodeRecord:
 
 
 class CagingGraph:
-    """Lazy caging graph of one polyhedron.
+    """
+    Lazy caging graph of one polyhedron.
 
     Holds only caches derived from the (immutable) polyhedron, plus any
     tunnel edges added with :meth:`add_edge`.
@@ -70,6 +74,7 @@ class CagingGraph:
     Parameters
     ----------
     poly : Polyhedron
+
     """
 
     def __init__(self, poly: Polyhedron):
@@ -95,27 +100,29 @@ class CagingGraph:
         return x, y
 
     def record(self, key: int) -> NodeRecord:
-        """The node in full; raises ValueError if the key is not a node."""
+        """Return the node in full; raises ValueError if the key is not a node."""
         x, y = self.features(key)
         batch = evaluate_pairs(self.poly, [x], [y])
         if not batch.valid[0]:
-            raise ValueError(f"pair {self.poly.feature_label(x)} / "
-                             f"{self.poly.feature_label(y)} is not a node of G")
+            raise ValueError(f'pair {self.poly.feature_label(x)} / '
+                             f'{self.poly.feature_label(y)} is not a node of G')
         return NodeRecord(int(key), x, y, NODE_TYPE_NAMES[int(batch.node_type[0])],
                           float(batch.d[0]), batch.p1[0], batch.p2[0])
 
     def is_escape(self, d: float) -> bool:
-        """An opening that counts as the fingers coinciding (Definition 7)."""
+        """Return True for an opening that counts as the fingers coinciding (Definition 7)."""
         return d <= self._escape_below
 
     # ------------------------------------------------------------- adjacency
     def neighbours(self, key: int) -> tuple[np.ndarray, np.ndarray]:
-        """Keys and openings of the nodes adjacent to ``key`` (tunnels included).
+        """
+        Keys and openings of the nodes adjacent to ``key`` (tunnels included).
 
         Returns
         -------
         keys : (m,) int64
         d : (m,) float
+
         """
         return self.neighbourhoods([key])[0]
 
@@ -139,7 +146,8 @@ class CagingGraph:
         return out
 
     def nodes_among(self, first_ids, second_ids) -> tuple[np.ndarray, np.ndarray]:
-        """Keys and openings of all nodes built from ``first_ids x second_ids``.
+        """
+        Keys and openings of all nodes built from ``first_ids x second_ids``.
 
         Used for the nodes on one polychoron's boundary (``face_closure`` of
         two faces) when squeezing a request.
@@ -172,7 +180,8 @@ class CagingGraph:
         return ids[:cut[0]], ids[cut[0]:cut[1]] - nv, ids[cut[1]:] - nve
 
     def _nodes_in_products(self, first, second) -> list[tuple[np.ndarray, np.ndarray]]:
-        """For each k, the nodes among ``first[k] x second[k]`` (kind-split triples).
+        """
+        For each k, the nodes among ``first[k] x second[k]`` (kind-split triples).
 
         Only vertex-anything and edge-edge pairs can be nodes (critical_points
         module doc), so edge-face and face-face blocks are never formed. Each
@@ -193,7 +202,8 @@ class CagingGraph:
 
     # ------------------------------------------------------------ polychora
     def polychora(self, key: int) -> list[int]:
-        """Ids ``i * n_faces + j`` (``i <= j``) of the polychora P_ij holding node ``key``.
+        """
+        Ids ``i * n_faces + j`` (``i <= j``) of the polychora P_ij holding node ``key``.
 
         Node (x, y) lies on P_ij for every face i at x and j at y (Definition 9).
         The list is in the iteration order of the set of these ids built in
@@ -223,7 +233,8 @@ class CagingGraph:
         return entry
 
     def nodes_on_polychora(self, ids) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Keys and openings of the nodes on each polychoron's boundary.
+        """
+        Keys and openings of the nodes on each polychoron's boundary.
 
         Returns, for each id, ``(keys (k,) int64 sorted, d (k,) float)``.
         """
@@ -238,8 +249,10 @@ class CagingGraph:
         return [(keys[lo:hi], d[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
 
     def _polychoron_nodes(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Valid nodes of m polychora, concatenated: ``keys (t,), d (t,), bounds (m + 1,)``.
+        """
+        Return the valid nodes of m polychora, concatenated.
 
+        The result is ``keys (t,), d (t,), bounds (m + 1,)``.
         Polychoron r owns ``keys[bounds[r]:bounds[r + 1]]`` (sorted, unique).
         The boundary cells of P_ij are the products of closure(i) and
         closure(j) (3 vertices, 3 edges, the face each), so every kind pair
@@ -308,7 +321,8 @@ class CagingGraph:
         return key[order], d[order], bounds
 
     def _evaluate_blocks(self, blocks, n_owners) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Closed forms of ``blocks[kind] = (a, b, owner)``, grouped by owner.
+        """
+        Return the closed forms of ``blocks[kind] = (a, b, owner)``, grouped by owner.
 
         a, b are LOCAL indices of the kind pair; returns, for each owner, the
         unique keys of the valid nodes and their openings.
@@ -346,7 +360,8 @@ class CagingGraph:
 
     # ---------------------------------------------------------------- eager
     def all_nodes(self, chunk: int = 2_000_000) -> tuple[np.ndarray, np.ndarray]:
-        """Keys and openings of every node of G (the naive baseline of bench/).
+        """
+        Keys and openings of every node of G (the naive baseline of bench/).
 
         Memory is O(number of nodes), about nv^2 / 2 for the VV nodes alone,
         so this is for small meshes only.
@@ -369,7 +384,8 @@ class CagingGraph:
 
 
 def _products(first: list[np.ndarray], second: list[np.ndarray], period: int):
-    """All pairs of ``first[i] x second[i]`` for every i, in a few numpy calls.
+    """
+    All pairs of ``first[i] x second[i]`` for every i, in a few numpy calls.
 
     Returns
     -------
@@ -377,6 +393,7 @@ def _products(first: list[np.ndarray], second: list[np.ndarray], period: int):
         The pairs' elements.
     owner : (total,) int
         ``i % period``: the node each pair belongs to.
+
     """
     m = np.fromiter((len(x) for x in first), dtype=np.int64, count=len(first))
     n = np.fromiter((len(x) for x in second), dtype=np.int64, count=len(second))
@@ -404,7 +421,8 @@ def _pair_key(x: np.ndarray, y: np.ndarray, n: int) -> np.ndarray:
 
 
 class _Side(NamedTuple):
-    """Constants of k faces, for the closed forms on polychoron blocks.
+    """
+    Constants of k faces, for the closed forms on polychoron blocks.
 
     points : (k, 3, 3) corner coordinates; vertex : (k, 3) corner ids;
     edges : EdgeData of the face edges, fields (k, 3, 3) and (k, 3);
@@ -421,7 +439,8 @@ class _Side(NamedTuple):
 
 
 class _FaceTables:
-    """Per-face constants packed in one float and one int table (nf rows).
+    """
+    Per-face constants packed in one float and one int table (nf rows).
 
     One fancy index per table fetches everything the closed forms need for
     k faces; :meth:`gather` hands out named views of the rows.
@@ -444,7 +463,7 @@ class _FaceTables:
         self.ints = np.hstack([poly.face_closure, ends[:, :, 0], ends[:, :, 1]])
 
     def gather(self, faces: np.ndarray) -> _Side:
-        """Views of the rows of ``faces`` (k,)."""
+        """Return views of the rows of ``faces`` (k,)."""
         f, i = self.floats[faces], self.ints[faces]
         k = len(faces)
         edges = EdgeData(f[:, 9:18].reshape(k, 3, 3), f[:, 18:27].reshape(k, 3, 3),

@@ -1,4 +1,5 @@
-"""Theorem 1 classification of a double contact, in free space and in contact space.
+"""
+Theorem 1 classification of a double contact, in free space and in contact space.
 
 For a double contact q0 = (p1, p2) (Definition 14: the grasp line p1 p2) let
 z_i be the unit vector from p_i towards the other finger. Near p_i the solid
@@ -146,13 +147,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .exceptions import CagePlannerError
-from .polyhedron import EDGE, VERTEX, Polyhedron
+from .polyhedron import EDGE, Polyhedron, VERTEX
 
-__all__ = ["LinkLoop", "NodeClass", "Topology", "classify", "classify_node", "local_link",
-           "theorem1"]
+__all__ = ['LinkLoop', 'NodeClass', 'Topology', 'classify', 'classify_node', 'local_link',
+           'theorem1']
 
-EMPTY, CONNECTED, DISCONNECTED = "empty", "connected", "disconnected"
-IMMOBILIZING, PUNCTURE, NEITHER = "immobilizing", "puncture", "neither"
+EMPTY, CONNECTED, DISCONNECTED = 'empty', 'connected', 'disconnected'
+IMMOBILIZING, PUNCTURE, NEITHER = 'immobilizing', 'puncture', 'neither'
 
 #: Arcs of the link are split until they span at most this angle (rad).
 _MAX_ARC = 0.5 * np.pi
@@ -161,12 +162,14 @@ _MAX_ARC = 0.5 * np.pi
 # ------------------------------------------------------------------ results
 @dataclass(frozen=True)
 class Topology:
-    """Topology of one region M_i or M_i' (a cone, so a set of directions).
+    """
+    Topology of one region M_i or M_i' (a cone, so a set of directions).
 
     Attributes
     ----------
     components : int
         Number of path components; 0 means empty.
+
     """
 
     components: int
@@ -181,7 +184,8 @@ class Topology:
 
 @dataclass(frozen=True)
 class NodeClass:
-    """Theorem 1 applied to a double contact, in free space and in contact space.
+    """
+    Theorem 1 applied to a double contact, in free space and in contact space.
 
     Attributes
     ----------
@@ -203,6 +207,7 @@ class NodeClass:
         This needs parallel opposing features, which the paper excludes
         (module doc, item 11). An ``"immobilizing"`` class with ``plateau``
         is a non-strict minimum of d, not an isolated point of U.
+
     """
 
     free: str
@@ -221,13 +226,14 @@ class NodeClass:
 
     @property
     def false_puncture(self) -> bool:
-        """A join in U that is no topology change in F (Section IX.D)."""
+        """Return True for a join in U that is no topology change in F (Section IX.D)."""
         return self.contact == PUNCTURE and self.free != PUNCTURE
 
 
 @dataclass(frozen=True)
 class LinkLoop:
-    """The surface directions at a contact point: a spherical polygon.
+    """
+    The surface directions at a contact point: a spherical polygon.
 
     Attributes
     ----------
@@ -243,6 +249,7 @@ class LinkLoop:
     faces : (n,) int
         Face index holding the arc from ``directions[i]`` to
         ``directions[i + 1]``.
+
     """
 
     point: np.ndarray
@@ -263,11 +270,13 @@ def theorem1(first: Topology, second: Topology) -> str:
 
 
 def classify(poly: Polyhedron, x: int, y: int, p1, p2) -> NodeClass:
-    """Classify the double contact (p1 on feature x, p2 on feature y).
+    """
+    Classify the double contact (p1 on feature x, p2 on feature y).
 
     Parameters
     ----------
     poly : Polyhedron
+        The object.
     x, y : int
         Global feature ids of finger 1's and finger 2's contact (any order
         of kinds; finger 1 is on x).
@@ -283,13 +292,14 @@ def classify(poly: Polyhedron, x: int, y: int, p1, p2) -> NodeClass:
     CagePlannerError
         If a point is malformed or off its feature, or the fingers coincide
         (an escape has no grasp line).
+
     """
-    p1 = _as_point(p1, "p1")
-    p2 = _as_point(p2, "p2")
+    p1 = _as_point(p1, 'p1')
+    p2 = _as_point(p2, 'p2')
     grasp = p2 - p1
     d = float(np.linalg.norm(grasp))
     if not d > poly.tol.zero * poly.scale:
-        raise CagePlannerError("the fingers coincide (an escape, Definition 7): no grasp line")
+        raise CagePlannerError('the fingers coincide (an escape, Definition 7): no grasp line')
     z1 = grasp / d                       # from p1 towards p2 (Definition 14)
     tau = poly.tol.parallel
     loop1 = local_link(poly, x, p1)
@@ -307,7 +317,8 @@ def classify(poly: Polyhedron, x: int, y: int, p1, p2) -> NodeClass:
 
 
 def classify_node(graph, key: int) -> NodeClass:
-    """Classify node ``key`` of a :class:`~cage_planner.core.caging_graph.CagingGraph`.
+    """
+    Classify node ``key`` of a :class:`~cage_planner.core.caging_graph.CagingGraph`.
 
     Finger 1 is on the node's first (lower-id) feature.
     """
@@ -316,11 +327,13 @@ def classify_node(graph, key: int) -> NodeClass:
 
 
 def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
-    """The link loop of the surface at ``point`` on feature ``fid``.
+    """
+    Return the link loop of the surface at ``point`` on feature ``fid``.
 
     Parameters
     ----------
     poly : Polyhedron
+        The object.
     fid : int
         Global feature id (vertex, edge or face).
     point : (3,) float
@@ -331,11 +344,12 @@ def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
     -------
     LinkLoop
         Free side on the left (module doc).
+
     """
-    point = _as_point(point, "point")
+    point = _as_point(point, 'point')
     fid = int(fid)
     if not 0 <= fid < poly.n_features:
-        raise CagePlannerError(f"feature id {fid} is outside 0..{poly.n_features - 1}")
+        raise CagePlannerError(f'feature id {fid} is outside 0..{poly.n_features - 1}')
     kind = int(poly.feature_kind(fid))
     index = poly.local_index(fid)
     _check_on_feature(poly, kind, index, point)
@@ -393,7 +407,7 @@ def _edge_link(poly: Polyhedron, e: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _face_link(poly: Polyhedron, f: int) -> tuple[np.ndarray, np.ndarray]:
-    """The great circle of the face plane, counter-clockwise about the normal."""
+    """Return the great circle of the face plane, counter-clockwise about the normal."""
     normal = poly.face_normals[f]
     tri = poly.vertices[poly.faces[f]]
     t1 = tri[1] - tri[0]
@@ -405,7 +419,8 @@ def _face_link(poly: Polyhedron, f: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _split_arcs(start: np.ndarray, end: np.ndarray, normals: np.ndarray,
                 face: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Loop vertices from per-face arcs ``start[i] -> end[i]`` (end[i] = start[i+1]).
+    """
+    Loop vertices from per-face arcs ``start[i] -> end[i]`` (end[i] = start[i+1]).
 
     An arc wider than ``_MAX_ARC`` is cut into equal pieces; the rotation
     uses the face normal (the arc turns counter-clockwise about it), so the
@@ -418,16 +433,18 @@ def _split_arcs(start: np.ndarray, end: np.ndarray, normals: np.ndarray,
     normals : (k, 3) float
         Outward unit face normals.
     face : (k,) int
+        Index of each arc's face.
 
     Returns
     -------
     directions : (n, 3) float
     faces : (n,) int
+
     """
     in_plane = _cross(normals, start)
     in_plane /= np.linalg.norm(in_plane, axis=1, keepdims=True)
-    angle = np.arctan2(np.einsum("ij,ij->i", _cross(start, end), normals),
-                       np.einsum("ij,ij->i", start, end))
+    angle = np.arctan2(np.einsum('ij,ij->i', _cross(start, end), normals),
+                       np.einsum('ij,ij->i', start, end))
     pieces = np.maximum(1, np.ceil(angle / _MAX_ARC - 1e-12).astype(np.int64))
     owner = np.repeat(np.arange(len(start)), pieces)
     step = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
@@ -440,7 +457,8 @@ def _split_arcs(start: np.ndarray, end: np.ndarray, normals: np.ndarray,
 
 # ------------------------------------------------------------- topology
 def _hemisphere_counts(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[int, int]:
-    """Components of M (free directions in H) and M' (loop in H), H = {v . z > 0}.
+    """
+    Components of M (free directions in H) and M' (loop in H), H = {v . z > 0}.
 
     Parameters
     ----------
@@ -454,6 +472,7 @@ def _hemisphere_counts(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[int, i
     Returns
     -------
     m, m_surface : int
+
     """
     n = len(u)
     h, snapped, pos = _snapped(u, z, tau)
@@ -476,12 +495,12 @@ def _hemisphere_counts(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[int, i
     cross = np.where(snapped[low, None], pos[low],
                      h[high, None] * u[low] - h[low, None] * u[high])
     cross /= np.linalg.norm(cross, axis=1, keepdims=True)
-    up = u[high] - np.einsum("ij,ij->i", u[high], cross)[:, None] * cross
+    up = u[high] - np.einsum('ij,ij->i', u[high], cross)[:, None] * cross
     ex = _perpendicular(z)
     ey = _cross(z, ex)
     phi = np.arctan2(cross @ ey, cross @ ex)
     azimuthal = _cross(z, cross)
-    kappa = np.einsum("ij,ij->i", up, azimuthal) / (up @ z)   # item 3 tie-break
+    kappa = np.einsum('ij,ij->i', up, azimuthal) / (up @ z)   # item 3 tie-break
     rank = np.empty(2 * k, dtype=np.int64)
     rank[np.lexsort((kappa, phi))] = np.arange(2 * k)
     partner = np.empty(2 * k, dtype=np.int64)                # by rank
@@ -503,18 +522,19 @@ def _hemisphere_counts(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[int, i
         j = first
         while not seen[j]:
             if free_flag[j] != flag:
-                raise RuntimeError("inconsistent chord diagram: the link loop is not "
-                                   "simple within tolerance")
+                raise RuntimeError('inconsistent chord diagram: the link loop is not '
+                                   'simple within tolerance')
             seen[j] = True
             j = step[j]
     if regions != k + 1:
-        raise RuntimeError(f"{k} chords gave {regions} regions, not {k + 1}: the link "
-                           "loop is not simple within tolerance")
+        raise RuntimeError(f'{k} chords gave {regions} regions, not {k + 1}: the link '
+                           'loop is not simple within tolerance')
     return free, k
 
 
 def _snapped(u: np.ndarray, z: np.ndarray, tau: float):
-    """Heights, the snapped mask and the snapped loop (module doc, item 1).
+    """
+    Heights, the snapped mask and the snapped loop (module doc, item 1).
 
     Returns
     -------
@@ -524,6 +544,7 @@ def _snapped(u: np.ndarray, z: np.ndarray, tau: float):
         ``|h| <= tau``: on the equator.
     pos : (n, 3) float
         ``u``, with snapped vertices moved onto the equator.
+
     """
     h = u @ z
     snapped = np.abs(h) <= tau
@@ -534,7 +555,8 @@ def _snapped(u: np.ndarray, z: np.ndarray, tau: float):
 
 
 def _equator_part(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray]:
-    """The loop's directions lying in E_i, as arcs of the equator.
+    """
+    Return the loop's directions lying in E_i, as arcs of the equator.
 
     Returns
     -------
@@ -542,19 +564,24 @@ def _equator_part(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[np.ndarray,
         Mid-direction of each piece (snapped vertices and arcs between two).
     half_width : (m,) float
         Half its angular length (0 for a single direction), rad.
+
     """
     _, snapped, pos = _snapped(u, z, tau)
     both = snapped & np.roll(snapped, -1)
     a, b = pos[both], np.roll(pos, -1, axis=0)[both]
     mid = a + b
     mid /= np.linalg.norm(mid, axis=1, keepdims=True)
-    half = 0.5 * np.arctan2(np.linalg.norm(_cross(a, b), axis=1), np.einsum("ij,ij->i", a, b))
+    half = 0.5 * np.arctan2(np.linalg.norm(_cross(a, b), axis=1), np.einsum('ij,ij->i', a, b))
     return (np.concatenate([pos[snapped], mid]),
             np.concatenate([np.zeros(int(snapped.sum())), half]))
 
 
 def _common_translation(loop1: np.ndarray, loop2: np.ndarray, z: np.ndarray, tau: float) -> bool:
-    """True if a direction w in E (perpendicular to z) is a surface direction at both contacts."""
+    """
+    Return True if a direction w in E is a surface direction at both contacts.
+
+    E is the plane perpendicular to z.
+    """
     c1, w1 = _equator_part(loop1, z, tau)
     c2, w2 = _equator_part(loop2, -z, tau)
     if not len(c1) or not len(c2):
@@ -564,7 +591,8 @@ def _common_translation(loop1: np.ndarray, loop2: np.ndarray, z: np.ndarray, tau
 
 
 def _above_is_free(pos: np.ndarray, h: np.ndarray, z: np.ndarray) -> bool:
-    """Side of H when the (snapped) loop lies in the closed lower hemisphere.
+    """
+    Side of H when the (snapped) loop lies in the closed lower hemisphere.
 
     At a highest vertex u*, H is on the side the upward tangent points to;
     the loop's left angular sector at u* runs counter-clockwise (about u*)
@@ -601,7 +629,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _perpendicular(z: np.ndarray) -> np.ndarray:
-    """A unit vector perpendicular to the unit vector z."""
+    """Return a unit vector perpendicular to the unit vector z."""
     axis = np.zeros(3)
     axis[int(np.argmin(np.abs(z)))] = 1.0
     out = _cross(z, axis)
@@ -612,9 +640,9 @@ def _as_point(point, name: str) -> np.ndarray:
     try:
         out = np.array(point, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError) as exc:
-        raise CagePlannerError(f"{name} is not numeric: {exc}") from exc
+        raise CagePlannerError(f'{name} is not numeric: {exc}') from exc
     if out.shape != (3,) or not np.all(np.isfinite(out)):
-        raise CagePlannerError(f"{name} must be 3 finite numbers, got {point!r}")
+        raise CagePlannerError(f'{name} must be 3 finite numbers, got {point!r}')
     return out
 
 
@@ -635,6 +663,6 @@ def _check_on_feature(poly: Polyhedron, kind: int, index: int, point: np.ndarray
             edge = tri[(i + 1) % 3] - tri[i]
             gap = max(gap, (point - tri[i]) @ _cross(edge, normal) / np.linalg.norm(edge))
     if not gap <= limit:
-        kind_name = ("vertex", "edge", "face")[kind]
-        raise CagePlannerError(f"point {point.tolist()} is {gap:.3g} from {kind_name} {index}, "
-                               f"more than tol.surface * scale = {limit:.3g}")
+        kind_name = ('vertex', 'edge', 'face')[kind]
+        raise CagePlannerError(f'point {point.tolist()} is {gap:.3g} from {kind_name} {index}, '
+                               f'more than tol.surface * scale = {limit:.3g}')

@@ -1,4 +1,5 @@
-"""Critical points of the inter-finger distance: the nodes of the caging graph.
+"""
+Critical points of the inter-finger distance: the nodes of the caging graph.
 
 Section IV.A of the paper: frictionless equilibrium grasps of a polyhedron,
 which are exactly the critical points of d(s) in contact space, are
@@ -38,15 +39,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .polyhedron import EDGE, FACE, VERTEX, Polyhedron
+from .polyhedron import EDGE, FACE, Polyhedron, VERTEX
 
 VV, VE, VF, EE = 0, 1, 2, 3
-NODE_TYPE_NAMES = ("vertex-vertex", "vertex-edge", "vertex-face", "edge-edge")
+NODE_TYPE_NAMES = ('vertex-vertex', 'vertex-edge', 'vertex-face', 'edge-edge')
 
 
 @dataclass(frozen=True)
 class PairBatch:
-    """Evaluated candidate pairs.
+    """
+    Evaluated candidate pairs.
 
     Attributes
     ----------
@@ -60,6 +62,7 @@ class PairBatch:
         Finger point on feature ``x`` (NaN where not valid).
     p2 : (n, 3) float
         Finger point on feature ``y`` (NaN where not valid).
+
     """
 
     valid: np.ndarray
@@ -70,17 +73,20 @@ class PairBatch:
 
 
 def evaluate_pairs(poly: Polyhedron, x, y) -> PairBatch:
-    """Evaluate canonical feature pairs ``(x[k], y[k])``, ``x <= y``.
+    """
+    Evaluate canonical feature pairs ``(x[k], y[k])``, ``x <= y``.
 
     Parameters
     ----------
     poly : Polyhedron
+        The object.
     x, y : (n,) int
         Global feature ids with ``x <= y``.
 
     Returns
     -------
     PairBatch
+
     """
     x = np.asarray(x, dtype=np.int64)
     y = np.asarray(y, dtype=np.int64)
@@ -121,7 +127,8 @@ def evaluate_pairs(poly: Polyhedron, x, y) -> PairBatch:
 # same operands whatever the shapes, so both paths give bit-identical results.
 
 def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Row-wise dot product of broadcastable (..., 3) arrays: shape (...).
+    """
+    Row-wise dot product of broadcastable (..., 3) arrays: shape (...).
 
     Summed left to right, ``(x0 y0 + x1 y1) + x2 y2``: the order numpy's
     ``(x * y).sum(axis=-1)`` uses for 3 terms (so the same bits), without its
@@ -132,7 +139,8 @@ def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 class EdgeData(NamedTuple):
-    """Constants of edges, gathered or broadcast (``...`` any leading shape).
+    """
+    Constants of edges, gathered or broadcast (``...`` any leading shape).
 
     start, vector : (..., 3) float (``a``, ``b - a``); length2, inv_length2 :
     (...) float; end0, end1 : (...) int, the vertex indices a and b.
@@ -147,7 +155,8 @@ class EdgeData(NamedTuple):
 
 
 class FaceData(NamedTuple):
-    """Constants of faces (``...`` any leading shape; see ``GeometryTables``).
+    """
+    Constants of faces (``...`` any leading shape; see ``GeometryTables``).
 
     origin, normal, e0, e1 : (..., 3) float; g00, g01, g11, inv_det : (...)
     float; corner0, corner1, corner2 : (...) int vertex indices.
@@ -197,7 +206,8 @@ def vertex_edge(poly, u, e):
 
 
 def edge_parameter(tol, point, u, edge: EdgeData):
-    """Kernel of :func:`vertex_edge`: ``(ok, t)`` of points (..., 3) with vertex ids u.
+    """
+    Kernel of :func:`vertex_edge`: ``(ok, t)`` of points (..., 3) with vertex ids u.
 
     The foot is ``edge.start + t[..., None] * edge.vector``.
     """
@@ -207,7 +217,8 @@ def edge_parameter(tol, point, u, edge: EdgeData):
 
 
 def vertex_face(poly, u, f):
-    """Foot of vertex u on the plane of face f, kept if strictly inside f.
+    """
+    Foot of vertex u on the plane of face f, kept if strictly inside f.
 
     Barycentric coordinates of the foot from the face's precomputed Gram
     matrix (``Polyhedron.geometry``); the normal component drops out.
@@ -219,7 +230,8 @@ def vertex_face(poly, u, f):
 
 
 def face_height(tol, point, u, face: FaceData):
-    """Kernel of :func:`vertex_face`: ``(ok, h)`` of points (..., 3) with vertex ids u.
+    """
+    Kernel of :func:`vertex_face`: ``(ok, h)`` of points (..., 3) with vertex ids u.
 
     h is the height over the face plane: the foot is ``point - h[..., None] * face.normal``.
     """
@@ -235,7 +247,8 @@ def face_height(tol, point, u, face: FaceData):
 
 
 def edge_edge(poly, e1, e2):
-    """Closest points of two edge lines (a + s u, c + t v), kept if unique and interior.
+    """
+    Closest points of two edge lines (a + s u, c + t v), kept if unique and interior.
 
     With w = a - c: s = (B E - C D) / den, t = (A E - B D) / den, where
     A = u.u, B = u.v, C = v.v, D = u.w, E = v.w and den = A C - B^2 =
@@ -249,7 +262,8 @@ def edge_edge(poly, e1, e2):
 
 
 def edge_parameters(tol, first: EdgeData, second: EdgeData):
-    """Kernel of :func:`edge_edge`: ``(ok, s, t)`` of two broadcastable edge sets.
+    """
+    Kernel of :func:`edge_edge`: ``(ok, s, t)`` of two broadcastable edge sets.
 
     The closest points are ``start + s[..., None] * vector`` on each.
     """
@@ -276,7 +290,8 @@ CLOSED_FORMS = {VV: vertex_vertex, VE: vertex_edge, VF: vertex_face, EE: edge_ed
 
 # --------------------------------------------------------- whole-mesh counts
 def count_nodes(poly: Polyhedron, chunk: int = 2_000_000) -> dict[str, int]:
-    """Count every node of the caging graph by type, without storing them.
+    """
+    Count every node of the caging graph by type, without storing them.
 
     Unordered pairs (module doc); VV includes the nv diagonal escapes. Work
     is O(nv ne + nv nf + ne^2) closed-form evaluations in chunks of about
@@ -287,6 +302,7 @@ def count_nodes(poly: Polyhedron, chunk: int = 2_000_000) -> dict[str, int]:
     dict
         ``{"vertex-vertex": n, "vertex-edge": n, "vertex-face": n,
         "edge-edge": n, "total": n}``.
+
     """
     counts = {NODE_TYPE_NAMES[VV]: poly.n_vertices * (poly.n_vertices + 1) // 2}
     nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
@@ -301,7 +317,7 @@ def count_nodes(poly: Polyhedron, chunk: int = 2_000_000) -> dict[str, int]:
         for x, y in pair_chunks(first, second, chunk, upper=kind == EE):
             total += int(np.count_nonzero(closed_form(poly, x, y)[0]))
         counts[NODE_TYPE_NAMES[kind]] = total
-    counts["total"] = sum(counts.values())
+    counts['total'] = sum(counts.values())
     return counts
 
 

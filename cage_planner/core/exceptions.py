@@ -1,4 +1,5 @@
-"""Exception hierarchy of the caging core.
+"""
+Exception hierarchy of the caging core.
 
 Every error the core raises on bad input derives from :class:`CagePlannerError`
 (itself a ``ValueError``), so callers such as the ROS node can turn any of them

@@ -1,4 +1,5 @@
-"""Enumerate the immobilizing grasps of an object and rank their cages.
+"""
+Enumerate the immobilizing grasps of an object and rank their cages.
 
 An immobilizing grasp (in contact space) is a local minimum of d on the
 caging graph with d > 0 (Section V.A: the minima of the closed list). To find
@@ -38,14 +39,14 @@ Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
+import time
 
 import numpy as np
 
 from .caging_graph import CagingGraph
 from .classification import classify_node
-from .critical_points import CLOSED_FORMS, EE, VE, VF, VV, pair_chunks
+from .critical_points import CLOSED_FORMS, EE, pair_chunks, VE, VF, VV
 from .exceptions import SearchLimitError
 from .planner import CagingResult, Grasp, plan_cage_at_node
 from .polyhedron import Polyhedron
@@ -55,7 +56,8 @@ from .tunnels import tunnels_at
 
 @dataclass(frozen=True)
 class RankedCage:
-    """One immobilizing grasp with its caging sets.
+    """
+    One immobilizing grasp with its caging sets.
 
     Attributes
     ----------
@@ -68,6 +70,7 @@ class RankedCage:
         still hold the object caged.
     relative_robustness : float
         ``robustness / sigma_0`` (dimensionless).
+
     """
 
     grasp: Grasp
@@ -79,11 +82,13 @@ class RankedCage:
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
                              chunk: int = 1_000_000) -> list[RankedCage]:
-    """All immobilizing grasps of ``poly``, ranked by robustness.
+    """
+    All immobilizing grasps of ``poly``, ranked by robustness.
 
     Parameters
     ----------
     poly : Polyhedron
+        The object.
     max_results : int, optional
         Keep the best this many.
     time_limit : float, optional
@@ -94,6 +99,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         every contact-space minimum and plain contact-space cages.
     chunk : int
         Pairs screened per vectorised batch (memory ~ 200 bytes each).
+
     """
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
@@ -125,7 +131,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
 
 
 def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
-    """Find every false immobilizing grasp of the object and add its tunnel edges.
+    """
+    Find every false immobilizing grasp of the object and add its tunnel edges.
 
     With the tunnels known from both ends, a search that reaches a tunnel's
     lower end can climb it before it meets the false minimum through contact
@@ -135,6 +142,7 @@ def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
     Returns
     -------
     list of tunnels.Tunnel
+
     """
     poly = graph.poly
     eps = poly.tol.plateau * poly.scale
@@ -154,8 +162,8 @@ def screen_minima(poly: Polyhedron, graph: CagingGraph, chunk: int = 1_000_000,
     nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
     vertices, edges, faces = np.arange(nv), np.arange(ne), np.arange(nf)
     offsets = {VV: (0, 0), VE: (0, nv), VF: (0, nv + ne), EE: (nv, nv)}
-    kinds = {VV: ("vertex", "vertex"), VE: ("vertex", "edge"),
-             VF: ("vertex", "face"), EE: ("edge", "edge")}
+    kinds = {VV: ('vertex', 'vertex'), VE: ('vertex', 'edge'),
+             VF: ('vertex', 'face'), EE: ('edge', 'edge')}
     rates = _RateTables.of(poly)
     jobs = ((VV, vertices, vertices), (VE, vertices, edges), (VF, vertices, faces),
             (EE, edges, edges))
@@ -186,10 +194,10 @@ class _RateTables:
     edge_directions: np.ndarray    # (ne, 2, 3): in-face, perpendicular to the edge
 
     @classmethod
-    def of(cls, poly: Polyhedron) -> "_RateTables":
+    def of(cls, poly: Polyhedron) -> '_RateTables':
         nv = poly.n_vertices
         ends = np.vstack([poly.edges, poly.edges[:, ::-1]])
-        order = np.argsort(ends[:, 0], kind="stable")
+        order = np.argsort(ends[:, 0], kind='stable')
         ends = ends[order]
         degree = np.bincount(ends[:, 0], minlength=nv)
         slot = np.arange(len(ends)) - np.repeat(np.cumsum(degree) - degree, degree)
@@ -210,10 +218,10 @@ class _RateTables:
 
     def passes(self, kind: str, index: np.ndarray, g: np.ndarray, tol: float) -> np.ndarray:
         """No extreme direction at the finger decreases d: ``t.g >= -tol |t||g|``."""
-        if kind == "face":
+        if kind == 'face':
             return np.ones(len(index), dtype=bool)
-        t = self.vertex_directions[index] if kind == "vertex" else self.edge_directions[index]
-        rate = np.einsum("kij,kj->ki", t, g)
+        t = self.vertex_directions[index] if kind == 'vertex' else self.edge_directions[index]
+        rate = np.einsum('kij,kj->ki', t, g)
         bound = tol * np.linalg.norm(t, axis=2) * np.linalg.norm(g, axis=1)[:, None]
         return (rate >= -bound).all(axis=1)
 
@@ -221,5 +229,5 @@ class _RateTables:
 def _check_deadline(deadline, time_limit):
     if deadline is not None and time.perf_counter() > deadline:
         raise SearchLimitError(
-            "enumerating immobilizing grasps exceeded the time limit"
-            + (f" of {time_limit:g} s" if time_limit is not None else ""))
+            'enumerating immobilizing grasps exceeded the time limit'
+            + (f' of {time_limit:g} s' if time_limit is not None else ''))

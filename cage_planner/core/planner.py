@@ -1,4 +1,5 @@
-"""The caging planner: request -> squeeze -> search -> caging sets.
+"""
+The caging planner: request -> squeeze -> search -> caging sets.
 
 :func:`plan_cage` is the one entry point that the CLI and the ROS node call.
 It returns a :class:`CagingResult`, plain data with a JSON form
@@ -7,25 +8,26 @@ It returns a :class:`CagingResult`, plain data with a JSON form
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
+import time
 
 import numpy as np
 
-from .analysis import ClosedListAnalysis, analyse_closed_list
+from .analysis import analyse_closed_list, ClosedListAnalysis
 from .caging_graph import CagingGraph
 from .critical_points import count_nodes
 from .polyhedron import KIND_NAMES, Polyhedron
-from .search import SearchTrace, best_first_search
+from .search import best_first_search, SearchTrace
+from .squeeze import locate_on_surface, squeeze, SqueezeResult
 from .tunnels import Tunnel, tunnels_at
-from .squeeze import SqueezeResult, locate_on_surface, squeeze
 
-INITIAL, INTERMEDIATE, MAXIMAL = "initial", "intermediate", "maximal"
+INITIAL, INTERMEDIATE, MAXIMAL = 'initial', 'intermediate', 'maximal'
 
 
 @dataclass(frozen=True)
 class Grasp:
-    """A pair of finger placements at a node of G, oriented finger 1 first.
+    """
+    A pair of finger placements at a node of G, oriented finger 1 first.
 
     Attributes
     ----------
@@ -41,6 +43,7 @@ class Grasp:
         ``"<kind of finger 1>-<kind of finger 2>"``, e.g. ``"edge-vertex"``.
     node : int
         Node key in the caging graph.
+
     """
 
     p1: np.ndarray
@@ -52,13 +55,14 @@ class Grasp:
     node: int
 
     def to_dict(self) -> dict:
-        return {"p1": self.p1.tolist(), "p2": self.p2.tolist(), "distance": self.distance,
-                "features": list(self.features), "contact_type": self.contact_type}
+        return {'p1': self.p1.tolist(), 'p2': self.p2.tolist(), 'distance': self.distance,
+                'features': list(self.features), 'contact_type': self.contact_type}
 
 
 @dataclass(frozen=True)
 class CagingSet:
-    """A squeezing caging set: openings ``[sigma_0, sigma)`` around v0.
+    """
+    A squeezing caging set: openings ``[sigma_0, sigma)`` around v0.
 
     Attributes
     ----------
@@ -71,6 +75,7 @@ class CagingSet:
     puncture : Grasp
     immobilizing : list of Grasp
         Immobilizing grasps inside the set (a squeeze from it ends in one).
+
     """
 
     kind: str
@@ -80,14 +85,15 @@ class CagingSet:
     immobilizing: list[Grasp]
 
     def to_dict(self) -> dict:
-        return {"sigma": self.sigma, "sigma_0": self.sigma_0,
-                "puncture": self.puncture.to_dict(),
-                "immobilizing": [g.to_dict() for g in self.immobilizing]}
+        return {'sigma': self.sigma, 'sigma_0': self.sigma_0,
+                'puncture': self.puncture.to_dict(),
+                'immobilizing': [g.to_dict() for g in self.immobilizing]}
 
 
 @dataclass(frozen=True)
 class CagingResult:
-    """Everything the planner found for one request.
+    """
+    Everything the planner found for one request.
 
     ``caged`` is False when squeezing from the request reaches an escape
     (the object slips out between the fingers): then ``immobilizing``,
@@ -118,38 +124,40 @@ class CagingResult:
     tunnels: list[dict] = field(default_factory=list)
 
     def to_dict(self) -> dict:
-        """The CLI's JSON contract (README, "Output format")."""
+        """Return the CLI's JSON contract (README, "Output format")."""
         def opt(item):
             return None if item is None else item.to_dict()
         return {
-            "caged": self.caged,
-            "requested": self.requested,
-            "immobilizing": opt(self.immobilizing),
-            "initial": opt(self.initial),
-            "intermediate": [s.to_dict() for s in self.intermediate],
-            "maximal": opt(self.maximal),
-            "escape": opt(self.escape),
-            "request_in": self.request_in,
-            "steps": self.steps,
-            "nodes_evaluated": self.nodes_evaluated,
-            "pairs_evaluated": self.pairs_evaluated,
-            "nodes_total": self.nodes_total,
-            "seconds": self.seconds,
-            "closed_list_openings": self.closed_list_openings.tolist(),
-            "puncture_steps": list(self.puncture_steps),
-            "immobilizing_steps": list(self.minima_steps),
-            "tunnels": list(self.tunnels),
+            'caged': self.caged,
+            'requested': self.requested,
+            'immobilizing': opt(self.immobilizing),
+            'initial': opt(self.initial),
+            'intermediate': [s.to_dict() for s in self.intermediate],
+            'maximal': opt(self.maximal),
+            'escape': opt(self.escape),
+            'request_in': self.request_in,
+            'steps': self.steps,
+            'nodes_evaluated': self.nodes_evaluated,
+            'pairs_evaluated': self.pairs_evaluated,
+            'nodes_total': self.nodes_total,
+            'seconds': self.seconds,
+            'closed_list_openings': self.closed_list_openings.tolist(),
+            'puncture_steps': list(self.puncture_steps),
+            'immobilizing_steps': list(self.minima_steps),
+            'tunnels': list(self.tunnels),
         }
 
 
 def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
               max_steps: int | None = None, count_total: bool = False,
               tunnels: bool = True, all_tunnels: bool = False) -> CagingResult:
-    """Caging sets for the grasp requested at finger points ``p1``, ``p2``.
+    """
+    Caging sets for the grasp requested at finger points ``p1``, ``p2``.
 
     Parameters
     ----------
     poly : Polyhedron
+        The object.
     p1, p2 : (3,) float
         Requested finger points on (within ``tol.surface`` of) the surface.
     time_limit : float, optional
@@ -176,12 +184,13 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         Bad finger points.
     SearchLimitError
         A limit was exceeded.
+
     """
     t0 = time.perf_counter()
     s1 = locate_on_surface(poly, p1)
     s2 = locate_on_surface(poly, p2)
-    requested = {"p1": s1.point.tolist(), "p2": s2.point.tolist(),
-                 "distance": float(np.linalg.norm(s1.point - s2.point))}
+    requested = {'p1': s1.point.tolist(), 'p2': s2.point.tolist(),
+                 'distance': float(np.linalg.norm(s1.point - s2.point))}
     graph = CagingGraph(poly)
     found: list[Tunnel] = []
     if tunnels and all_tunnels:
@@ -197,7 +206,7 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         trace = best_first_search(graph, start, squeezed.d, time_limit=remaining,
                                   max_steps=max_steps, at_minimum=at_minimum)
     seconds = time.perf_counter() - t0  # planning time; the optional count is extra
-    nodes_total = count_nodes(poly)["total"] if count_total else None
+    nodes_total = count_nodes(poly)['total'] if count_total else None
     return _assemble(graph, squeezed, trace, requested, nodes_total, seconds, found)
 
 
@@ -218,14 +227,15 @@ def _tunnel_hook(graph: CagingGraph, found: list):
 
 def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None = None,
                       max_steps: int | None = None, tunnels: bool = True) -> CagingResult:
-    """Caging sets of the grasp at graph node ``key`` taken as v0 (no squeeze).
+    """
+    Caging sets of the grasp at graph node ``key`` taken as v0 (no squeeze).
 
     For callers that already hold an immobilizing grasp (the enumeration of
     :mod:`immobilizing`). Finger 1 is the node's feature x.
     """
     t0 = time.perf_counter()
     record = graph.record(key)
-    requested = {"p1": record.p1.tolist(), "p2": record.p2.tolist(), "distance": record.d}
+    requested = {'p1': record.p1.tolist(), 'p2': record.p2.tolist(), 'distance': record.d}
     squeezed = SqueezeResult(int(key), record.d, False, [int(key)])
     found: list[Tunnel] = []
     trace = None if graph.is_escape(record.d) else best_first_search(
@@ -251,7 +261,7 @@ def _assemble(graph, squeezed, trace: SearchTrace | None, requested, nodes_total
     analysis = analyse_closed_list(graph, trace)
     sets = _caging_sets(graph, trace, analysis, q0)
     escape = _grasp_near(graph, int(trace.nodes[-1]), q0) if trace.escaped else None
-    request_in = next((s.kind for s in sets if requested["distance"] < s.sigma), None)
+    request_in = next((s.kind for s in sets if requested['distance'] < s.sigma), None)
     return CagingResult(
         caged=bool(sets), requested=requested,
         immobilizing=q0 if sets else None,
@@ -286,9 +296,9 @@ def _tunnel_report(graph: CagingGraph, tunnel: Tunnel, reference: Grasp) -> dict
     start = _grasp_near(graph, tunnel.start, reference)
     x_is_finger1 = start.feature_ids[0] == graph.features(tunnel.start)[0]
     moved_finger = 1 if (tunnel.moved_finger == 0) == x_is_finger1 else 2
-    return {"start": start.to_dict(), "end": _grasp_near(graph, tunnel.end, start).to_dict(),
-            "moved_finger": moved_finger, "fingers_meet": tunnel.meets,
-            "hit": None if tunnel.hit is None else tunnel.hit.tolist()}
+    return {'start': start.to_dict(), 'end': _grasp_near(graph, tunnel.end, start).to_dict(),
+            'moved_finger': moved_finger, 'fingers_meet': tunnel.meets,
+            'hit': None if tunnel.hit is None else tunnel.hit.tolist()}
 
 
 def _grasp(graph: CagingGraph, node: int, swapped: bool) -> Grasp:
@@ -299,7 +309,7 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool) -> Grasp:
         x, y, a, b = y, x, b, a
     kinds = (KIND_NAMES[int(poly.feature_kind(x))], KIND_NAMES[int(poly.feature_kind(y))])
     return Grasp(a, b, record.d, (x, y),
-                 (poly.feature_label(x), poly.feature_label(y)), f"{kinds[0]}-{kinds[1]}", node)
+                 (poly.feature_label(x), poly.feature_label(y)), f'{kinds[0]}-{kinds[1]}', node)
 
 
 def _grasp_near(graph: CagingGraph, node: int, reference: Grasp) -> Grasp:

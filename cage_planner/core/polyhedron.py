@@ -1,4 +1,5 @@
-"""The polyhedron model: a validated closed triangle mesh and its feature tables.
+"""
+The polyhedron model: a validated closed triangle mesh and its feature tables.
 
 The paper (Section II) takes a polyhedron B with convex faces, no interior
 cavities, through-holes allowed. Here B is a closed, 2-manifold, consistently
@@ -19,9 +20,9 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
-import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+import trimesh
 
 from .exceptions import MeshValidationError
 from .tolerances import TOL, Tolerances
@@ -31,12 +32,13 @@ from .tolerances import TOL, Tolerances
 MAX_FACES = 2_000_000
 
 VERTEX, EDGE, FACE = 0, 1, 2
-KIND_NAMES = ("vertex", "edge", "face")
+KIND_NAMES = ('vertex', 'edge', 'face')
 
 
 @dataclass(frozen=True)
 class Polyhedron:
-    """A validated polyhedron with its feature tables.
+    """
+    A validated polyhedron with its feature tables.
 
     Build it with :meth:`from_arrays`, :meth:`from_trimesh` or :meth:`load`;
     the constructor trusts its input.
@@ -49,6 +51,7 @@ class Polyhedron:
         Vertex indices of each triangle, counter-clockwise seen from outside.
     tol : Tolerances
         Relative tolerances used with :attr:`scale`.
+
     """
 
     vertices: np.ndarray
@@ -58,8 +61,9 @@ class Polyhedron:
     # ------------------------------------------------------------------ build
     @classmethod
     def from_arrays(cls, vertices, faces, tol: Tolerances = TOL,
-                    max_faces: int = MAX_FACES) -> "Polyhedron":
-        """Validate ``(vertices, faces)`` and build the polyhedron.
+                    max_faces: int = MAX_FACES) -> 'Polyhedron':
+        """
+        Validate ``(vertices, faces)`` and build the polyhedron.
 
         Exactly coincident vertices (within ``tol.merge`` of the size) are
         merged, as every STL needs, and unreferenced vertices are dropped;
@@ -69,7 +73,15 @@ class Polyhedron:
         Parameters
         ----------
         vertices : (nv, 3) float
+            Vertex positions.
         faces : (nf, 3) int
+            Vertex indices per triangle.
+        tol : Tolerances
+            Tolerances of the model (default :data:`TOL`).
+        max_faces : int
+            Largest mesh accepted (default :data:`MAX_FACES`); more faces
+            raise :class:`MeshValidationError`.
+
         """
         vertices, faces = _as_arrays(vertices, faces, max_faces)
         vertices, faces = _merge_and_compact(vertices, faces, tol)
@@ -82,26 +94,26 @@ class Polyhedron:
 
     @classmethod
     def from_trimesh(cls, mesh: trimesh.Trimesh, tol: Tolerances = TOL,
-                     max_faces: int = MAX_FACES) -> "Polyhedron":
+                     max_faces: int = MAX_FACES) -> 'Polyhedron':
         """Build from a :class:`trimesh.Trimesh` (its arrays are copied)."""
         return cls.from_arrays(np.array(mesh.vertices), np.array(mesh.faces),
                                tol=tol, max_faces=max_faces)
 
     @classmethod
     def load(cls, path, tol: Tolerances = TOL,
-             max_faces: int = MAX_FACES) -> "Polyhedron":
+             max_faces: int = MAX_FACES) -> 'Polyhedron':
         """Load any mesh file trimesh reads (STL, OBJ, PLY, OFF, GLB, ...)."""
         path = Path(path)
         if not path.is_file():
-            raise MeshValidationError(f"mesh file not found: {path}")
+            raise MeshValidationError(f'mesh file not found: {path}')
         try:
             mesh = trimesh.load_mesh(path, process=False)
         except Exception as exc:  # trimesh raises many types for bad files
-            raise MeshValidationError(f"cannot read mesh {path}: {exc}") from exc
+            raise MeshValidationError(f'cannot read mesh {path}: {exc}') from exc
         if isinstance(mesh, trimesh.Scene):
             mesh = mesh.to_mesh()
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-            raise MeshValidationError(f"{path} holds no triangle mesh")
+            raise MeshValidationError(f'{path} holds no triangle mesh')
         return cls.from_trimesh(mesh, tol=tol, max_faces=max_faces)
 
     # ------------------------------------------------------------ sizes, ids
@@ -135,7 +147,7 @@ class Polyhedron:
     def feature_label(self, fid: int) -> str:
         """Human-readable name of one global feature id, e.g. ``"edge 12"``."""
         kind = int(self.feature_kind(fid))
-        return f"{KIND_NAMES[kind]} {self.local_index(fid)}"
+        return f'{KIND_NAMES[kind]} {self.local_index(fid)}'
 
     def local_index(self, fid: int) -> int:
         """Index of a global feature id within its own kind's table."""
@@ -156,7 +168,7 @@ class Polyhedron:
         sorted_edges = np.sort(self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
         edges, inverse = np.unique(sorted_edges, axis=0, return_inverse=True)
         face_edges = inverse.reshape(-1, 3)
-        order = np.argsort(inverse, kind="stable")
+        order = np.argsort(inverse, kind='stable')
         edge_faces = (order // 3).reshape(-1, 2)
         return edges, face_edges, edge_faces
 
@@ -179,7 +191,7 @@ class Polyhedron:
     def vertex_faces(self) -> tuple[np.ndarray, np.ndarray]:
         """CSR incidence vertex -> faces: ``(indptr (nv+1,), indices)``."""
         corner_vertex = self.faces.ravel()
-        order = np.argsort(corner_vertex, kind="stable")
+        order = np.argsort(corner_vertex, kind='stable')
         indptr = np.zeros(self.n_vertices + 1, dtype=np.int64)
         np.cumsum(np.bincount(corner_vertex, minlength=self.n_vertices), out=indptr[1:])
         return indptr, order // 3
@@ -193,7 +205,8 @@ class Polyhedron:
 
     @cached_property
     def face_closure(self) -> np.ndarray:
-        """(nf, 7) int: global ids of each face's closure.
+        """
+        (nf, 7) int: global ids of each face's closure.
 
         Its three vertices, its three edges and the face itself: the features
         whose products make up the boundary cells of a polychoron P_ij
@@ -218,7 +231,8 @@ class Polyhedron:
         return np.array([fid - nv - ne])
 
     def star_closure(self, fid: int) -> np.ndarray:
-        """Sorted global ids of every feature in the closure of the faces at ``fid``.
+        """
+        Sorted global ids of every feature in the closure of the faces at ``fid``.
 
         Node (a, b) lies on polychoron P_ij for every face i at a and j at b,
         so its neighbours are the nodes built from ``star_closure(a) x
@@ -227,7 +241,7 @@ class Polyhedron:
         return np.unique(self.face_closure[self.incident_faces(fid)])
 
     @cached_property
-    def geometry(self) -> "GeometryTables":
+    def geometry(self) -> 'GeometryTables':
         """Per-edge and per-face constants of the closed forms (computed once)."""
         return GeometryTables.of(self)
 
@@ -240,11 +254,11 @@ class Polyhedron:
 
     @cached_property
     def trimesh(self) -> trimesh.Trimesh:
-        """A trimesh view for proximity queries and ray casts (not processed)."""
+        """Return a trimesh view for proximity queries and ray casts (not processed)."""
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
-    def transformed(self, matrix) -> "Polyhedron":
-        """This polyhedron moved by a 4x4 similarity transform (no mirroring)."""
+    def transformed(self, matrix) -> 'Polyhedron':
+        """Return this polyhedron moved by a 4x4 similarity transform (no mirroring)."""
         matrix = np.asarray(matrix, dtype=np.float64)
         points = self.vertices @ matrix[:3, :3].T + matrix[:3, 3]
         return Polyhedron.from_arrays(points, self.faces, tol=self.tol)
@@ -252,7 +266,8 @@ class Polyhedron:
 
 @dataclass(frozen=True)
 class GeometryTables:
-    """Constants the closed forms of :mod:`critical_points` reuse.
+    """
+    Constants the closed forms of :mod:`critical_points` reuse.
 
     Attributes
     ----------
@@ -264,6 +279,7 @@ class GeometryTables:
         ``v0``, ``v1 - v0``, ``v2 - v0`` of each face.
     face_g00, face_g01, face_g11, face_inv_det : (nf,) float
         Gram matrix entries of (e0, e1) and ``1 / (g00 g11 - g01^2)``.
+
     """
 
     edge_start: np.ndarray
@@ -279,7 +295,7 @@ class GeometryTables:
     face_inv_det: np.ndarray
 
     @classmethod
-    def of(cls, poly: "Polyhedron") -> "GeometryTables":
+    def of(cls, poly: 'Polyhedron') -> 'GeometryTables':
         start = poly.vertices[poly.edges[:, 0]]
         vector = poly.vertices[poly.edges[:, 1]] - start
         length2 = (vector * vector).sum(axis=1)
@@ -299,32 +315,32 @@ def _as_arrays(vertices, faces, max_faces):
     try:
         vertices = np.array(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise MeshValidationError(f"vertices are not numeric: {exc}") from exc
+        raise MeshValidationError(f'vertices are not numeric: {exc}') from exc
     if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise MeshValidationError(f"vertices must be (n, 3), got shape {vertices.shape}")
+        raise MeshValidationError(f'vertices must be (n, 3), got shape {vertices.shape}')
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         raise MeshValidationError(
-            f"{int(bad.sum())} vertices have NaN or infinite coordinates "
-            f"(first: vertex {int(np.flatnonzero(bad)[0])})")
+            f'{int(bad.sum())} vertices have NaN or infinite coordinates '
+            f'(first: vertex {int(np.flatnonzero(bad)[0])})')
     faces_in = np.asarray(faces)
     if faces_in.ndim != 2 or faces_in.shape[1] != 3:
-        raise MeshValidationError(f"faces must be (m, 3) triangles, got shape {faces_in.shape}")
+        raise MeshValidationError(f'faces must be (m, 3) triangles, got shape {faces_in.shape}')
     if faces_in.size and not np.issubdtype(faces_in.dtype, np.integer):
         if not np.all(np.isfinite(faces_in)) or np.any(faces_in != np.round(faces_in)):
-            raise MeshValidationError("face indices must be integers")
+            raise MeshValidationError('face indices must be integers')
     faces = faces_in.astype(np.int64)
     if len(faces) < 4:
-        raise MeshValidationError(f"a closed polyhedron needs at least 4 faces, got {len(faces)}")
+        raise MeshValidationError(f'a closed polyhedron needs at least 4 faces, got {len(faces)}')
     if len(faces) > max_faces:
         raise MeshValidationError(
-            f"mesh has {len(faces)} faces, more than the limit of {max_faces}; "
-            "decimate it or raise max_faces")
+            f'mesh has {len(faces)} faces, more than the limit of {max_faces}; '
+            'decimate it or raise max_faces')
     out = (faces < 0) | (faces >= len(vertices))
     if out.any():
         row = int(np.flatnonzero(out.any(axis=1))[0])
         raise MeshValidationError(
-            f"face {row} indexes a vertex outside 0..{len(vertices) - 1}: {faces[row].tolist()}")
+            f'face {row} indexes a vertex outside 0..{len(vertices) - 1}: {faces[row].tolist()}')
     return vertices, faces
 
 
@@ -332,7 +348,7 @@ def _merge_and_compact(vertices, faces, tol):
     """Merge coincident vertices and drop unreferenced ones (STL-style input)."""
     scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not scale > 0:
-        raise MeshValidationError("all vertices coincide: the mesh has no extent")
+        raise MeshValidationError('all vertices coincide: the mesh has no extent')
     key = np.round(vertices / (tol.merge * scale)).astype(np.int64)
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     # number merged vertices in order of first occurrence, so a mesh without
@@ -353,22 +369,22 @@ def _validate_faces(vertices, faces, tol):
                 | (faces[:, 2] == faces[:, 0]))
     if repeated.any():
         raise MeshValidationError(
-            f"{int(repeated.sum())} degenerate faces repeat a vertex "
-            f"(first: face {int(np.flatnonzero(repeated)[0])})")
+            f'{int(repeated.sum())} degenerate faces repeat a vertex '
+            f'(first: face {int(np.flatnonzero(repeated)[0])})')
     tri = vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     thin = area <= tol.area * scale ** 2
     if thin.any():
         raise MeshValidationError(
-            f"{int(thin.sum())} faces have (near-)zero area "
-            f"(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0]:.3g})")
+            f'{int(thin.sum())} faces have (near-)zero area '
+            f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0]:.3g})')
     _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
                                  return_counts=True)
     if (counts > 1).any():
         raise MeshValidationError(
-            f"{int((counts > 1).sum())} faces are duplicated "
-            f"(first: face {int(index[counts > 1][0])})")
+            f'{int((counts > 1).sum())} faces are duplicated '
+            f'(first: face {int(index[counts > 1][0])})')
 
 
 def _validate_closed_manifold(faces, n_vertices):
@@ -380,15 +396,15 @@ def _validate_closed_manifold(faces, n_vertices):
         bad = u_counts != 2
         edge = undirected[u_index[bad][0]]
         raise MeshValidationError(
-            f"mesh is not a closed 2-manifold: {int(bad.sum())} edges are shared by "
-            f"a number of faces other than 2 (first: edge {edge.tolist()} in "
-            f"{int(u_counts[bad][0])} faces, near face {int(u_index[bad][0] // 3)})")
+            f'mesh is not a closed 2-manifold: {int(bad.sum())} edges are shared by '
+            f'a number of faces other than 2 (first: edge {edge.tolist()} in '
+            f'{int(u_counts[bad][0])} faces, near face {int(u_index[bad][0] // 3)})')
     if (d_counts > 1).any():
         edge = directed[d_index[d_counts > 1][0]]
         raise MeshValidationError(
-            f"inconsistent winding: {int((d_counts > 1).sum())} edges are traversed "
-            f"twice in the same direction (first: {edge.tolist()}, near face "
-            f"{int(d_index[d_counts > 1][0] // 3)})")
+            f'inconsistent winding: {int((d_counts > 1).sum())} edges are traversed '
+            f'twice in the same direction (first: {edge.tolist()}, near face '
+            f'{int(d_index[d_counts > 1][0] // 3)})')
     # Vertex manifoldness: the corners (face, vertex) around a vertex must form
     # one fan. Two corners of the same vertex are joined when their faces share
     # an edge through that vertex; a bow-tie vertex leaves two fans.
@@ -410,27 +426,27 @@ def _validate_closed_manifold(faces, n_vertices):
     n_fans, _ = connected_components(graph, directed=False)
     if n_fans != n_vertices:
         raise MeshValidationError(
-            f"mesh is not a 2-manifold: {n_fans - n_vertices} vertices join "
-            "separate fans of faces (bow-tie vertices)")
+            f'mesh is not a 2-manifold: {n_fans - n_vertices} vertices join '
+            'separate fans of faces (bow-tie vertices)')
 
 
 def _validate_volume(vertices, faces):
     n_faces = len(faces)
     edge_faces = np.argsort(
         np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
-                  axis=0, return_inverse=True)[1].ravel(), kind="stable").reshape(-1, 2) // 3
+                  axis=0, return_inverse=True)[1].ravel(), kind='stable').reshape(-1, 2) // 3
     adjacency = coo_matrix((np.ones(len(edge_faces)), (edge_faces[:, 0], edge_faces[:, 1])),
                            shape=(n_faces, n_faces))
     n_parts, label = connected_components(adjacency, directed=False)
     if n_parts != 1:
         raise MeshValidationError(
-            f"mesh has {n_parts} separate shells; the caging model takes one "
-            "polyhedron (split the mesh and plan for each body)")
+            f'mesh has {n_parts} separate shells; the caging model takes one '
+            'polyhedron (split the mesh and plan for each body)')
     tri = vertices[faces]
-    signed = np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
+    signed = np.einsum('ij,ij->i', tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
     volume = np.bincount(label, weights=signed, minlength=n_parts)
     scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if volume[0] <= 1e-12 * scale ** 3:
         raise MeshValidationError(
-            f"mesh has non-positive volume {volume[0]:.3g}: its faces are wound "
-            "inward (an inside-out mesh); flip the winding")
+            f'mesh has non-positive volume {volume[0]:.3g}: its faces are wound '
+            'inward (an inside-out mesh); flip the winding')

@@ -1,4 +1,5 @@
-"""Best-first search of the caging graph (paper Section V).
+"""
+Best-first search of the caging graph (paper Section V).
 
 Open list O ordered by d, closed list X in pop order. Pop the smallest node,
 append it to X, stop if it is an escape (d = 0), otherwise push every
@@ -9,10 +10,10 @@ value sigma_max exactly (DESIGN.md section 3).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import heapq
 import itertools
 import time
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -36,7 +37,8 @@ LOOKAHEAD_LONG = 128
 
 @dataclass(frozen=True)
 class SearchTrace:
-    """What the search saw, in pop order.
+    """
+    What the search saw, in pop order.
 
     Attributes
     ----------
@@ -60,6 +62,7 @@ class SearchTrace:
         Candidate feature pairs put through a closed form (with repeats).
     seconds : float
         Wall time of the search.
+
     """
 
     nodes: np.ndarray
@@ -73,7 +76,7 @@ class SearchTrace:
 
     @property
     def steps(self) -> int:
-        """Number of pops (length of the closed list)."""
+        """Return the number of pops (length of the closed list)."""
         return len(self.nodes)
 
 
@@ -82,11 +85,13 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
                       lookahead: int | None = None,
                       at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None
                       ) -> SearchTrace:
-    """Search G from node ``start`` until the first escape.
+    """
+    Search G from node ``start`` until the first escape.
 
     Parameters
     ----------
     graph : CagingGraph
+        The caging graph G of the object.
     start : int
         Node key of the initial immobilizing grasp v0.
     start_d : float
@@ -107,6 +112,7 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
     Returns
     -------
     SearchTrace
+
     """
     t0 = time.perf_counter()
     pairs_before = graph.pairs_evaluated
@@ -186,10 +192,10 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
             min_nb.append(_lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum,
                                             open_heap, seen, counter, position))
         if max_steps is not None and len(order) >= max_steps:
-            raise SearchLimitError(f"search exceeded {max_steps} steps without escaping")
+            raise SearchLimitError(f'search exceeded {max_steps} steps without escaping')
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchLimitError(
-                f"search exceeded the time limit of {time_limit:g} s after {len(order)} steps")
+                f'search exceeded the time limit of {time_limit:g} s after {len(order)} steps')
     return SearchTrace(
         nodes=np.asarray(order, dtype=np.int64),
         d=np.asarray(openings),
@@ -204,7 +210,8 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
 
 def _lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum, open_heap, seen,
                       counter, position) -> float:
-    """Opening of a lower neighbour of ``node``, or its lowest one (see SearchTrace).
+    """
+    Return the opening of a lower neighbour of ``node``, or its lowest one (see SearchTrace).
 
     The parent is a neighbour: when it is lower, ``node`` is no minimum and its
     opening says so. Otherwise the full neighbourhood decides, and at a

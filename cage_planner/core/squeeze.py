@@ -1,4 +1,5 @@
-"""From a requested grasp to the immobilizing grasp v0 that squeezing reaches.
+"""
+From a requested grasp to the immobilizing grasp v0 that squeezing reaches.
 
 DESIGN.md section 4. The request names two points on the surface. Each is
 located on a face (f1, f2). d is convex on P_{f1 f2} (Lemma 9.1), so the
@@ -26,7 +27,8 @@ from .polyhedron import Polyhedron
 
 @dataclass(frozen=True)
 class SurfacePoint:
-    """A requested finger point located on the surface.
+    """
+    A requested finger point located on the surface.
 
     Attributes
     ----------
@@ -36,6 +38,7 @@ class SurfacePoint:
         Index of a face containing it.
     offset : float
         Distance of the requested point from the surface (metres).
+
     """
 
     point: np.ndarray
@@ -45,7 +48,8 @@ class SurfacePoint:
 
 @dataclass(frozen=True)
 class SqueezeResult:
-    """The squeeze from a request to a local minimum of d.
+    """
+    The squeeze from a request to a local minimum of d.
 
     Attributes
     ----------
@@ -58,6 +62,7 @@ class SqueezeResult:
         stored unordered, x <= y).
     path : list of int
         Node keys visited, first the lowest node of P_{f1 f2}, last ``node``.
+
     """
 
     node: int
@@ -67,20 +72,22 @@ class SqueezeResult:
 
 
 def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
-    """Closest surface point and face of a requested finger point.
+    """
+    Closest surface point and face of a requested finger point.
 
     Raises
     ------
     GraspRequestError
         NaN or wrong shape, or farther than ``tol.surface * scale`` from
         the surface.
+
     """
     try:
         p = np.asarray(point, dtype=np.float64).reshape(3)
     except (TypeError, ValueError) as exc:
-        raise GraspRequestError(f"a finger point must be 3 numbers, got {point!r}") from exc
+        raise GraspRequestError(f'a finger point must be 3 numbers, got {point!r}') from exc
     if not np.isfinite(p).all():
-        raise GraspRequestError(f"finger point has NaN or infinite coordinates: {p.tolist()}")
+        raise GraspRequestError(f'finger point has NaN or infinite coordinates: {p.tolist()}')
     triangles = poly.vertices[poly.faces]
     nearest = closest_point(triangles, np.broadcast_to(p, (len(triangles), 3)))
     distance = np.linalg.norm(nearest - p, axis=1)
@@ -88,17 +95,19 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
     limit = poly.tol.surface * poly.scale
     if distance[face] > limit:
         raise GraspRequestError(
-            f"finger point {p.tolist()} is {distance[face]:.6g} from the surface "
-            f"(nearest face {face}); the limit is {limit:.3g}")
+            f'finger point {p.tolist()} is {distance[face]:.6g} from the surface '
+            f'(nearest face {face}); the limit is {limit:.3g}')
     return SurfacePoint(nearest[face], face, float(distance[face]))
 
 
 def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> SqueezeResult:
-    """Squeeze from a grasp on faces (f1, f2) down to a local minimum of d on G.
+    """
+    Squeeze from a grasp on faces (f1, f2) down to a local minimum of d on G.
 
     Parameters
     ----------
     graph : CagingGraph
+        The caging graph G of the object.
     f1, f2 : int
         Face indices of finger 1 and finger 2.
     p1 : (3,) float, optional
@@ -107,6 +116,7 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
         As in :func:`search.best_first_search`: extra ways down from a
         contact-space minimum (tunnel curves), so the squeeze goes on through
         a false immobilizing grasp as the fingers would in free space.
+
     """
     poly = graph.poly
     eps = poly.tol.plateau * poly.scale
@@ -137,7 +147,8 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
 
 def plateau_exit(graph: CagingGraph, key: int, level: float,
                  eps: float) -> tuple[tuple[int, float] | None, set[int]]:
-    """The way down from the plateau containing ``key``, and the plateau seen.
+    """
+    Return the way down from the plateau containing ``key``, and the plateau seen.
 
     The plateau is the set of nodes connected to ``key`` through nodes whose
     opening is within eps of ``level``. It is flooded until a member with a

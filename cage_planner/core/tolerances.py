@@ -1,4 +1,5 @@
-"""Numerical tolerances, kept in one place.
+"""
+Numerical tolerances, kept in one place.
 
 Every comparison in the core that is not exact goes through :data:`TOL` (or a
 :class:`Tolerances` passed in by the caller), scaled by the object's size
@@ -11,7 +12,8 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Relative tolerances (dimensionless unless stated).
+    """
+    Relative tolerances (dimensionless unless stated).
 
     Attributes
     ----------
@@ -33,6 +35,7 @@ class Tolerances:
     plateau : float
         Two openings are equal when they differ by less than
         ``plateau * scale`` (ties and plateaus in the search analysis).
+
     """
 
     zero: float = 1e-12

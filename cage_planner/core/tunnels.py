@@ -1,4 +1,5 @@
-"""Tunnel curves at false immobilizing grasps (paper Section IX.C and IX.E).
+"""
+Tunnel curves at false immobilizing grasps (paper Section IX.C and IX.E).
 
 At a false immobilizing grasp q0 = (p1, p2), contact space shows an
 isolated local minimum (M1', M2' empty) while free space does not (some
@@ -35,7 +36,8 @@ from .classification import classify_node
 
 @dataclass(frozen=True)
 class Tunnel:
-    """One tunnel-curve edge added to the caging graph.
+    """
+    One tunnel-curve edge added to the caging graph.
 
     Attributes
     ----------
@@ -50,6 +52,7 @@ class Tunnel:
         Where the retracted finger hit B (None when the fingers met).
     meets : bool
         The fingers met during the retraction.
+
     """
 
     start: int
@@ -70,7 +73,8 @@ def tunnels_at(graph: CagingGraph, key: int) -> list[Tunnel]:
 
 
 def tunnel_from(graph: CagingGraph, key: int, finger: int) -> Tunnel:
-    """Retract ``finger`` (0: feature x, 1: feature y) of node ``key`` towards the other.
+    """
+    Retract ``finger`` (0: feature x, 1: feature y) of node ``key`` towards the other.
 
     Raises ValueError if the retraction does not start into free space (the
     caller classifies first).
