@@ -174,9 +174,12 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         With ``tunnels``: first find every false immobilizing grasp of the
         object (an O(n^2) screen) so each tunnel is an edge from both ends.
         By default a tunnel is added when the squeeze or the search meets its
-        false minimum, which misses only a tunnel whose lower end the search
-        reaches first and whose upper end it would otherwise reach later, at
-        a higher level (then sigma_max comes out too high).
+        false minimum, which could miss only a tunnel whose lower end the
+        search reaches first and whose upper end it would otherwise reach
+        later, at a higher level (then sigma_max would come out too high).
+        No object where that happens is known: constructions aimed at one
+        (plates with bumps, pits, hooks, chambers, holes) all failed, since
+        what traps a finger at the lower end also gave an escape no higher.
 
     Raises
     ------
