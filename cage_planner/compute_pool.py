@@ -36,8 +36,12 @@ from .core import find_immobilizing_grasps, plan_cage, Polyhedron
 #: Modules the forkserver imports once, before it forks any worker.
 PRELOAD = ['cage_planner.core', 'cage_planner.compute_pool']
 
-#: Polyhedra a worker keeps by digest (feature tables and ray index warm).
+#: Polyhedra a worker keeps by digest (feature tables and ray index warm),
+#: at most WORKER_CACHE_SIZE of them and WORKER_CACHE_FACES faces in all
+#: (a polyhedron with its tables takes about 0.8 kB per face, measured at
+#: 20k faces; the newest is always kept).
 WORKER_CACHE_SIZE = 8
+WORKER_CACHE_FACES = 400_000
 
 #: Threads used when ``processes == 0``.
 INPROCESS_THREADS = 4
@@ -74,9 +78,11 @@ def _worker_polyhedron(job):
         faces.setflags(write=False)
         poly = Polyhedron(vertices, faces, tol)  # validated by the caller already
         _worker_polyhedra[digest] = poly
-        while len(_worker_polyhedra) > WORKER_CACHE_SIZE:
-            _worker_polyhedra.popitem(last=False)
     _worker_polyhedra.move_to_end(digest)
+    while len(_worker_polyhedra) > 1 and (
+            len(_worker_polyhedra) > WORKER_CACHE_SIZE
+            or sum(p.n_faces for p in _worker_polyhedra.values()) > WORKER_CACHE_FACES):
+        _worker_polyhedra.popitem(last=False)
     return poly
 
 

@@ -115,3 +115,20 @@ def test_the_job_digest_names_the_mesh_and_its_tolerances():
     assert polyhedron_job(other)[0] != polyhedron_job(a)[0]
     assert polyhedron_job(perturbed_pocket_block(1))[0] != \
         polyhedron_job(perturbed_pocket_block(2))[0]
+
+
+def test_the_worker_cache_is_bounded_by_count_and_faces(monkeypatch):
+    # the worker-side cache, run in this process: the newest polyhedron is
+    # always kept, older ones go when the count or the total faces is exceeded
+    import cage_planner.compute_pool as compute_pool
+    monkeypatch.setattr(compute_pool, '_worker_polyhedra', type(compute_pool._worker_polyhedra)())
+    monkeypatch.setattr(compute_pool, 'WORKER_CACHE_SIZE', 2)
+    polys = [perturbed_pocket_block(seed) for seed in range(3)]
+    jobs = [polyhedron_job(p) for p in polys]
+    rebuilt = [compute_pool._worker_polyhedron(job) for job in jobs]
+    assert list(compute_pool._worker_polyhedra) == [jobs[1][0], jobs[2][0]]
+    assert compute_pool._worker_polyhedron(jobs[2]) is rebuilt[2]  # a hit: no rebuild
+    assert np.array_equal(rebuilt[0].faces, polys[0].faces)
+    monkeypatch.setattr(compute_pool, 'WORKER_CACHE_FACES', polys[0].n_faces)
+    compute_pool._worker_polyhedron(jobs[0])
+    assert list(compute_pool._worker_polyhedra) == [jobs[0][0]]
