@@ -49,14 +49,14 @@ def pyramid(builder, corners, apex, outward, bump=True):
         builder.polygon([a, b, np.array(apex, float)], hint)
 
 
-def c_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005):
-    """A C-shaped bracket with a pyramidal bump on each inner plate face.
+def _bracket_frame(a, c, t, b, open_centres):
+    """Two plates joined by a wall, as a RectMesh with holes for bumps and pits.
 
     Bottom plate z in [-c - t, -c] and top plate z in [c, c + t], both over
-    x in [-a, a + t], y in [-a, a], joined by a wall x in [a, a + t]; the
-    bumps (square base half-width b, height hb) point at each other from the
-    inner faces' centres: apexes (0, 0, -c + hb) and (0, 0, c - hb). The
-    fingers on the apexes have air between them, not material (Section IX.C).
+    x in [-a, a + t], y in [-a, a], joined by a wall x in [a, a + t]. Each
+    plate face is split into cells at x, y = +-b; the central cell
+    (|x|, |y| < b) of each face whose level z is in ``open_centres`` is left
+    open for a pyramid (``pyramid``) to close.
     """
     mesh = RectMesh()
     xs, ys = [-a, -b, b, a, a + t], [-a, -b, b, a]
@@ -64,15 +64,12 @@ def c_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005):
     for i in range(4):
         for j in range(3):
             x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
-            cell = lambda z: [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]  # noqa: E731
-            mesh.polygon(cell(-c - t), (0, 0, -1))
-            mesh.polygon(cell(c + t), (0, 0, 1))
-            if i in inner and not (i == 1 and j == 1):
-                mesh.polygon(cell(-c), (0, 0, 1))
-                mesh.polygon(cell(c), (0, 0, -1))
-    square = lambda z: [(-b, -b, z), (b, -b, z), (b, b, z), (-b, b, z)]  # noqa: E731
-    pyramid(mesh, square(-c), (0, 0, -c + hb), (0, 0, 1))
-    pyramid(mesh, square(c), (0, 0, c - hb), (0, 0, -1))
+            centre = i == 1 and j == 1
+            plate_faces = ((-c - t, (0, 0, -1), True), (c + t, (0, 0, 1), True),
+                           (-c, (0, 0, 1), i in inner), (c, (0, 0, -1), i in inner))
+            for z, normal, present in plate_faces:
+                if present and not (centre and z in open_centres):
+                    mesh.polygon([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)], normal)
     levels = [-c - t, -c, c, c + t]
     for j in range(3):
         y0, y1 = ys[j], ys[j + 1]
@@ -92,54 +89,39 @@ def c_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005):
             z0, z1 = levels[k], levels[k + 1]
             for y, n in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
                 mesh.polygon([(x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)], n)
+    return mesh
+
+
+def _square(b, z):
+    """Corners of the square |x|, |y| <= b at height z, counter-clockwise seen from +z."""
+    return [(-b, -b, z), (b, -b, z), (b, b, z), (-b, b, z)]
+
+
+def c_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005):
+    """A C-shaped bracket with a pyramidal bump on each inner plate face.
+
+    The frame is ``_bracket_frame``'s; the bumps (square base half-width b,
+    height hb) point at each other from the inner faces' centres: apexes
+    (0, 0, -c + hb) and (0, 0, c - hb). The fingers on the apexes have air
+    between them, not material (Section IX.C).
+    """
+    mesh = _bracket_frame(a, c, t, b, open_centres={-c, c})
+    pyramid(mesh, _square(b, -c), (0, 0, -c + hb), (0, 0, 1))
+    pyramid(mesh, _square(b, c), (0, 0, c - hb), (0, 0, -1))
     return mesh.arrays()
 
 
 def pit_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005, hp=0.003):
     """A C-shaped bracket with a bump inside the bottom plate and a pit on top of the top plate.
 
-    The frame is ``c_bracket``'s: bottom plate z in [-c - t, -c] and top plate
-    z in [c, c + t] over x in [-a, a + t], y in [-a, a], joined by the wall
-    x in [a, a + t]. The bottom plate's inner face carries a pyramidal bump
-    (square base half-width b, height hb, apex (0, 0, -c + hb)) pointing up;
-    the top plate's inner face z = c is flat and its OUTER face z = c + t has
-    a pyramidal pit (half-width b, depth hp < t, bottom (0, 0, c + t - hp)).
-    Fingers on the bump apex and the pit bottom have air and then the top
-    plate between them.
+    The frame is ``_bracket_frame``'s. The bottom plate's inner face carries
+    a pyramidal bump (square base half-width b, height hb, apex
+    (0, 0, -c + hb)) pointing up; the top plate's inner face z = c is flat
+    and its OUTER face z = c + t has a pyramidal pit (half-width b, depth
+    hp < t, bottom (0, 0, c + t - hp)). Fingers on the bump apex and the pit
+    bottom have air and then the top plate between them.
     """
-    mesh = RectMesh()
-    xs, ys = [-a, -b, b, a, a + t], [-a, -b, b, a]
-    inner = range(3)  # x-cells under the open gap (x < a)
-    for i in range(4):
-        for j in range(3):
-            x0, x1, y0, y1 = xs[i], xs[i + 1], ys[j], ys[j + 1]
-            cell = lambda z: [(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)]  # noqa: E731
-            mesh.polygon(cell(-c - t), (0, 0, -1))
-            if not (i == 1 and j == 1):
-                mesh.polygon(cell(c + t), (0, 0, 1))
-            if i in inner:
-                mesh.polygon(cell(c), (0, 0, -1))
-                if not (i == 1 and j == 1):
-                    mesh.polygon(cell(-c), (0, 0, 1))
-    square = lambda z: [(-b, -b, z), (b, -b, z), (b, b, z), (-b, b, z)]  # noqa: E731
-    pyramid(mesh, square(-c), (0, 0, -c + hb), (0, 0, 1))
-    pyramid(mesh, square(c + t), (0, 0, c + t - hp), (0, 0, 1), bump=False)
-    levels = [-c - t, -c, c, c + t]
-    for j in range(3):
-        y0, y1 = ys[j], ys[j + 1]
-        for z0, z1 in ((-c - t, -c), (c, c + t)):
-            mesh.polygon([(-a, y0, z0), (-a, y1, z0), (-a, y1, z1), (-a, y0, z1)], (-1, 0, 0))
-        mesh.polygon([(a, y0, -c), (a, y1, -c), (a, y1, c), (a, y0, c)], (-1, 0, 0))
-        for k in range(3):
-            z0, z1 = levels[k], levels[k + 1]
-            mesh.polygon([(a + t, y0, z0), (a + t, y1, z0), (a + t, y1, z1), (a + t, y0, z1)],
-                         (1, 0, 0))
-    for i in range(4):
-        x0, x1 = xs[i], xs[i + 1]
-        for k in range(3):
-            if k == 1 and i in inner:
-                continue
-            z0, z1 = levels[k], levels[k + 1]
-            for y, n in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
-                mesh.polygon([(x0, y, z0), (x1, y, z0), (x1, y, z1), (x0, y, z1)], n)
+    mesh = _bracket_frame(a, c, t, b, open_centres={-c, c + t})
+    pyramid(mesh, _square(b, -c), (0, 0, -c + hb), (0, 0, 1))
+    pyramid(mesh, _square(b, c + t), (0, 0, c + t - hp), (0, 0, 1), bump=False)
     return mesh.arrays()
