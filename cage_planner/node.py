@@ -370,7 +370,10 @@ class CagePlannerNode(Node):
             done.set_result(None)
             executor = self.executor
             if executor is not None:
-                executor.wake()
+                try:
+                    executor.wake()
+                except Exception:  # the executor shut down meanwhile: nothing to wake
+                    pass
 
         query.add_done_callback(finished)
         await done
