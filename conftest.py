@@ -1,6 +1,1 @@
-"""pytest configuration: test helpers (the brute-force reference) import by name."""
-
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).parent / "test"))
+"""pytest configuration shared by test/ (helpers live in the package test/support/)."""

@@ -31,8 +31,8 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'cage-planner = cage_planner.cli:main',
-            'cage_planner_node = cage_planner.node:main',
+            'cage-planner = cage_planner.app.cli:main',
+            'cage_planner_node = cage_planner.ros.node:main',
         ],
     },
 )

@@ -40,9 +40,9 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cage_planner import conversions  # noqa: E402
-from cage_planner.core import bundled_meshes  # noqa: E402
-from cage_planner.node import CagePlannerNode, executor_threads  # noqa: E402
+from cage_planner.objects import bundled as bundled_meshes  # noqa: E402
+from cage_planner.ros import conversions  # noqa: E402
+from cage_planner.ros.node import CagePlannerNode, executor_threads  # noqa: E402
 from cage_planner_interfaces.msg import ObjectMesh  # noqa: E402
 from cage_planner_interfaces.srv import ComputeCagingSets  # noqa: E402
 import rclpy  # noqa: E402

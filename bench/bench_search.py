@@ -1,7 +1,7 @@
 """Benchmark of the caging search: time, nodes evaluated, peak memory, mesh size.
 
 Runs ``plan_cage`` on families of meshes of increasing resolution (the same
-smooth shapes, ``bench/mesh_families.py``) and on the bundled objects, and
+smooth shapes, ``cage_planner/objects/families.py``) and on the bundled objects, and
 compares in the same run against two baselines:
 
 * ``no-batch``: the same lazy search evaluating one neighbourhood per call
@@ -32,12 +32,11 @@ from pathlib import Path
 
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from cage_planner.core import (CagingGraph, Polyhedron, SearchLimitError,  # noqa: E402
                                best_first_search, count_nodes, plan_cage)
-from cage_planner.core import bundled_meshes  # noqa: E402
-import mesh_families  # noqa: E402
+from cage_planner.objects import bundled as bundled_meshes  # noqa: E402
+from cage_planner.objects import families as mesh_families  # noqa: E402
 
 LOCAL_SIZES = [100, 300, 1_000, 3_000, 10_000, 20_000, 50_000, 100_000]
 WORST_SIZES = [100, 300, 1_000, 3_000, 10_000, 20_000]

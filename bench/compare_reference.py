@@ -31,8 +31,8 @@ sys.path.insert(0, str(ROOT / "test"))
 
 from cage_planner.core import (CagingGraph, Polyhedron, best_first_search,  # noqa: E402
                                find_immobilizing_grasps)
-from cage_planner.core import bundled_meshes  # noqa: E402
-from reference_bruteforce import reference_sigma_max  # noqa: E402
+from cage_planner.objects import bundled as bundled_meshes  # noqa: E402
+from support.reference_bruteforce import reference_sigma_max  # noqa: E402
 
 #: Reference sampling edge per mesh (metres): a few thousand sampled vertices.
 EDGE = {"crossed_grooves": 0.005, "pocket_block": 0.005, "dimpled_dumbbell": 0.0065,

@@ -11,32 +11,12 @@ that the documented grasps are local minima of the finger distance.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # a checkout without an install
-    sys.path.insert(0, str(ROOT))
-
-from cage_planner.core import bundled_meshes as bm  # noqa: E402
-
-
-def _load_families():
-    """bench/ is not a package: import mesh_families from its file."""
-    path = ROOT / "bench" / "mesh_families.py"
-    spec = importlib.util.spec_from_file_location("mesh_families", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("mesh_families", module)
-    spec.loader.exec_module(module)
-    return module
-
-
-mf = _load_families()
+from cage_planner.objects import bundled as bm
+from cage_planner.objects import families as mf
 
 NAMES = ["crossed_grooves", "convex_generic", "pocket_block", "ring", "dimpled_dumbbell"]
 FAMILY_SIZES = [100, 300, 1000]

@@ -23,7 +23,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from cage_planner.core import CagePlannerError, CagingGraph, Polyhedron, find_immobilizing_grasps
-from cage_planner.core import bundled_meshes
+from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.core.classification import (LinkLoop, NodeClass, Topology, classify,
                                               classify_node, local_link, theorem1)
 from cage_planner.core.polyhedron import EDGE, FACE, VERTEX

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from cage_planner import cli
-from cage_planner.core import bundled_meshes
+from cage_planner.app import cli
+from cage_planner.objects import bundled as bundled_meshes
 
 CONTRACT_KEYS = {"caged", "requested", "immobilizing", "initial", "intermediate", "maximal",
                  "escape", "steps", "nodes_evaluated", "nodes_total", "seconds"}

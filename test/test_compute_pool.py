@@ -1,7 +1,7 @@
 """
 Queries in worker processes give exactly the in-process answers.
 
-:mod:`cage_planner.compute_pool` moves ``plan_cage`` and
+:mod:`cage_planner.app.compute_pool` moves ``plan_cage`` and
 ``find_immobilizing_grasps`` into worker processes; the reference here is
 the same call made in this process (a worker rebuilds the polyhedron from
 its validated arrays, so every number must be identical, not just close).
@@ -9,9 +9,10 @@ its validated arrays, so every number must be identical, not just close).
 
 import os
 
-from cage_planner.compute_pool import ComputePool, polyhedron_job, WorkerCrashedError
-from cage_planner.core import bundled_meshes, find_immobilizing_grasps, GraspRequestError
+from cage_planner.app.compute_pool import ComputePool, polyhedron_job, WorkerCrashedError
+from cage_planner.core import find_immobilizing_grasps, GraspRequestError
 from cage_planner.core import plan_cage, Polyhedron, SearchLimitError, Tolerances
+from cage_planner.objects import bundled as bundled_meshes
 import numpy as np
 import pytest
 import trimesh
@@ -120,7 +121,7 @@ def test_the_job_digest_names_the_mesh_and_its_tolerances():
 def test_the_worker_cache_is_bounded_by_count_and_faces(monkeypatch):
     # the worker-side cache, run in this process: the newest polyhedron is
     # always kept, older ones go when the count or the total faces is exceeded
-    import cage_planner.compute_pool as compute_pool
+    import cage_planner.app.compute_pool as compute_pool
     monkeypatch.setattr(compute_pool, '_worker_polyhedra', type(compute_pool._worker_polyhedra)())
     monkeypatch.setattr(compute_pool, 'WORKER_CACHE_SIZE', 2)
     polys = [perturbed_pocket_block(seed) for seed in range(3)]

@@ -4,9 +4,10 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
-from cage_planner import conversions
-from cage_planner.core import bundled_meshes, plan_cage, Polyhedron
+from cage_planner.core import plan_cage, Polyhedron
 from cage_planner.core.planner import CagingResult, CagingSet, Grasp
+from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.ros import conversions
 from cage_planner_interfaces.msg import CagingSet as CagingSetMsg
 from cage_planner_interfaces.msg import FingerPair, ObjectMesh
 from geometry_msgs.msg import Point
@@ -44,8 +45,8 @@ def convex():
 
 
 def test_conversions_do_not_import_rclpy():
-    code = ('import sys, cage_planner.conversions, cage_planner.markers, '
-            'cage_planner.node_config, cage_planner.compute_pool; '
+    code = ('import sys, cage_planner.ros.conversions, cage_planner.ros.markers, '
+            'cage_planner.ros.parameters, cage_planner.app.compute_pool; '
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy'))")
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60)

@@ -36,8 +36,8 @@ import pytest
 import trimesh
 
 from cage_planner.core import Polyhedron, find_immobilizing_grasps, plan_cage
-from mesh_builders import RectMesh
-from reference_bruteforce import reference_sigma_max
+from cage_planner.objects.test_solids import RectMesh
+from support.reference_bruteforce import reference_sigma_max
 
 A, C, W1, H1, W2, H2 = 0.03, 0.02, 0.01, 0.01, 0.01, 0.006
 SIGMA_0 = 2 * C - H1 - H2            # 0.024
@@ -191,8 +191,8 @@ def test_prism_slips_out_without_nan():
 def test_random_requests_never_crash_or_give_nan():
     # seeded random finger pairs on every bundled mesh and the hand-made
     # CAD-like parts: each request is answered (caged or not), never NaN
-    from cage_planner.core import bundled_meshes
-    from mesh_builders import c_bracket
+    from cage_planner.objects import bundled as bundled_meshes
+    from cage_planner.objects.test_solids import c_bracket
     meshes = [bundled_meshes.load(n) for n in bundled_meshes.names()]
     meshes += [trimesh.Trimesh(*c_bracket(), process=False),
                trimesh.Trimesh(*terraced_block(), process=False),

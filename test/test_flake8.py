@@ -20,10 +20,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # Files and directories in the ament style (a directory: every .py file in it).
 AMENT_STYLE = [
-    'cage_planner/__init__.py', 'cage_planner/cli.py', 'cage_planner/core',
-    'cage_planner/node.py', 'cage_planner/conversions.py', 'cage_planner/markers.py',
-    'cage_planner/node_config.py', 'cage_planner/demo.py',
-    'cage_planner/compute_pool.py',
+    'cage_planner/__init__.py', 'cage_planner/app/cli.py', 'cage_planner/core',
+    'cage_planner/ros/node.py', 'cage_planner/ros/conversions.py', 'cage_planner/ros/markers.py',
+    'cage_planner/ros/parameters.py', 'cage_planner/ros/demo.py',
+    'cage_planner/app/compute_pool.py',
     'docs/examples/client_example.py', 'bench/bench_node_latency.py',
     'test/test_node.py', 'test/test_compute_pool.py', 'test/test_conversions.py',
     'test/test_markers.py',

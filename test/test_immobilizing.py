@@ -5,7 +5,7 @@ import pytest
 
 from cage_planner.core import (CagingGraph, Polyhedron, SearchLimitError,
                                find_immobilizing_grasps, plan_cage_at_node)
-from cage_planner.core import bundled_meshes
+from cage_planner.objects import bundled as bundled_meshes
 
 
 def poly_of(name):

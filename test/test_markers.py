@@ -1,7 +1,8 @@
 """MarkerArray builder, on plain message objects (no rclpy.init)."""
 
-from cage_planner import conversions, markers
-from cage_planner.core import bundled_meshes, plan_cage, Polyhedron
+from cage_planner.core import plan_cage, Polyhedron
+from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.ros import conversions, markers
 import numpy as np
 import pytest
 from std_msgs.msg import Header

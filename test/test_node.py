@@ -18,11 +18,12 @@ import sys
 import threading
 import time
 
-from cage_planner import conversions
-from cage_planner.core import bundled_meshes, plan_cage, Polyhedron
-from cage_planner.node import CagePlannerNode, executor_threads, MeshCache, StoredObject
-from cage_planner.node import UnknownObjectError
-from cage_planner.node_config import config_path, load_defaults, NodeConfig
+from cage_planner.core import plan_cage, Polyhedron
+from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.ros import conversions
+from cage_planner.ros.node import CagePlannerNode, executor_threads, MeshCache, StoredObject
+from cage_planner.ros.node import UnknownObjectError
+from cage_planner.ros.parameters import config_path, load_defaults, NodeConfig
 from cage_planner_interfaces.msg import CagingResult, ObjectMesh
 from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
 import numpy as np

@@ -208,8 +208,8 @@ def test_console_scripts_are_registered():
                for ep in importlib.metadata.entry_points(group='console_scripts')
                if ep.name in ('cage-planner', 'cage_planner_node')}
     assert scripts == {
-        'cage-planner': 'cage_planner.cli:main',
-        'cage_planner_node': 'cage_planner.node:main'}
+        'cage-planner': 'cage_planner.app.cli:main',
+        'cage_planner_node': 'cage_planner.ros.node:main'}
     assert (Path(sys.prefix) / 'bin' / 'cage-planner').exists()
 
 

@@ -1,7 +1,7 @@
 """The planner end to end: hand-derived cages, invariances, nesting, errors.
 
 Hand-derived values come from the bundled meshes' construction parameters
-(``cage_planner.core.bundled_meshes``, whose notes carry the derivations):
+(``cage_planner.objects.bundled``, whose notes carry the derivations):
 
 * crossed_grooves: valley lines z = c - h1 (along x) and z = -c + h2 (along
   y), skew and perpendicular, so sigma_0 = 2c - h1 - h2 = 0.022 m; one finger
@@ -20,7 +20,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cage_planner.core import GraspRequestError, Polyhedron, SearchLimitError, plan_cage
-from cage_planner.core import bundled_meshes
+from cage_planner.objects import bundled as bundled_meshes
 
 CAGED = ["crossed_grooves", "pocket_block", "dimpled_dumbbell"]
 NOT_CAGED = ["convex_generic", "ring"]
@@ -193,7 +193,7 @@ def test_two_basins_nest_and_agree_from_both_sides():
     # * both see the same sigma_max (they are one component below it),
     # * the maximal set holds both grasps, the initial one only its own,
     # * sigma_max lies within the brute-force reference's bounds.
-    from reference_bruteforce import reference_sigma_max
+    from support.reference_bruteforce import reference_sigma_max
     from cage_planner.core import find_immobilizing_grasps
     mesh = bundled_meshes.load("crossed_grooves")
     vertices = mesh.vertices + np.random.default_rng(2).uniform(-2e-3, 2e-3, mesh.vertices.shape)

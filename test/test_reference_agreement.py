@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from cage_planner.core import CagingGraph, Polyhedron, best_first_search, plan_cage
-from cage_planner.core import bundled_meshes
-from reference_bruteforce import reference_sigma_max
+from cage_planner.objects import bundled as bundled_meshes
+from support.reference_bruteforce import reference_sigma_max
 
 # (mesh, max edge of the reference sampling in metres): fine enough for a
 # few thousand sampled vertices at most

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from reference_bruteforce import (
+from support.reference_bruteforce import (
     _bottleneck,
     build_reference_mesh,
     reference_sigma_max,

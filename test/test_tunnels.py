@@ -1,6 +1,6 @@
 """False immobilizing grasps and tunnel curves (paper Section IX.C and IX.E).
 
-The test object is a C-shaped bracket (``mesh_builders.c_bracket``): two
+The test object is a C-shaped bracket (``cage_planner.objects.test_solids.c_bracket``): two
 plates joined by a wall, with a pyramidal bump on each inner face pointing at
 the other. Fingers on the two bump apexes, (0, 0, -c + hb) and (0, 0, c - hb):
 
@@ -24,8 +24,8 @@ import pytest
 from cage_planner.core import (CagingGraph, Polyhedron, classify_node,
                                find_immobilizing_grasps, plan_cage)
 from cage_planner.core.tunnels import tunnel_from, tunnels_at
-from mesh_builders import c_bracket, pit_bracket
-from reference_bruteforce import reference_sigma_max
+from cage_planner.objects.test_solids import c_bracket, pit_bracket
+from support.reference_bruteforce import reference_sigma_max
 
 A, C, T, B, HB = 0.03, 0.02, 0.006, 0.008, 0.005
 APEX_LOW, APEX_HIGH = np.array([0, 0, -C + HB]), np.array([0, 0, C - HB])
@@ -95,7 +95,7 @@ def test_tunnel_ray_hits_material_in_between(bracket):
 
 
 def test_true_immobilizing_grasps_get_no_tunnel():
-    from cage_planner.core import bundled_meshes
+    from cage_planner.objects import bundled as bundled_meshes
     poly = Polyhedron.from_trimesh(bundled_meshes.load("crossed_grooves"))
     graph = CagingGraph(poly)
     result = plan_cage(poly, *bundled_meshes.BUNDLED["crossed_grooves"].demo_grasp)
@@ -115,7 +115,7 @@ def test_enumeration_drops_false_immobilizing_grasps(bracket):
 def test_all_tunnels_up_front_give_the_same_answers(bracket):
     # every false minimum found first (tunnel edges usable from both ends):
     # on these objects the lazy tunnels already give the exact answer
-    from cage_planner.core import bundled_meshes
+    from cage_planner.objects import bundled as bundled_meshes
     lazy = plan_cage(bracket, APEX_LOW, APEX_HIGH)
     eager = plan_cage(bracket, APEX_LOW, APEX_HIGH, all_tunnels=True)
     assert lazy.caged == eager.caged is False
@@ -129,7 +129,7 @@ def test_all_tunnels_up_front_give_the_same_answers(bracket):
             assert a.maximal.sigma == b.maximal.sigma
 
 
-# -- A tunnel into material: a different, TRUE cage (mesh_builders.pit_bracket) ------------------
+# -- A tunnel into material: a different, TRUE cage (test_solids.pit_bracket) ------------------
 #
 # The bracket frame of c_bracket with new sizes, a = 0.03, c = 0.01, t = 0.012: bottom plate
 # z in [-c - t, -c] = [-0.022, -0.010], top plate z in [c, c + t] = [0.010, 0.022], both over

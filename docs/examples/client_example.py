@@ -92,7 +92,7 @@ def run(context=None, object_name='crossed_grooves', frame_id='world', namespace
     which :func:`main` initialises); ``namespace`` the planner node's
     namespace (default: the root, as ``cage_planner_node`` runs).
     """
-    from cage_planner.core import bundled_meshes  # only for the example object
+    from cage_planner.objects import bundled as bundled_meshes  # only for the example object
 
     node = rclpy.create_node('cage_planner_client_example', context=context,
                              namespace=namespace)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .planner import CagingResult
+from ..core.planner import CagingResult
 
 
 def plot_closed_list(result: CagingResult, path, title: str = '') -> Path:

@@ -3,7 +3,7 @@ The ROS 2 demo: the cage_planner node and a client in one process.
 
 ``cage-planner demo`` (and ``bash scripts/demo.sh``) runs :func:`run`:
 
-1. starts :class:`~cage_planner.node.CagePlannerNode` in its own
+1. starts :class:`~cage_planner.ros.node.CagePlannerNode` in its own
    ``rclpy`` context, spun by a MultiThreadedExecutor in a background thread;
 2. publishes the bundled default object on ``objects`` (frame
    ``default_frame``);
@@ -90,7 +90,7 @@ def _demo(node, client, executor, plot, object_name, timeout_sec, out):
     from visualization_msgs.msg import MarkerArray
 
     from . import conversions
-    from .core import bundled_meshes
+    from ..objects import bundled as bundled_meshes
     from .markers import count_by_namespace, NAMESPACES
 
     name = object_name or bundled_meshes.default_name()
@@ -146,7 +146,7 @@ def _demo(node, client, executor, plot, object_name, timeout_sec, out):
     print(f"result received on 'caging_results': object_id {last.object_id!r}, caged "
           f'{last.caged}, {len(last.closed_list_openings)} closed-list openings', file=out)
     if plot:
-        from .core.plotting import plot_closed_list
+        from ..app.plotting import plot_closed_list
         path = plot_closed_list(plot_data(response.result), plot,
                                 title=f'{name} (from the ROS response)')
         print(f'plot: {path}', file=out)
@@ -224,7 +224,7 @@ def _grasp(pair):
 
 
 def main(argv=None):
-    """``python -m cage_planner.demo [--plot FILE.png]``."""
+    """``python -m cage_planner.ros.demo [--plot FILE.png]``."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--plot', default=DEFAULT_PLOT, metavar='FILE.png')
     args = parser.parse_args(argv)

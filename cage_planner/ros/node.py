@@ -11,7 +11,7 @@ Interfaces (docs/ros.md has the details):
 * publishes every result on ``caging_results`` (CagingResult) and its
   markers on ``caging_markers`` (visualization_msgs/MarkerArray).
 
-Concurrency: queries run in worker processes (:mod:`cage_planner.compute_pool`,
+Concurrency: queries run in worker processes (:mod:`cage_planner.app.compute_pool`,
 ``worker_processes`` of them): a search holds the GIL nearly all the time,
 and in a thread of this process it delayed the subscription by seconds.
 The service callbacks are coroutines in a ReentrantCallbackGroup: each
@@ -21,7 +21,7 @@ MutuallyExclusiveCallbackGroup) and new clients are served at once. Queries
 beyond ``worker_processes`` queue in the pool. The cache is guarded by a
 lock.
 
-Callbacks only convert (:mod:`cage_planner.conversions`), call the core and
+Callbacks only convert (:mod:`cage_planner.ros.conversions`), call the core and
 convert back; domain errors become ``success = False`` with the reason.
 """
 
@@ -45,11 +45,11 @@ from visualization_msgs.msg import MarkerArray
 
 from . import conversions
 from . import markers as marker_builder
-from .compute_pool import ComputePool, WorkerCrashedError
-from .core import CagePlannerError, GraspRequestError, MeshValidationError, Polyhedron
-from .core import SearchLimitError, Tolerances
-from .node_config import (config_from_values, declare_parameters, load_defaults, NODE_NAME,
-                          SPECS, validate_parameter)
+from .parameters import (config_from_values, declare_parameters, load_defaults, NODE_NAME,
+                         SPECS, validate_parameter)
+from ..app.compute_pool import ComputePool, WorkerCrashedError
+from ..core import CagePlannerError, GraspRequestError, MeshValidationError, Polyhedron
+from ..core import SearchLimitError, Tolerances
 
 #: Threads of the executor :func:`main` spins. Callbacks only convert and
 #: dispatch (queries run in worker processes and are awaited without a

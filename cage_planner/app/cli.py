@@ -17,8 +17,8 @@ import sys
 
 import numpy as np
 
-from .core import bundled_meshes
-from .core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
+from ..core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
+from ..objects import bundled as bundled_meshes
 
 #: Above this many faces ``solve`` skips the O(n^2) count of nodes_total
 #: unless ``--count`` asks for it (about a minute at this size).
@@ -115,7 +115,7 @@ def _solve(args) -> int:
     result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count,
                        all_tunnels=args.all_tunnels)
     if args.plot:
-        from .core.plotting import plot_closed_list
+        from .plotting import plot_closed_list
         plot_closed_list(result, args.plot, title=name)
     if args.json:
         print(json.dumps(result.to_dict()))
@@ -165,7 +165,7 @@ def _demo(args) -> int:
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
                                          no_count=False, count=False, time_limit=None,
                                          all_tunnels=False))
-    from .demo import run  # imports rclpy: only on this path
+    from ..ros.demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
 
 

@@ -19,7 +19,7 @@ from geometry_msgs.msg import Point
 import numpy as np
 from shape_msgs.msg import Mesh, MeshTriangle
 
-from .core.polyhedron import KIND_NAMES
+from ..core.polyhedron import KIND_NAMES
 
 #: CagingSet.kind constant of each core caging-set kind.
 SET_KINDS = {

@@ -31,10 +31,10 @@ import threading
 
 import numpy as np
 
-from .core import find_immobilizing_grasps, plan_cage, Polyhedron
+from ..core import find_immobilizing_grasps, plan_cage, Polyhedron
 
 #: Modules the forkserver imports once, before it forks any worker.
-PRELOAD = ['cage_planner.core', 'cage_planner.compute_pool']
+PRELOAD = ['cage_planner.core', 'cage_planner.app.compute_pool']
 
 #: Polyhedra a worker keeps by digest (feature tables and ray index warm),
 #: at most WORKER_CACHE_SIZE of them and WORKER_CACHE_FACES faces in all

@@ -56,7 +56,7 @@ class NodeConfig:
         (``plan_cage(all_tunnels=True)``: O(n^2) more work), so tunnel curves
         serve the search from both ends.
     worker_processes : int
-        Processes that run queries (:mod:`cage_planner.compute_pool`);
+        Processes that run queries (:mod:`cage_planner.app.compute_pool`);
         0 runs them in threads of the node's process (GIL-shared).
 
     """
@@ -155,13 +155,13 @@ def config_path():
 
     Returns None when neither exists.
     """
-    source = Path(__file__).resolve().parents[1] / 'config' / CONFIG_FILE
+    source = Path(__file__).resolve().parents[2] / 'config' / CONFIG_FILE
     if source.is_file():
         return source
     try:
         from ament_index_python.packages import get_package_share_directory
         share = Path(get_package_share_directory(NODE_NAME)) / CONFIG_FILE
-    except (ImportError, LookupError, ValueError):
+    except (ImportError, LookupError, ValueError, OSError):
         return None
     return share if share.is_file() else None
 

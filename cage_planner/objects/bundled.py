@@ -12,12 +12,12 @@ points, the ``ring`` and grid jitter) comes from fixed seeds.
 
 Registry::
 
-    from cage_planner.core.bundled_meshes import load, names, BUNDLED
+    from cage_planner.objects.bundled import load, names, BUNDLED
     mesh = load("crossed_grooves")          # cached build, returns a copy
     p1, p2 = BUNDLED["crossed_grooves"].demo_grasp
 
 The bodies of revolution (``dimpled_dumbbell`` here, the benchmark families
-in ``bench/mesh_families.py``) share one staggered, jittered UV-grid
+in ``cage_planner/objects/families.py``) share one staggered, jittered UV-grid
 construction usable at any resolution: :func:`build_dimpled_revolution`
 (with carved spherical dimples) and :func:`build_revolution` (plain).
 """

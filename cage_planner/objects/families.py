@@ -5,7 +5,7 @@ Each family is a fixed smooth shape meshed at a requested face count, from
 finer member is a better approximation of the same curved shape (not the
 coarse one cut into more flat pieces).
 
-Construction (``cage_planner.core.bundled_meshes``): a body of revolution
+Construction (``cage_planner.objects.bundled``): a body of revolution
 on a UV grid of ``n_theta`` longitudes x ``n_rings`` rings plus two poles,
 i.e. ``n_theta * n_rings + 2`` vertices and ``2 n_theta n_rings`` faces.
 Rings are spaced by arc length along the meridian and staggered (every other
@@ -18,7 +18,7 @@ vertices (exactly on the surface) forming an immobilizing grasp:
 
 * :func:`local_cage` -- the bundled ``dimpled_dumbbell`` shape (about z;
   waist radius 2 cm, two spherical-cap dimples 4 mm deep carved on the
-  waist, on the x axis; see :func:`~cage_planner.core.bundled_meshes.
+  waist, on the x axis; see :func:`~cage_planner.objects.bundled.
   build_dimpled_revolution`). The grid is graded denser in the dimples and a
   vertex sits exactly at each dimple bottom; sigma_0 = 0.032 m at every
   resolution. Small dimples: the cage is local (sigma_max ~7% above
@@ -49,17 +49,11 @@ d^2 >= (|x_1| + |x_2|)^2 >= sigma_0^2 with equality only at the two poles.
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import trimesh
 
-try:
-    from cage_planner.core import bundled_meshes as _bm
-except ImportError:  # run from a checkout without an install
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from cage_planner.core import bundled_meshes as _bm
+from . import bundled as _bm
 
 __all__ = ["FAMILIES", "LOCAL_CAGE", "MIN_FACES", "WORST_CASE_PROFILE", "WORST_CASE_SIGMA_0",
            "grid_for_faces", "local_cage", "worst_case"]

@@ -1,0 +1,1 @@
+"""Test helpers: the brute-force reference (importable as ``support`` under pytest)."""
