@@ -35,6 +35,17 @@ class Tolerances:
     plateau : float
         Two openings are equal when they differ by less than
         ``plateau * scale`` (ties and plateaus in the search analysis).
+    weld : float
+        Object pipeline (:mod:`object_pipeline`): vertices closer than
+        ``weld * scale`` are one vertex (texture seams, exported pieces),
+        a vertex of one shell that close to another shell's surface is
+        snapped onto it before the union (nearly touching pieces), and union
+        output edges shorter than that are collapsed. ``scale`` is the
+        bounding-box diagonal of the whole input object.
+    hole_plane : float
+        Object pipeline: an open boundary loop is filled only when all its
+        vertices lie within ``hole_plane * scale`` of its best-fit plane
+        (and it is star-shaped about its centroid in that plane).
 
     """
 
@@ -45,6 +56,8 @@ class Tolerances:
     merge: float = 1e-10
     surface: float = 1e-6
     plateau: float = 1e-9
+    weld: float = 1e-4
+    hole_plane: float = 1e-4
 
 
 TOL = Tolerances()
