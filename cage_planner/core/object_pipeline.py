@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 import trimesh
 
@@ -164,8 +164,9 @@ class PreparedObject:
         """
         Save all bodies in one mesh file, the format from the suffix.
 
-        PLY keeps float64 vertices; OBJ and OFF are written with 17
-        significant digits (round-trip exact); STL is float32 by format.
+        PLY is written here with double vertices (trimesh's exporter writes
+        float32); OBJ and OFF with 17 significant digits (round-trip exact);
+        STL is float32 by format.
 
         Parameters
         ----------
@@ -186,10 +187,10 @@ class PreparedObject:
         mesh = trimesh.Trimesh(np.vstack([b.vertices for b in self.bodies]),
                                np.vstack(faces), process=False)
         kind = path.suffix.lower().lstrip('.')
-        kwargs = {'digits': 17} if kind in ('obj', 'off') else {}
-        if kind == 'ply':
-            kwargs = {'encoding': 'binary'}
-        mesh.export(path, file_type=kind, **kwargs)
+        if kind == 'ply':  # trimesh 5.2.5 writes PLY vertices as float32
+            _write_ply64(path, mesh.vertices, mesh.faces)
+        else:
+            mesh.export(path, file_type=kind, **({'digits': 17} if kind in ('obj', 'off') else {}))
         return path
 
 
@@ -551,7 +552,8 @@ def orient_shells(shells: list) -> tuple:
     """
     Wind each shell consistently and outward; drop interior cavities.
 
-    Winding is made consistent with :func:`trimesh.repair.fix_winding`. A
+    Winding is made consistent by a breadth-first walk over the faces from
+    face 0 (as :func:`trimesh.repair.fix_winding`, which needs networkx). A
     shell's orientation is the sign of its volume about its own vertex
     centroid (the same value about any point for a closed shell, but
     computed where it loses no precision). A negative shell inside another
@@ -570,10 +572,9 @@ def orient_shells(shells: list) -> tuple:
     """
     volumes, rewound = [], 0
     for shell in shells:
-        mesh = shell.trimesh()
-        trimesh.repair.fix_winding(mesh)
-        rewound += int((np.asarray(mesh.faces) != shell.faces).any(axis=1).sum())
-        shell.faces = np.array(mesh.faces, dtype=np.int64)
+        flip = _winding_flips(shell.faces)
+        rewound += int(flip.sum())
+        shell.faces = np.where(flip[:, None], shell.faces[:, ::-1], shell.faces)
         volumes.append(_volume(shell.vertices, shell.faces))
     volumes = np.array(volumes)
     outward = [i for i in range(len(shells)) if volumes[i] > 0]
@@ -726,6 +727,21 @@ def validate_bodies(bodies: list, tol: Tolerances) -> tuple:
 
 
 # ------------------------------------------------------------------ helpers
+def _write_ply64(path, vertices, faces):
+    """Binary little-endian PLY with double vertices and int32 faces."""
+    header = ('ply\nformat binary_little_endian 1.0\n'
+              f'element vertex {len(vertices)}\n'
+              'property double x\nproperty double y\nproperty double z\n'
+              f'element face {len(faces)}\nproperty list uchar int vertex_indices\n'
+              'end_header\n')
+    rows = np.zeros(len(faces), dtype=[('n', 'u1'), ('v', '<i4', (3,))])
+    rows['n'], rows['v'] = 3, faces
+    with open(path, 'wb') as stream:
+        stream.write(header.encode('ascii'))
+        stream.write(np.ascontiguousarray(vertices, dtype='<f8').tobytes())
+        stream.write(rows.tobytes())
+
+
 def _as_arrays(vertices, faces):
     try:
         vertices = np.array(vertices, dtype=np.float64)
@@ -818,6 +834,27 @@ def _star_planar(points, centre, flatness) -> bool:
     normal = np.linalg.svd(points - centre)[2][2]
     turn = np.cross(points - centre, np.roll(points, -1, axis=0) - centre) @ normal
     return bool((turn > 0).all() or (turn < 0).all())
+
+
+def _winding_flips(faces) -> np.ndarray:
+    """(nf,) bool: faces to flip so every shared edge runs both ways (edge-connected faces)."""
+    a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
+    n_vertices, n_faces = int(faces.max()) + 1, len(faces)
+    key = np.minimum(a, b) * n_vertices + np.maximum(a, b)
+    order = np.argsort(key, kind='stable')
+    _, start, count = np.unique(key[order], return_index=True, return_counts=True)
+    p, q = order[start[count == 2]], order[start[count == 2] + 1]
+    same = (a[p] == a[q]).astype(np.int8) + 1            # 2: same direction, 1: consistent
+    fp, fq = p // 3, q // 3
+    relation = coo_matrix((np.concatenate([same, same]),
+                           (np.concatenate([fp, fq]), np.concatenate([fq, fp]))),
+                          shape=(n_faces, n_faces)).tocsr()
+    walk, parent = breadth_first_order(relation, 0, directed=False, return_predecessors=True)
+    flip = np.zeros(n_faces, dtype=bool)
+    for face in walk[1:]:
+        flip[face] = flip[parent[face]] ^ (relation[parent[face], face] == 2)
+    # flip the fewer faces (the shell's orientation is decided afterwards, by its volume)
+    return ~flip if 2 * flip.sum() > n_faces else flip
 
 
 def _bounds(shell) -> np.ndarray:

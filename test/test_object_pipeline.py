@@ -1,0 +1,403 @@
+"""
+The object pipeline (cage_planner/core/object_pipeline.py) on real-style meshes built here.
+
+Every object is made the way real files are: pieces concatenated with their
+own vertices (procedural objects, convex decompositions), seams with
+duplicated vertices (scans), fans of triangles (CAD), open rims, inward
+cavities, unit-odd coordinates. Each test checks what the report counts and
+the geometry (the union's volume against a hand-computed volume, the number
+of bodies, the bounding box). The weld tolerance is ``TOL.weld`` times the
+input's bounding-box diagonal; gaps below are given as multiples of it.
+"""
+
+import time
+
+import numpy as np
+import pytest
+import trimesh
+
+from cage_planner.core import bundled_meshes, MeshValidationError, plan_cage, Polyhedron, TOL
+from cage_planner.core.bundled_meshes import CROSSED_GROOVES
+from cage_planner.core.object_pipeline import prepare_mesh_file, prepare_object
+
+#: Relative accuracy asked of every union volume (float64 booleans).
+VOLUME_RTOL = 1e-9
+
+
+def soup(*meshes):
+    """Concatenate pieces, each keeping its own vertices (as multi-piece files do)."""
+    mesh = trimesh.util.concatenate(list(meshes))
+    return np.array(mesh.vertices), np.array(mesh.faces)
+
+
+def box(centre, extents=(1.0, 1.0, 1.0)):
+    """Axis-aligned box, a trimesh primitive, centred at ``centre``."""
+    mesh = trimesh.creation.box(extents=extents)
+    mesh.apply_translation(centre)
+    return mesh
+
+
+def weld_length(vertices):
+    """The weld tolerance of an input, in its own length unit."""
+    return TOL.weld * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+
+
+def volumes(prepared):
+    return [p.trimesh.volume for p in prepared.bodies]
+
+
+def counts(prepared, step):
+    return prepared.report.step(step).counts
+
+
+# -- pass-through: valid meshes come out bit-identical ------------------------------------------
+@pytest.mark.parametrize('name', bundled_meshes.names())
+def test_a_valid_polyhedron_passes_through_bit_identical(name):
+    mesh = bundled_meshes.load(name)
+    today = Polyhedron.from_arrays(mesh.vertices, mesh.faces)
+    prepared = prepare_object(mesh.vertices, mesh.faces)
+    assert len(prepared.bodies) == 1
+    body = prepared.bodies[0]
+    assert body.vertices.dtype == today.vertices.dtype == np.float64
+    assert np.array_equal(body.vertices, today.vertices)
+    assert np.array_equal(body.faces, today.faces)
+    assert counts(prepared, 'validate')['valid_as_given'] == 1
+
+
+# -- procedural objects: overlapping primitives -------------------------------------------------
+def test_overlapping_boxes_become_one_solid():
+    # unit box at the origin and a unit box moved by (0.5, 0.3, 0.2): they overlap in a
+    # 0.5 x 0.7 x 0.8 block, so the union is 2 - 0.28 = 1.72
+    prepared = prepare_object(*soup(box((0, 0, 0)), box((0.5, 0.3, 0.2))))
+    assert counts(prepared, 'pieces')['shells'] == 2
+    assert counts(prepared, 'union')['unioned_shells'] == 2
+    assert volumes(prepared) == pytest.approx([2 - 0.5 * 0.7 * 0.8], rel=VOLUME_RTOL)
+
+
+def test_box_pierced_by_a_cylinder():
+    # unit box and a 32-sided prism (radius 0.2, height 2) through it along z: the union is the
+    # box plus the prism's two 0.5-long ends, 1 + A with A = n r^2 sin(2 pi / n) / 2
+    n, r = 32, 0.2
+    cylinder = trimesh.creation.cylinder(radius=r, height=2.0, sections=n)
+    prepared = prepare_object(*soup(box((0, 0, 0)), cylinder))
+    area = 0.5 * n * r ** 2 * np.sin(2 * np.pi / n)
+    assert len(prepared.bodies) == 1
+    assert volumes(prepared) == pytest.approx([1 + area], rel=VOLUME_RTOL)
+
+
+# -- contacts between pieces -------------------------------------------------------------------
+def test_boxes_touching_face_to_face_are_one_solid():
+    # second box moved by (1, 0.3, 0): its -x face lies on the first's +x face
+    prepared = prepare_object(*soup(box((0, 0, 0)), box((1, 0.3, 0))))
+    assert len(prepared.bodies) == 1
+    assert volumes(prepared) == pytest.approx([2.0], rel=VOLUME_RTOL)
+    assert counts(prepared, 'union')['snapped_vertices'] == 0
+
+
+def test_boxes_touching_along_an_edge_stay_two_bodies():
+    # moved by (1, 1, 0): the boxes share the edge x = y = 0.5; their union is not a 2-manifold
+    prepared = prepare_object(*soup(box((0, 0, 0)), box((1, 1, 0))))
+    assert counts(prepared, 'pieces') == {'shells': 2, 'nonmanifold_edges': 1,
+                                         'split_vertices': 2}
+    assert volumes(prepared) == pytest.approx([1.0, 1.0], rel=VOLUME_RTOL)
+
+
+def test_bow_tie_boxes_sharing_a_vertex_stay_two_bodies():
+    # moved by (1, 1, 1): one shared vertex (0.5, 0.5, 0.5), copied once per box
+    prepared = prepare_object(*soup(box((0, 0, 0)), box((1, 1, 1))))
+    assert counts(prepared, 'pieces') == {'shells': 2, 'nonmanifold_edges': 0,
+                                         'split_vertices': 1}
+    assert len(prepared.bodies) == 2
+    assert volumes(prepared) == pytest.approx([1.0, 1.0], rel=VOLUME_RTOL)
+
+
+def stacked(gap_in_welds):
+    """A 0.5 x 0.5 x 1 post standing ``gap`` above a unit box (post off-centre by 0.1 in x)."""
+    base, post = box((0, 0, 0)), box((0, 0, 0), (0.5, 0.5, 1.0))
+    # the soup's diagonal is that of its bounding box, 1 x 1 x 2 plus the gap; the gap is
+    # tiny, so the weld length of the box-and-post is TOL.weld * sqrt(6) to 1e-4 relative
+    gap = gap_in_welds * TOL.weld * np.sqrt(6.0)
+    post.apply_translation((0.1, 0.0, 1.0 + gap))
+    return soup(base, post), gap
+
+
+def test_nearly_touching_pieces_are_snapped_and_unioned():
+    (vertices, faces), gap = stacked(0.3)
+    assert gap < weld_length(vertices)
+    prepared = prepare_object(vertices, faces)
+    # the post's four bottom corners lie over the box's top face, 0.3 welds above it: they
+    # are snapped down onto it, so the post grows by its footprint times the gap
+    assert counts(prepared, 'union')['snapped_vertices'] == 4
+    assert len(prepared.bodies) == 1
+    assert volumes(prepared) == pytest.approx([1 + 0.25 * (1 + gap)], rel=VOLUME_RTOL)
+
+
+def test_pieces_farther_apart_than_the_tolerance_are_separate_bodies():
+    (vertices, faces), gap = stacked(10.0)
+    assert gap > weld_length(vertices)
+    prepared = prepare_object(vertices, faces)
+    assert counts(prepared, 'union')['snapped_vertices'] == 0
+    assert counts(prepared, 'union')['bodies'] == 2
+    assert volumes(prepared) == pytest.approx([1.0, 0.25], rel=VOLUME_RTOL)  # largest first
+
+
+# -- a convex decomposition (VHACD-like) and a cage on it ---------------------------------------
+def crossed_groove_pieces(shape=CROSSED_GROOVES):
+    """
+    The crossed-grooves block as four convex prisms, VHACD-style.
+
+    Two prisms along x make the top (y <= 0 and y >= 0, sharing the face y = 0, each cut by
+    half the top groove), z from -0.005 up; two prisms along y make the bottom likewise
+    (sharing x = 0), z up to +0.005. Top and bottom overlap in the slab |z| <= 0.005, which
+    no groove reaches (top valley at c - h1 = 0.010, bottom at -c + h2 = -0.012).
+    """
+    a, c = shape.a, shape.c
+    w1, w2 = shape.top_half_width, shape.bottom_half_width
+    zt, zb, overlap = shape.top_valley_z, shape.bottom_valley_z, 0.005
+    pieces = []
+    for s in (-1.0, 1.0):
+        section = [(s * a, -overlap), (0.0, -overlap), (0.0, zt), (s * w1, c), (s * a, c)]
+        pieces.append([(x, y, z) for x in (-a, a) for y, z in section])
+        section = [(s * a, overlap), (0.0, overlap), (0.0, zb), (s * w2, -c), (s * a, -c)]
+        pieces.append([(x, y, z) for y in (-a, a) for x, z in section])
+    return [trimesh.convex.convex_hull(np.array(p)) for p in pieces]
+
+
+def test_convex_pieces_sharing_faces_give_the_crossed_grooves_block():
+    shape = CROSSED_GROOVES
+    prepared = prepare_object(*soup(*crossed_groove_pieces()))
+    # each pair of prisms shares a rectangle (4 corners, 2 triangles on either side): welded
+    # at its corners and cancelled, which glues the pair into one shell; the two glued shells
+    # (top, bottom) overlap and are unioned
+    assert counts(prepared, 'normalise')['welded_vertices'] == 2 * 4
+    assert counts(prepared, 'normalise')['glued_faces'] == 2 * 4
+    assert counts(prepared, 'pieces')['shells'] == 2
+    assert counts(prepared, 'union')['unioned_shells'] == 2
+    # block 2a x 2a x 2c minus the two grooves, triangles w h long 2a
+    a, c = shape.a, shape.c
+    exact = (8 * a * a * c - 2 * a * (shape.top_half_width * shape.top_depth
+                                      + shape.bottom_half_width * shape.bottom_depth))
+    assert volumes(prepared) == pytest.approx([exact], rel=VOLUME_RTOL)
+    bundled = trimesh.Trimesh(*_arrays(bundled_meshes.load('crossed_grooves')))
+    assert bundled.volume == pytest.approx(exact, rel=VOLUME_RTOL)
+
+
+def _arrays(mesh):
+    return np.array(mesh.vertices), np.array(mesh.faces)
+
+
+def test_a_cage_on_the_unioned_convex_pieces():
+    # The union is the crossed-grooves block (previous test), so the hand derivation of
+    # bundled_meshes.CrossedGrooves holds: the valley lines (s, 0, c - h1) and (0, t, -c + h2)
+    # are perpendicular and skew, their common normal is e_z, so the immobilizing grasp is
+    # the edge-edge node at (0, 0, c - h1), (0, 0, -c + h2): sigma_0 = 2c - h1 - h2 =
+    # 0.040 - 0.010 - 0.008 = 0.022 m, a strict minimum since both groove walls rise away
+    # from the other finger. Escaping costs the shallower groove's depth: a finger climbs
+    # over its rim, sigma_max = sigma_0 + min(h1, h2) = 0.030 m.
+    shape = CROSSED_GROOVES
+    body = prepare_object(*soup(*crossed_groove_pieces())).bodies[0]
+    p1, p2 = shape.demo_grasp()  # on the valleys, 5 mm from the EE closest points
+    result = plan_cage(body, p1, p2)
+    assert result.caged
+    sigma_0 = 2 * shape.c - shape.top_depth - shape.bottom_depth
+    assert result.immobilizing.distance == pytest.approx(sigma_0, abs=1e-12)
+    assert np.allclose(result.immobilizing.p1, (0, 0, shape.top_valley_z), atol=1e-12)
+    assert np.allclose(result.immobilizing.p2, (0, 0, shape.bottom_valley_z), atol=1e-12)
+    assert result.maximal.sigma == pytest.approx(
+        sigma_0 + min(shape.top_depth, shape.bottom_depth), abs=1e-12)
+
+
+# -- scans: noise and texture seams --------------------------------------------------------------
+def test_noisy_sphere_with_texture_seams_is_welded():
+    rng = np.random.default_rng(8)  # issue 8
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    sphere.vertices *= 1 + 0.02 * rng.standard_normal((len(sphere.vertices), 1))  # 2 % noise
+    # a UV seam: faces with centroid x > 0 use their own copy of each vertex they share with
+    # faces x <= 0, offset by float noise (1e-3 of the weld tolerance)
+    side = sphere.triangles_center[:, 0] > 0
+    seam = np.intersect1d(sphere.faces[side], sphere.faces[~side])
+    copy = np.arange(len(sphere.vertices))
+    copy[seam] = len(sphere.vertices) + np.arange(len(seam))
+    noise = 1e-3 * weld_length(sphere.vertices)
+    vertices = np.vstack([sphere.vertices, sphere.vertices[seam] + noise])
+    faces = np.where(side[:, None], copy[sphere.faces], sphere.faces)
+    prepared = prepare_object(vertices, faces)
+    report = counts(prepared, 'normalise')
+    assert report['welded_vertices'] == len(seam)
+    assert report['unreferenced_vertices'] == 0
+    assert counts(prepared, 'pieces')['shells'] == 1
+    assert prepared.bodies[0].n_vertices == len(sphere.vertices)
+    assert volumes(prepared) == pytest.approx([sphere.volume], rel=1e-6)  # moved by noise
+
+
+# -- holes --------------------------------------------------------------------------------------
+def open_cup(sections=48, radius=0.04, height=0.1):
+    """A cylinder with its top cap removed: an open rim, a planar 48-gon."""
+    cylinder = trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
+    top = cylinder.face_normals[:, 2] > 0.5
+    return cylinder, np.array(cylinder.vertices), np.array(cylinder.faces[~top])
+
+
+def test_an_open_cup_rim_is_filled():
+    closed, vertices, faces = open_cup()
+    prepared = prepare_object(vertices, faces)
+    report = counts(prepared, 'holes')
+    assert report['holes'] == report['filled'] == 1
+    assert report['cap_faces'] == 48  # a fan from the rim's centroid, one face per rim edge
+    assert volumes(prepared) == pytest.approx([closed.volume], rel=VOLUME_RTOL)
+    assert any('centroid' in m for m in prepared.report.step('holes').messages)
+
+
+def test_a_ragged_non_planar_hole_is_refused_naming_it():
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    centre = sphere.triangles_center
+    cut = centre[:, 2] > 0.3 + 0.4 * centre[:, 0]  # a tilted cut: a jagged boundary
+    with pytest.raises(MeshValidationError, match=r'^holes: 1 of 1 open boundary .*centroid'):
+        prepare_object(sphere.vertices, sphere.faces[~cut])
+
+
+# -- cavities and winding ---------------------------------------------------------------------
+def test_an_interior_cavity_is_dropped():
+    outer = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+    inner = trimesh.creation.icosphere(subdivisions=2, radius=0.5)
+    inner.faces = inner.faces[:, ::-1]  # wound inward: a cavity
+    prepared = prepare_object(*soup(outer, inner))
+    assert counts(prepared, 'orient')['cavities_dropped'] == 1
+    assert len(prepared.bodies) == 1
+    assert volumes(prepared) == pytest.approx([outer.volume], rel=VOLUME_RTOL)
+
+
+def fan_block(n=5):
+    """
+    A unit cube exported as a triangle soup, each face a fan of 4n triangles.
+
+    Each face's boundary is cut into n segments per side, and the face is fanned from its
+    centre (CAD style). Every triangle has its own three vertices (STL style), and the
+    first triangle is wound the wrong way.
+    """
+    t = np.linspace(0, 1, n + 1)[:-1]
+    square = np.vstack([np.column_stack([t, 0 * t]), np.column_stack([1 + 0 * t, t]),
+                        np.column_stack([1 - t, 1 + 0 * t]), np.column_stack([0 * t, 1 - t])])
+    triangles = []
+    for axis in range(3):
+        for level, outward in ((0.0, -1.0), (1.0, 1.0)):
+            loop = np.insert(square, axis, level, axis=1)
+            centre = np.insert([0.5, 0.5], axis, level)
+            normal = np.cross(loop[0] - centre, loop[1] - centre)
+            if normal[axis] * outward < 0:
+                loop = loop[::-1]
+            triangles += [[centre, loop[k], loop[(k + 1) % len(loop)]] for k in range(len(loop))]
+    triangles = np.array(triangles)
+    triangles[0] = triangles[0][::-1]
+    return triangles.reshape(-1, 3), np.arange(3 * len(triangles)).reshape(-1, 3)
+
+
+def test_a_fan_triangulated_cad_block_is_welded_and_rewound():
+    vertices, faces = fan_block()
+    prepared = prepare_object(vertices, faces)
+    assert counts(prepared, 'orient')['rewound_faces'] == 1
+    assert counts(prepared, 'pieces')['shells'] == 1
+    assert volumes(prepared) == pytest.approx([1.0], rel=VOLUME_RTOL)
+    # 6 faces x 20 triangles x 3 corners welded into 8 corners, 12 edges x 4 inner points
+    # and 6 face centres
+    assert counts(prepared, 'normalise')['welded_vertices'] == 6 * 20 * 3 - (8 + 12 * 4 + 6)
+    assert prepared.bodies[0].n_vertices == 8 + 12 * 4 + 6
+
+
+# -- units, files, URDF -----------------------------------------------------------------------
+def test_millimetres_become_metres():
+    # a 20 x 30 x 40 mm box and a second one overlapping it (a procedural two-piece part)
+    prepared = prepare_object(*soup(box((0, 0, 0), (20, 30, 40)), box((10, 0, 0), (20, 30, 40))),
+                              units='mm')
+    assert counts(prepared, 'units')['factor'] == 0.001
+    body = prepared.bodies[0]
+    assert np.ptp(body.vertices, axis=0) == pytest.approx([0.030, 0.030, 0.040], rel=1e-12)
+    assert volumes(prepared) == pytest.approx([0.030 * 0.030 * 0.040], rel=VOLUME_RTOL)
+    assert prepared.unit == 'm'
+
+
+def test_unknown_units_are_refused():
+    with pytest.raises(MeshValidationError, match=r'^units: unknown unit'):
+        prepare_object(*soup(box((0, 0, 0))), units='furlong')
+
+
+URDF = """<?xml version="1.0"?>
+<robot name="part">
+  <link name="body">
+    <visual><geometry><sphere radius="1"/></geometry></visual>
+    <collision>
+      <origin xyz="0 0 0.5" rpy="0 0 0"/>
+      <geometry><mesh filename="{filename}" scale="0.001 0.002 0.001"/></geometry>
+    </collision>
+  </link>
+</robot>
+"""
+
+
+def test_urdf_with_a_scaled_relative_mesh(tmp_path):
+    (tmp_path / 'meshes').mkdir()
+    box((0, 0, 0), (20, 20, 20)).export(tmp_path / 'meshes' / 'part.obj')  # millimetres
+    (tmp_path / 'part.urdf').write_text(URDF.format(filename='meshes/part.obj'))
+    prepared = prepare_mesh_file(tmp_path / 'part.urdf')
+    body = prepared.bodies[0]  # the collision mesh, not the visual sphere
+    assert np.ptp(body.vertices, axis=0) == pytest.approx([0.020, 0.040, 0.020], rel=1e-12)
+    assert body.vertices.min(axis=0) == pytest.approx([-0.010, -0.020, 0.490], rel=1e-12)
+
+
+def test_urdf_package_path_and_primitives(tmp_path):
+    package = tmp_path / 'my_parts'
+    (package / 'meshes').mkdir(parents=True)
+    (package / 'urdf').mkdir()
+    box((0, 0, 0), (1, 1, 1)).export(package / 'meshes' / 'part.stl')
+    (package / 'urdf' / 'part.urdf').write_text(
+        URDF.format(filename='package://my_parts/meshes/part.stl'))
+    body = prepare_mesh_file(package / 'urdf' / 'part.urdf').bodies[0]
+    assert np.ptp(body.vertices, axis=0) == pytest.approx([0.001, 0.002, 0.001], rel=1e-6)
+    (tmp_path / 'box.urdf').write_text(
+        '<robot name="b"><link name="l"><collision><geometry><box size="0.1 0.2 0.3"/>'
+        '</geometry></collision></link></robot>')
+    body = prepare_mesh_file(tmp_path / 'box.urdf').bodies[0]
+    assert np.ptp(body.vertices, axis=0) == pytest.approx([0.1, 0.2, 0.3], rel=1e-12)
+
+
+def test_urdf_without_a_mesh_is_refused(tmp_path):
+    (tmp_path / 'empty.urdf').write_text('<robot name="e"><link name="l"/></robot>')
+    with pytest.raises(MeshValidationError, match=r"^urdf: link 'l' .* no collision or visual"):
+        prepare_mesh_file(tmp_path / 'empty.urdf')
+
+
+@pytest.mark.parametrize('suffix', ['.ply', '.obj', '.off'])
+def test_write_keeps_every_body_in_float64(tmp_path, suffix):
+    prepared = prepare_object(*soup(box((0, 0, 0)), box((0.5, 0.3, 0.2)), box((5, 0, 0))))
+    path = prepared.write(tmp_path / f'out{suffix}')
+    again = prepare_mesh_file(path)
+    assert len(again.bodies) == 2
+    for a, b in zip(prepared.bodies, again.bodies):
+        assert volumes(again) == pytest.approx(volumes(prepared), rel=1e-15)
+        assert np.ptp(a.vertices) == np.ptp(b.vertices)
+
+
+def test_report_is_json_and_text():
+    import json
+    prepared = prepare_object(*soup(box((0, 0, 0)), box((0.5, 0.3, 0.2))))
+    data = json.loads(json.dumps(prepared.report.to_dict()))
+    assert [s['name'] for s in data['steps']] == ['units', 'validate', 'normalise', 'pieces',
+                                                    'holes', 'orient', 'union', 'clean',
+                                                    'validate']
+    assert str(prepared.report).splitlines()[0].startswith('units: ')
+
+
+def test_prepare_time_on_a_5k_face_multi_piece_object():
+    # four overlapping 1280-face spheres in a row (5,120 faces): the time is printed
+    spheres = []
+    for k in range(4):
+        s = trimesh.creation.icosphere(subdivisions=3, radius=0.6)
+        s.apply_translation((k, 0, 0))
+        spheres.append(s)
+    vertices, faces = soup(*spheres)
+    t0 = time.perf_counter()
+    prepared = prepare_object(vertices, faces)
+    elapsed = time.perf_counter() - t0
+    print(f'prepare_object on {len(faces)} faces, 4 pieces: {elapsed:.3f} s')
+    assert len(prepared.bodies) == 1
+    assert elapsed < 30.0  # shared 2-core machine: a loose bound, the figure is printed
