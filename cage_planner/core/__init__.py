@@ -14,7 +14,9 @@ One module per idea: :mod:`polyhedron` (mesh model and validation),
 (closed-list analysis), :mod:`squeeze` (request -> v0), :mod:`planner`
 (the pipeline and its result), :mod:`immobilizing` (enumerate and rank
 immobilizing grasps), :mod:`classification` (Theorem 1) and :mod:`tunnels`
-(tunnel curves at false immobilizing grasps, Section IX.E).
+(tunnel curves at false immobilizing grasps, Section IX.E);
+:mod:`object_pipeline` turns a user's multi-piece, seamed, unit-odd mesh
+(or URDF, :mod:`urdf`) into the closed polyhedra to plan on.
 """
 
 from .caging_graph import CagingGraph
@@ -22,6 +24,8 @@ from .classification import classify, classify_node, NodeClass
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
 from .immobilizing import find_immobilizing_grasps, RankedCage
+from .object_pipeline import (PipelineReport, prepare_mesh_file, prepare_object,
+                              PreparedObject, StepReport)
 from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .search import best_first_search
@@ -30,7 +34,8 @@ from .tunnels import Tunnel
 
 __all__ = [
     'CagePlannerError', 'CagingGraph', 'CagingResult', 'CagingSet', 'Grasp',
-    'GraspRequestError', 'MeshValidationError', 'NodeClass', 'Polyhedron', 'RankedCage',
+    'GraspRequestError', 'MeshValidationError', 'NodeClass', 'PipelineReport', 'Polyhedron',
+    'PreparedObject', 'RankedCage', 'StepReport', 'prepare_mesh_file', 'prepare_object',
     'SearchLimitError', 'TOL', 'Tolerances', 'Tunnel', 'best_first_search', 'classify',
     'classify_node', 'count_nodes', 'evaluate_pairs', 'find_immobilizing_grasps',
     'plan_cage', 'plan_cage_at_node',

@@ -800,7 +800,7 @@ def _unique_faces(faces):
 
 
 def _boundary_loops(faces) -> list:
-    """Closed loops of boundary edges, as vertex arrays in the faces' direction."""
+    """Return the loops of boundary edges, as vertex arrays in the faces' direction."""
     a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
     key = np.sort(np.column_stack([a, b]), axis=1)
     _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
@@ -822,13 +822,13 @@ def _boundary_loops(faces) -> list:
 
 
 def _is_flat(points, flatness) -> bool:
-    """True when all ``points`` lie within ``flatness`` of one plane."""
+    """Tell whether all ``points`` lie within ``flatness`` of one plane."""
     centred = points - points.mean(axis=0)
     return bool(np.abs(centred @ np.linalg.svd(centred)[2][2]).max() <= flatness)
 
 
 def _star_planar(points, centre, flatness) -> bool:
-    """True when ``points`` (a loop) are planar within ``flatness`` and star-shaped."""
+    """Tell whether a loop is planar within ``flatness`` and star-shaped about ``centre``."""
     if not _is_flat(points, flatness):
         return False
     normal = np.linalg.svd(points - centre)[2][2]
@@ -875,7 +875,7 @@ def _host_shell(shells, i, outward):
 
 
 def _touch_groups(shells, gap) -> list:
-    """Groups of shells whose bounding boxes grown by ``gap`` overlap (chained)."""
+    """Group shells whose bounding boxes grown by ``gap`` overlap (chained)."""
     boxes = np.array([_bounds(s) for s in shells])
     lo, hi = boxes[:, 0] - gap, boxes[:, 1] + gap
     overlap = ((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None])).all(axis=2)
