@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from cage_planner.core import bundled_meshes, MeshValidationError, plan_cage, Polyhedron, TOL
-from cage_planner.core.bundled_meshes import CROSSED_GROOVES
+from cage_planner.core import MeshValidationError, plan_cage, Polyhedron, TOL
+from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.bundled import CROSSED_GROOVES
 from cage_planner.core.object_pipeline import prepare_mesh_file, prepare_object
 
 #: Relative accuracy asked of every union volume (float64 booleans).
