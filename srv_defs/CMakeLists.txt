@@ -12,6 +12,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ObjectMesh.msg"
   "msg/FingerPair.msg"
   "msg/CagingSet.msg"
+  "msg/Tunnel.msg"
   "msg/CagingResult.msg"
   "srv/ComputeCagingSets.srv"
   "srv/FindImmobilizingGrasps.srv"

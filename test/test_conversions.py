@@ -7,7 +7,9 @@ from types import SimpleNamespace
 from cage_planner.core import plan_cage, Polyhedron
 from cage_planner.core.planner import CagingResult, CagingSet, Grasp
 from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.test_solids import c_bracket, pit_bracket
 from cage_planner.ros import conversions
+from cage_planner_interfaces.msg import CagingResult as CagingResultMsg
 from cage_planner_interfaces.msg import CagingSet as CagingSetMsg
 from cage_planner_interfaces.msg import FingerPair, ObjectMesh
 from geometry_msgs.msg import Point
@@ -42,6 +44,20 @@ def grooves():
 @pytest.fixture(scope='module')
 def convex():
     return _solve('convex_generic')
+
+
+@pytest.fixture(scope='module')
+def pit():
+    """The pit bracket of test_tunnels: one tunnel that hits the top plate; request above it."""
+    poly = Polyhedron.from_arrays(*pit_bracket(0.03, 0.01, 0.012, 0.008, 0.004, 0.006))
+    return poly, plan_cage(poly, [0.004, 0.001, -0.008], [-0.004, -0.001, 0.019])
+
+
+@pytest.fixture(scope='module')
+def bump():
+    """The C bracket of test_tunnels: two tunnels where the fingers meet; not caged."""
+    poly = Polyhedron.from_arrays(*c_bracket(0.03, 0.02, 0.006, 0.008, 0.005))
+    return poly, plan_cage(poly, [0.0, 0.0, -0.015], [0.0, 0.0, 0.015])
 
 
 def test_conversions_do_not_import_rclpy():
@@ -143,6 +159,12 @@ def test_caged_result_to_msg(grooves):
     assert msg.nodes_total == result.nodes_total > 0
     np.testing.assert_array_equal(msg.closed_list_openings, result.closed_list_openings)
     assert msg.planning_time == result.seconds
+    # what the core knows, carried as it is
+    assert result.request_in == 'initial' and msg.request_in == CagingResultMsg.REQUEST_IN_INITIAL
+    assert msg.pairs_evaluated == result.pairs_evaluated > 0
+    assert list(msg.immobilizing_steps) == result.minima_steps == [0]
+    assert list(msg.puncture_steps) == result.puncture_steps == [12]
+    assert msg.tunnels == [] and result.tunnels == []
     # the message goes through the C type support unchanged
     again = deserialize_message(serialize_message(msg), type(msg))
     assert again == msg
@@ -160,10 +182,40 @@ def test_not_caged_result_to_msg(convex):
     assert msg.escape.contact_type != '' and msg.escape == conversions.grasp_to_finger_pair(
         result.escape, poly)
     assert msg.nodes_total == 0  # not counted
+    assert msg.request_in == '' and msg.steps == 0
+    assert list(msg.immobilizing_steps) == [] and list(msg.puncture_steps) == []
     assert conversions.caging_sets_of(msg) == []
     grasps = conversions.result_grasps(msg)
     assert grasps['immobilizing'] == [] and grasps['puncture'] == []
     assert grasps['escape'] == [msg.escape]
+
+
+def test_tunnel_that_hits_the_object(pit):
+    poly, result = pit
+    msg = conversions.result_to_msg(result, _header(), 'pit', poly)
+    assert msg.caged and msg.request_in == ''  # caged, but the request is above sigma_max
+    tunnel, = msg.tunnels
+    report, = result.tunnels
+    assert tunnel.start == conversions.grasp_dict_to_finger_pair(report['start'])
+    assert (_xyz(tunnel.start.finger1), _xyz(tunnel.start.finger2)) == (
+        [0.0, 0.0, -0.006], [0.0, 0.0, 0.016])
+    assert (tunnel.start.feature1_kind, tunnel.start.feature1_index) == ('vertex', 80)
+    assert tunnel.end.opening == 0.006 and tunnel.end.contact_type == 'edge-vertex'
+    assert (tunnel.end.feature1_kind, tunnel.end.feature1_index) == ('edge', 88)
+    assert tunnel.moved_finger == 1 and tunnel.fingers_meet is False
+    assert [_xyz(p) for p in tunnel.hit] == [[0.0, 0.0, 0.01]]
+    again = deserialize_message(serialize_message(msg), type(msg))
+    assert again == msg
+
+
+def test_tunnels_where_the_fingers_meet_have_no_hit(bump):
+    poly, result = bump
+    msg = conversions.result_to_msg(result, _header(), 'bump', poly)
+    assert not msg.caged
+    assert [(t.moved_finger, t.fingers_meet, list(t.hit)) for t in msg.tunnels] == [
+        (1, True, []), (2, True, [])]
+    assert [t.end.opening for t in msg.tunnels] == [0.0, 0.0]
+    assert msg.tunnels[1].end.feature2_index == 80
 
 
 def _grasp(d, fids=(0, 1), label=('vertex 0', 'vertex 1')):
@@ -180,9 +232,13 @@ def test_result_with_intermediate_sets_keeps_their_order_and_kinds():
     result = CagingResult(
         caged=True, requested={'p1': [0, 0, 0.006], 'p2': [0, 0, -0.006], 'distance': 0.012},
         immobilizing=q0, initial=sets[0], intermediate=sets[1:3], maximal=sets[3],
-        escape=None, request_in='initial', steps=9, nodes_evaluated=20, pairs_evaluated=30,
-        nodes_total=None, seconds=0.5, closed_list_openings=np.array([0.01, 0.02, 0.05]))
+        escape=None, request_in='intermediate', steps=9, nodes_evaluated=20,
+        pairs_evaluated=30, nodes_total=None, seconds=0.5,
+        closed_list_openings=np.array([0.01, 0.02, 0.05]), puncture_steps=[1, 2],
+        minima_steps=[0])
     msg = conversions.result_to_msg(result, _header(), 'synthetic')
+    assert msg.request_in == 'intermediate' and msg.pairs_evaluated == 30
+    assert list(msg.puncture_steps) == [1, 2] and list(msg.immobilizing_steps) == [0]
     assert [s.kind for s in msg.intermediate] == [CagingSetMsg.INTERMEDIATE] * 2
     assert [s.max_opening for s in msg.intermediate] == [0.03, 0.04]
     assert msg.initial.max_opening == 0.02 and msg.maximal.max_opening == 0.05

@@ -93,7 +93,10 @@ def test_interface_messages_have_the_specified_fields():
         'maximal': 'cage_planner_interfaces/CagingSet',
         'escape': 'cage_planner_interfaces/FingerPair',
         'steps': 'uint32', 'nodes_evaluated': 'uint64', 'nodes_total': 'uint64',
-        'closed_list_openings': 'sequence<double>', 'planning_time': 'double'}
+        'closed_list_openings': 'sequence<double>', 'planning_time': 'double',
+        'request_in': 'string', 'pairs_evaluated': 'uint64',
+        'immobilizing_steps': 'sequence<uint32>', 'puncture_steps': 'sequence<uint32>',
+        'tunnels': 'sequence<cage_planner_interfaces/Tunnel>'}
     assert (CagingSet.INITIAL, CagingSet.INTERMEDIATE, CagingSet.MAXIMAL) == (0, 1, 2)
 
 

@@ -4,7 +4,8 @@ Conversions between cage_planner_interfaces messages and the caging core.
 Messages in, numpy arrays out (:func:`mesh_msg_to_arrays`,
 :func:`point_to_array`); core results in, messages out
 (:func:`result_to_msg`, :func:`caging_set_to_msg`,
-:func:`grasp_to_finger_pair`, :func:`ranked_cages_to_msgs`). Nothing here
+:func:`grasp_to_finger_pair`, :func:`tunnel_to_msg`,
+:func:`ranked_cages_to_msgs`). Nothing here
 needs ``rclpy.init``: the functions take and return plain message objects,
 so they are tested without a ROS context.
 
@@ -14,7 +15,7 @@ edge ``j`` of ``Polyhedron.edges``, triangle ``k``), as ``Polyhedron``
 numbers them after validation.
 """
 
-from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh
+from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh, Tunnel
 from geometry_msgs.msg import Point
 import numpy as np
 from shape_msgs.msg import Mesh, MeshTriangle
@@ -100,13 +101,30 @@ def grasp_to_finger_pair(grasp, poly=None):
     if poly is not None:
         kinds = [KIND_NAMES[int(poly.feature_kind(fid))] for fid in grasp.feature_ids]
         indices = [poly.local_index(fid) for fid in grasp.feature_ids]
+        _set_features(pair, kinds, indices)
     else:
-        labels = [label.split() for label in grasp.features]
-        kinds = [kind for kind, _ in labels]
-        indices = [int(index) for _, index in labels]
+        _set_labels(pair, grasp.features)
+    return pair
+
+
+def grasp_dict_to_finger_pair(grasp):
+    """Convert a grasp in the JSON form (``Grasp.to_dict()``) to a FingerPair."""
+    pair = FingerPair(
+        finger1=array_to_point(grasp['p1']), finger2=array_to_point(grasp['p2']),
+        opening=float(grasp['distance']), contact_type=grasp['contact_type'])
+    _set_labels(pair, grasp['features'])
+    return pair
+
+
+def _set_labels(pair, labels):
+    """Set the feature kinds and indices of ``pair`` from labels like ``"edge 12"``."""
+    kinds, indices = zip(*(label.split() for label in labels))
+    _set_features(pair, kinds, [int(index) for index in indices])
+
+
+def _set_features(pair, kinds, indices):
     pair.feature1_kind, pair.feature2_kind = kinds
     pair.feature1_index, pair.feature2_index = indices
-    return pair
 
 
 def requested_finger_pair(requested):
@@ -135,6 +153,21 @@ def caging_set_to_msg(caging_set, poly=None):
         immobilizing_grasps=[grasp_to_finger_pair(g, poly) for g in caging_set.immobilizing])
 
 
+def tunnel_to_msg(tunnel):
+    """
+    Convert a tunnel report of a core CagingResult (``result.tunnels[k]``) to a Tunnel.
+
+    ``hit`` is a sequence of at most one point: empty when the fingers met.
+    """
+    msg = Tunnel(start=grasp_dict_to_finger_pair(tunnel['start']),
+                 end=grasp_dict_to_finger_pair(tunnel['end']),
+                 moved_finger=int(tunnel['moved_finger']),
+                 fingers_meet=bool(tunnel['fingers_meet']))
+    if tunnel['hit'] is not None:
+        msg.hit = [array_to_point(tunnel['hit'])]
+    return msg
+
+
 def result_to_msg(result, header, object_id, poly=None):
     """
     Convert a core CagingResult to a CagingResult message.
@@ -157,7 +190,7 @@ def result_to_msg(result, header, object_id, poly=None):
     a default message when the result has none (its ``contact_type`` is
     then ""). With a single puncture ``initial`` and ``maximal`` hold the
     same set (kinds INITIAL and MAXIMAL). ``nodes_total`` is 0 when the core
-    did not count the graph.
+    did not count the graph; ``request_in`` is "" when the core's is None.
 
     """
     msg = CagingResult(header=header, object_id=object_id, caged=bool(result.caged))
@@ -177,6 +210,11 @@ def result_to_msg(result, header, object_id, poly=None):
     msg.nodes_total = 0 if result.nodes_total is None else int(result.nodes_total)
     msg.closed_list_openings = np.asarray(result.closed_list_openings, dtype=np.float64).tolist()
     msg.planning_time = float(result.seconds)
+    msg.request_in = result.request_in or ''
+    msg.pairs_evaluated = int(result.pairs_evaluated)
+    msg.immobilizing_steps = [int(p) for p in result.minima_steps]
+    msg.puncture_steps = [int(p) for p in result.puncture_steps]
+    msg.tunnels = [tunnel_to_msg(t) for t in result.tunnels]
     return msg
 
 
