@@ -48,14 +48,14 @@ def convex():
 
 @pytest.fixture(scope='module')
 def pit():
-    """The pit bracket of test_tunnels: one tunnel that hits the top plate; request above it."""
+    """Solve the pit bracket of test_tunnels: a tunnel that hits the plate; request above it."""
     poly = Polyhedron.from_arrays(*pit_bracket(0.03, 0.01, 0.012, 0.008, 0.004, 0.006))
     return poly, plan_cage(poly, [0.004, 0.001, -0.008], [-0.004, -0.001, 0.019])
 
 
 @pytest.fixture(scope='module')
 def bump():
-    """The C bracket of test_tunnels: two tunnels where the fingers meet; not caged."""
+    """Solve the C bracket of test_tunnels: two tunnels where the fingers meet; not caged."""
     poly = Polyhedron.from_arrays(*c_bracket(0.03, 0.02, 0.006, 0.008, 0.005))
     return poly, plan_cage(poly, [0.0, 0.0, -0.015], [0.0, 0.0, 0.015])
 
@@ -185,9 +185,6 @@ def test_not_caged_result_to_msg(convex):
     assert msg.request_in == '' and msg.steps == 0
     assert list(msg.immobilizing_steps) == [] and list(msg.puncture_steps) == []
     assert conversions.caging_sets_of(msg) == []
-    grasps = conversions.result_grasps(msg)
-    assert grasps['immobilizing'] == [] and grasps['puncture'] == []
-    assert grasps['escape'] == [msg.escape]
 
 
 def test_tunnel_that_hits_the_object(pit):
@@ -244,9 +241,6 @@ def test_result_with_intermediate_sets_keeps_their_order_and_kinds():
     assert msg.initial.max_opening == 0.02 and msg.maximal.max_opening == 0.05
     assert [len(s.immobilizing_grasps) for s in conversions.caging_sets_of(msg)] == [1, 2, 3, 4]
     assert msg.escape == FingerPair()  # no escape: a default message
-    assert [p.opening for p in conversions.result_grasps(msg)['puncture']] == [
-        0.02, 0.03, 0.04, 0.05]
-    assert conversions.result_grasps(msg)['escape'] == []
     minima, punctures = conversions.closed_list_marks(msg)
     assert minima == [0] and punctures == [1, 2]  # 0.03 and 0.04 are not in the list
 

@@ -20,6 +20,7 @@ import time
 
 from cage_planner.core import plan_cage, Polyhedron
 from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.test_solids import pit_bracket
 from cage_planner.ros import conversions
 from cage_planner.ros.node import CagePlannerNode, executor_threads, MeshCache, StoredObject
 from cage_planner.ros.node import UnknownObjectError
@@ -242,6 +243,25 @@ def test_not_caged_is_success_with_caged_false(shared):
     assert response.result.maximal.max_opening == 0.0
 
 
+def test_summary_says_which_set_holds_the_requested_opening(shared):
+    name = 'crossed_grooves'
+    inside = shared.call(shared.compute, compute_request(name, '', mesh_msg(name)))
+    assert inside.success and inside.result.request_in == 'initial'
+    assert inside.message.startswith('caged: immobilizing grasp at opening 0.022 m (edge-edge); '
+                                     '1 caging set(s), maximal up to opening 0.03 m; the '
+                                     'requested opening is in the initial set; ')
+    # the pit bracket of test_tunnels: caged (through a tunnel), the request above sigma_max
+    pit = trimesh.Trimesh(*pit_bracket(0.03, 0.01, 0.012, 0.008, 0.004, 0.006), process=False)
+    above = shared.call(shared.compute, compute_request(
+        'pit', '', mesh_msg(pit, 'pit'), grasp=([0.004, 0.001, -0.008], [-0.004, -0.001, 0.019])))
+    assert above.success, above.message
+    assert above.result.caged and above.result.request_in == ''
+    assert above.result.maximal.max_opening == pytest.approx(0.012)
+    assert above.result.requested.opening > 0.012
+    assert ('maximal up to opening 0.012 m; the requested opening is at or above it: not caged '
+            'as requested; ') in above.message
+
+
 def test_result_published_on_caging_results(shared):
     name = 'crossed_grooves'
     shared.publish_and_wait(mesh_msg(name))
@@ -310,6 +330,13 @@ def test_find_immobilizing_grasps_ordering_and_max_results(shared):
     assert all(r >= 0.0 for r in robustness)
     assert all(a >= b for a, b in zip(robustness, robustness[1:])), robustness
     assert all(g.contact_type and g.feature1_kind for g in response.grasps)
+    assert shared.spin_until(lambda: shared.marker_arrays and sum(
+        m.ns == 'immobilizing' and m.action == Marker.ADD
+        for m in shared.marker_arrays[-1].markers) == 3 * len(response.grasps))
+    spheres = {m.id: m.pose.position for m in shared.marker_arrays[-1].markers
+               if m.ns == 'immobilizing' and m.type == Marker.SPHERE}
+    assert [(spheres[3 * k].x, spheres[3 * k + 1].x) for k in range(len(response.grasps))] == [
+        (g.finger1.x, g.finger2.x) for g in response.grasps]
     limited = shared.call(shared.find,
                           FindImmobilizingGrasps.Request(object_id=name, max_results=1),
                           timeout_sec=60.0)
@@ -327,6 +354,12 @@ def test_markers_published_and_replaced(make_harness):
     first = harness.marker_arrays[-1]
     keys = {(m.ns, m.id) for m in first.markers}
     assert {ns for ns, _ in keys} == {'object', 'immobilizing', 'puncture', 'escape'}
+    _, expected = core_result(caged)
+    spheres = {(m.ns, m.id): [m.pose.position.x, m.pose.position.y, m.pose.position.z]
+               for m in first.markers if m.type == Marker.SPHERE}
+    for ns, grasp in (('immobilizing', expected.immobilizing),
+                      ('puncture', expected.maximal.puncture), ('escape', expected.escape)):
+        assert [spheres[ns, 0], spheres[ns, 1]] == [grasp.p1.tolist(), grasp.p2.tolist()]
     for marker in first.markers:
         assert marker.header.frame_id == 'bench'  # default_frame: the mesh had none
         assert marker.header.stamp.sec > 0 or marker.header.stamp.nanosec > 0

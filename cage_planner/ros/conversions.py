@@ -243,35 +243,6 @@ def ranked_cages_to_msgs(ranked, poly=None):
 
 
 # ------------------------------------------------------- reading results back
-def result_grasps(msg):
-    """
-    Return the grasps a CagingResult message shows, by marker namespace.
-
-    Returns
-    -------
-    dict
-        ``{"immobilizing": [FingerPair], "puncture": [FingerPair, ...],
-        "escape": [FingerPair]}``; the puncture grasps of the initial,
-        intermediate and maximal sets, each once. Empty lists when absent
-        (a default FingerPair, ``contact_type == ""``, is absent).
-
-    """
-    punctures = []
-    if msg.caged:
-        sets = [msg.initial, *msg.intermediate, msg.maximal]
-        seen = set()
-        for caging_set in sets:
-            key = _pair_key(caging_set.puncture)
-            if key not in seen:
-                seen.add(key)
-                punctures.append(caging_set.puncture)
-    return {
-        'immobilizing': [msg.grasp] if msg.caged else [],
-        'puncture': punctures,
-        'escape': [msg.escape] if msg.escape.contact_type else [],
-    }
-
-
 def caging_sets_of(msg):
     """
     Return the distinct caging sets of a CagingResult message, smallest first.

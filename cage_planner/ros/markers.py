@@ -1,5 +1,5 @@
 """
-RViz markers of a caging result (visualization_msgs/MarkerArray).
+RViz markers of a core caging result (visualization_msgs/MarkerArray).
 
 One namespace per kind of marker (:data:`NAMESPACES`):
 
@@ -19,14 +19,14 @@ the new markers with a DELETE for every (namespace, id) published before
 and not re-published now, so no stale marker lingers when an array shrinks
 (e.g. a caged result followed by a non-caged one).
 
-Pure functions on message objects: no ``rclpy.init`` needed.
+Markers are built from what the core returned (:class:`cage_planner.core.Grasp`
+finger points ``p1``, ``p2``), not read back from the CagingResult message.
+Pure functions building message objects: no ``rclpy.init`` needed.
 """
 
 from geometry_msgs.msg import Point
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
-
-from .conversions import result_grasps
 
 NS_OBJECT = 'object'
 NS_IMMOBILIZING = 'immobilizing'
@@ -79,9 +79,14 @@ def object_marker(header, vertices, faces):
     return marker
 
 
-def grasp_markers(header, ns, pairs, scale):
+def _point(xyz):
+    x, y, z = (float(v) for v in xyz)
+    return Point(x=x, y=y, z=z)
+
+
+def grasp_markers(header, ns, grasps, scale):
     """
-    Build finger spheres and grasp lines of FingerPairs in one namespace.
+    Build finger spheres and grasp lines of grasps in one namespace.
 
     Parameters
     ----------
@@ -89,26 +94,26 @@ def grasp_markers(header, ns, pairs, scale):
         Frame and stamp of the markers.
     ns : str
         One of :data:`NAMESPACES` other than ``object``.
-    pairs : list of cage_planner_interfaces.msg.FingerPair
-        The grasps, in ``header.frame_id``.
+    grasps : list of cage_planner.core.Grasp
+        The grasps (anything with finger points ``p1``, ``p2``: (3,) float,
+        metres, in ``header.frame_id``).
     scale : float
         Sphere diameter, metres.
 
     """
     markers = []
-    for k, pair in enumerate(pairs):
-        for finger, (point, shade) in enumerate(((pair.finger1, 1.0),
-                                                 (pair.finger2, FINGER2_SHADE))):
+    for k, grasp in enumerate(grasps):
+        fingers = (_point(grasp.p1), _point(grasp.p2))
+        for finger, (point, shade) in enumerate(zip(fingers, (1.0, FINGER2_SHADE))):
             sphere = _marker(header, ns, MARKERS_PER_GRASP * k + finger, Marker.SPHERE)
-            sphere.pose.position.x, sphere.pose.position.y, sphere.pose.position.z = (
-                point.x, point.y, point.z)
+            sphere.pose.position = point
             sphere.scale.x = sphere.scale.y = sphere.scale.z = float(scale)
             sphere.color = _color(ns, shade)
             markers.append(sphere)
         line = _marker(header, ns, MARKERS_PER_GRASP * k + 2, Marker.LINE_LIST)
         line.scale.x = float(scale) * LINE_WIDTH_FRACTION
         line.color = _color(ns)
-        line.points = [pair.finger1, pair.finger2]
+        line.points = list(fingers)
         markers.append(line)
     return markers
 
@@ -124,7 +129,7 @@ def caging_markers(header, vertices, faces, grasps, scale):
     vertices, faces : (n, 3) float, (m, 3) int
         The object's mesh (see :func:`object_marker`).
     grasps : dict
-        ``{namespace: [FingerPair, ...]}`` for the grasp namespaces.
+        ``{namespace: [Grasp, ...]}`` for the grasp namespaces.
     scale : float
         Sphere diameter, metres (see :func:`grasp_markers`).
 
@@ -135,14 +140,38 @@ def caging_markers(header, vertices, faces, grasps, scale):
     return markers
 
 
-def result_markers(result_msg, vertices, faces, scale):
+def result_grasps(result):
     """
-    Build the markers of a CagingResult message (its header, its grasps).
+    Return the grasps a core CagingResult shows, by marker namespace.
+
+    Returns
+    -------
+    dict
+        ``{"immobilizing": [Grasp], "puncture": [Grasp, ...], "escape":
+        [Grasp]}``: the puncture grasp of each caging set (initial,
+        intermediate, maximal; the initial set is the maximal one when there
+        is one puncture, and counts once). Empty lists when absent.
+
+    """
+    sets = [result.initial, *result.intermediate]
+    if result.maximal is not result.initial:
+        sets.append(result.maximal)
+    return {
+        NS_IMMOBILIZING: [] if result.immobilizing is None else [result.immobilizing],
+        NS_PUNCTURE: [s.puncture for s in sets if s is not None],
+        NS_ESCAPE: [] if result.escape is None else [result.escape],
+    }
+
+
+def result_markers(result, header, vertices, faces, scale):
+    """
+    Build the markers of a core CagingResult on its object.
 
     Immobilizing grasp, the puncture grasp of every caging set (each once)
-    and the escape, when present.
+    and the escape, when present (:func:`result_grasps`); ``header`` is the
+    result message's.
     """
-    return caging_markers(result_msg.header, vertices, faces, result_grasps(result_msg), scale)
+    return caging_markers(header, vertices, faces, result_grasps(result), scale)
 
 
 def replace_markers(markers, previous_keys, header):

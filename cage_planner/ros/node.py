@@ -291,11 +291,13 @@ class CagePlannerNode(Node):
         result = await self._run(self._pool.plan(
             stored.poly, p1, p2, time_limit=config.time_limit_or_none,
             all_tunnels=config.all_tunnels))
-        response.result = conversions.result_to_msg(
-            result, self._header(stored, config), stored.object_id, stored.poly)
+        header = self._header(stored, config)
+        response.result = conversions.result_to_msg(result, header, stored.object_id, stored.poly)
         response.success = True
-        response.message = _summary(response.result)
-        self._publish(stored, [response.result], config)
+        response.message = _summary(result)
+        poly = stored.poly
+        self._publish([response.result], header, marker_builder.result_markers(
+            result, header, poly.vertices, poly.faces, config.marker_scale))
         return stored.object_id
 
     async def _find(self, request, response, config):
@@ -309,7 +311,10 @@ class CagePlannerNode(Node):
         header = self._header(stored, config)
         results = [conversions.result_to_msg(r.result, header, stored.object_id, stored.poly)
                    for r in ranked]
-        self._publish(stored, results, config, immobilizing=response.grasps)
+        poly = stored.poly
+        self._publish(results, header, marker_builder.caging_markers(
+            header, poly.vertices, poly.faces,
+            {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale))
         return stored.object_id
 
     async def _answer(self, service, compute, request, response):
@@ -396,20 +401,10 @@ class CagePlannerNode(Node):
         return Header(frame_id=stored.frame_id or config.default_frame,
                       stamp=self.get_clock().now().to_msg())
 
-    def _publish(self, stored, results, config, immobilizing=None):
-        """Publish results on caging_results and their markers, replacing old ones."""
+    def _publish(self, results, header, markers):
+        """Publish result messages on caging_results and markers, replacing the old ones."""
         for result in results:
             self._result_pub.publish(result)
-        poly = stored.poly
-        if immobilizing is None:
-            markers = marker_builder.result_markers(
-                results[0], poly.vertices, poly.faces, config.marker_scale)
-            header = results[0].header
-        else:
-            header = self._header(stored, config)
-            markers = marker_builder.caging_markers(
-                header, poly.vertices, poly.faces,
-                {marker_builder.NS_IMMOBILIZING: immobilizing}, config.marker_scale)
         with self._marker_lock:
             array, self._marker_keys = marker_builder.replace_markers(
                 markers, self._marker_keys, header)
@@ -436,17 +431,18 @@ def _find_summary(ranked):
 
 
 def _summary(result):
-    """Summarise a CagingResult message in one line (the response message)."""
+    """Summarise a core CagingResult in one line (the response message)."""
     if not result.caged:
         return ('not caged: squeezing from the requested grasp lets the object slip out '
                 '(the fingers meet); no immobilizing grasp, no caging set')
-    sets = conversions.caging_sets_of(result)
-    above = result.requested.opening >= result.maximal.max_opening
-    return (f'caged: immobilizing grasp at opening {result.grasp.opening:.6g} m '
-            f'({result.grasp.contact_type}); {len(sets)} caging set(s), maximal up to '
-            f'{result.maximal.max_opening:.6g} m'
-            + ('; the requested opening is above it: not caged as requested' if above else '')
-            + f'; {result.steps} steps, {result.planning_time:.3f} s')
+    n_sets = 1 + len(result.intermediate) + (result.maximal is not result.initial)
+    where = (f'the requested opening is in the {result.request_in} set'
+             if result.request_in is not None else
+             'the requested opening is at or above it: not caged as requested')
+    return (f'caged: immobilizing grasp at opening {result.immobilizing.distance:.6g} m '
+            f'({result.immobilizing.contact_type}); {n_sets} caging set(s), maximal up to '
+            f'opening {result.maximal.sigma:.6g} m; {where}; {result.steps} steps, '
+            f'{result.seconds:.3f} s')
 
 
 def executor_threads():
