@@ -2,11 +2,10 @@
 
 import json
 
-import numpy as np
 import pytest
 import trimesh
 
-from cage_planner.app import cli
+from cage_planner.app import cli, report
 from cage_planner.objects import bundled as bundled_meshes
 
 CONTRACT_KEYS = {"caged", "requested", "immobilizing", "initial", "intermediate", "maximal",
@@ -109,9 +108,80 @@ def test_bad_mesh_file_is_a_clear_error(capsys, tmp_path):
     assert code == 2 and "not a closed 2-manifold" in err
 
 
-def test_demo_prints_sets_and_writes_the_plot(capsys, tmp_path):
-    plot = tmp_path / "demo.png"
-    code, out, err = run(capsys, "demo", "--plot", str(plot))
+def _grasp(d, features=("vertex 0", "vertex 1")):
+    return {"p1": [0.0, 0.0, d / 2], "p2": [0.0, 0.0, -d / 2], "distance": d,
+            "features": list(features), "contact_type": "vertex-vertex"}
+
+
+def _set(sigma, n_immobilizing):
+    return {"sigma": sigma, "sigma_0": 0.01, "puncture": _grasp(sigma, ("edge 3", "face 4")),
+            "immobilizing": [_grasp(0.01)] * n_immobilizing}
+
+
+def _four_sets(opening, request_in):
+    """A result in the JSON form with initial, two intermediate and a maximal set."""
+    return {"caged": True, "requested": _grasp(opening), "immobilizing": _grasp(0.01),
+            "initial": _set(0.02, 1), "intermediate": [_set(0.03, 2), _set(0.04, 3)],
+            "maximal": _set(0.05, 4), "escape": None, "request_in": request_in,
+            "steps": 9, "nodes_evaluated": 20, "pairs_evaluated": 30, "nodes_total": 80,
+            "seconds": 0.5, "closed_list_openings": [], "puncture_steps": [],
+            "immobilizing_steps": [], "tunnels": []}
+
+
+def test_text_names_every_caging_set_by_its_kind():
+    lines = report.format_result(_four_sets(0.035, "intermediate"), "object: x").splitlines()
+    assert lines[0] == "object: x"
+    assert [line.split(":")[0] for line in lines if " caging set: openings" in line] == [
+        "initial caging set", "intermediate caging set", "intermediate caging set",
+        "maximal caging set"]
+    assert "initial caging set: openings [0.01, 0.02)  1 immobilizing grasp(s); puncture " \
+        "edge 3 - face 4, opening 0.02, fingers at 0.0 0.0 0.01  0.0 0.0 -0.01" in lines
+    assert "maximal caging set: openings [0.01, 0.05)  4 immobilizing grasp(s); puncture " \
+        "edge 3 - face 4, opening 0.05, fingers at 0.0 0.0 0.025  0.0 0.0 -0.025" in lines
+    # the set holding the request is the core's request_in: the second intermediate one
+    assert lines[-2] == "your grasp at opening 0.035 is inside the intermediate caging set " \
+        "(sigma = 0.04)"
+    assert lines[-1] == "search: 9 steps, 20 nodes evaluated of 80 (25.00%), 0.500 s"
+
+
+def test_text_of_a_request_above_sigma_max():
+    lines = report.format_result(_four_sets(0.06, None)).splitlines()
+    assert lines[-2] == "your grasp at opening 0.06 is at or above sigma_max = 0.05: not " \
+        "caged at this opening (the object can escape before the fingers close)"
+
+
+def test_text_points_paste_back_into_solve(capsys):
+    code, text, err = run(capsys, "solve", "pocket_block")
     assert code == 0, err
-    assert bundled_meshes.default_name() in out and plot.exists()
-    assert np.isfinite(float(out.split("search: ")[1].split(" steps")[0]))
+    code, out, err = run(capsys, "solve", "pocket_block", "--json")
+    data = json.loads(out)
+    line, = [line for line in text.splitlines() if line.startswith("immobilizing grasp")]
+    numbers = line.split("fingers at ")[1].split()
+    assert [float(v) for v in numbers] == data["immobilizing"]["p1"] + data["immobilizing"]["p2"]
+    # asked at the immobilizing grasp itself, the planner finds that grasp again
+    code, out, err = run(capsys, "solve", "pocket_block", "--grasp", *numbers, "--json")
+    assert code == 0, err
+    again = json.loads(out)
+    assert again["requested"]["p1"] + again["requested"]["p2"] == [float(v) for v in numbers]
+    assert again["immobilizing"] == data["immobilizing"]
+    assert again["maximal"]["sigma"] == data["maximal"]["sigma"]
+
+
+def test_demo_prints_what_solve_prints_and_writes_the_plot(capsys, tmp_path):
+    # The demo formats the ROS response with the CLI's formatter: apart from the
+    # object line and the timing, its text is solve's (nodes_total: neither counts).
+    name = bundled_meshes.default_name()
+    plot = tmp_path / "demo.png"
+    code, demo, err = run(capsys, "demo", "--plot", str(plot))
+    assert code == 0, err
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, solve, err = run(capsys, "solve", name, "--no-count")
+    assert code == 0, err
+    demo, solve = demo.splitlines(), solve.splitlines()
+    body = solve[1:-1]
+    start = demo.index(body[0])
+    assert demo[start:start + len(body)] == body
+    assert demo[start + len(body)].rsplit(", ", 1)[0] == solve[-1].rsplit(", ", 1)[0]
+    assert demo[start + len(body)].startswith("search: 19 steps, ")
+    assert f"result received on 'caging_results': object_id {name!r}, caged True, " \
+        "19 closed-list openings" in demo

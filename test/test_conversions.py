@@ -184,7 +184,6 @@ def test_not_caged_result_to_msg(convex):
     assert msg.nodes_total == 0  # not counted
     assert msg.request_in == '' and msg.steps == 0
     assert list(msg.immobilizing_steps) == [] and list(msg.puncture_steps) == []
-    assert conversions.caging_sets_of(msg) == []
 
 
 def test_tunnel_that_hits_the_object(pit):
@@ -215,6 +214,25 @@ def test_tunnels_where_the_fingers_meet_have_no_hit(bump):
     assert msg.tunnels[1].end.feature2_index == 80
 
 
+def _synthetic():
+    """Build a core result with two intermediate sets (no bundled object has one)."""
+    q0 = _grasp(0.01)
+    sets = [CagingSet(kind, 0.01, sigma, _grasp(sigma, (2, 3), ('vertex 2', 'vertex 3')),
+                      [q0] + [_grasp(0.01 + k / 1000, (4, 5 + k), ('vertex 4', f'edge {5 + k}'))
+                              for k in range(k)])
+            for k, (kind, sigma) in enumerate([('initial', 0.02), ('intermediate', 0.03),
+                                               ('intermediate', 0.04), ('maximal', 0.05)])]
+    return CagingResult(
+        caged=True, requested={'p1': [0, 0, 0.0175], 'p2': [0, 0, -0.0175], 'distance': 0.035},
+        immobilizing=q0, initial=sets[0], intermediate=sets[1:3], maximal=sets[3],
+        escape=_grasp(0.0), request_in='intermediate', steps=9, nodes_evaluated=20,
+        pairs_evaluated=30, nodes_total=None, seconds=0.5,
+        closed_list_openings=np.array([0.01, 0.02, 0.015, 0.03, 0.025, 0.04, 0.05, 0.03, 0.0]),
+        puncture_steps=[1, 3, 5, 6], minima_steps=[0, 2, 4, 7],
+        tunnels=[{'start': _grasp(0.012).to_dict(), 'end': _grasp(0.0).to_dict(),
+                  'moved_finger': 2, 'fingers_meet': True, 'hit': None}])
+
+
 def _grasp(d, fids=(0, 1), label=('vertex 0', 'vertex 1')):
     return Grasp(np.array([0.0, 0.0, d / 2]), np.array([0.0, 0.0, -d / 2]), d, fids, label,
                  'vertex-vertex', 0)
@@ -239,19 +257,28 @@ def test_result_with_intermediate_sets_keeps_their_order_and_kinds():
     assert [s.kind for s in msg.intermediate] == [CagingSetMsg.INTERMEDIATE] * 2
     assert [s.max_opening for s in msg.intermediate] == [0.03, 0.04]
     assert msg.initial.max_opening == 0.02 and msg.maximal.max_opening == 0.05
-    assert [len(s.immobilizing_grasps) for s in conversions.caging_sets_of(msg)] == [1, 2, 3, 4]
+    assert [len(s.immobilizing_grasps) for s in (msg.initial, *msg.intermediate, msg.maximal)
+            ] == [1, 2, 3, 4]
     assert msg.escape == FingerPair()  # no escape: a default message
-    minima, punctures = conversions.closed_list_marks(msg)
-    assert minima == [0] and punctures == [1, 2]  # 0.03 and 0.04 are not in the list
+    assert conversions.result_msg_to_dict(msg)['escape'] is None
 
 
-@pytest.mark.parametrize('name', ['crossed_grooves', 'pocket_block', 'dimpled_dumbbell'])
-def test_closed_list_marks_match_the_core(name):
-    poly, result = _solve(name)
+@pytest.mark.parametrize('name', bundled_meshes.names())
+def test_message_round_trips_to_the_json_form_on_bundled_meshes(name):
+    poly, result = _solve(name, count_total=True)
     msg = conversions.result_to_msg(result, _header(), name, poly)
-    minima, punctures = conversions.closed_list_marks(msg)
-    assert minima == sorted(result.minima_steps)
-    assert punctures == sorted(result.puncture_steps)
+    again = deserialize_message(serialize_message(msg), type(msg))  # as a client receives it
+    assert conversions.result_msg_to_dict(again) == result.to_dict()
+
+
+@pytest.mark.parametrize('solved', ['pit', 'bump', 'synthetic'])
+def test_message_round_trips_with_tunnels_and_intermediate_sets(request, solved):
+    poly, result = (None, _synthetic()) if solved == 'synthetic' else request.getfixturevalue(
+        solved)
+    assert result.tunnels
+    data = conversions.result_msg_to_dict(conversions.result_to_msg(result, _header(), '', poly))
+    assert data == result.to_dict()
+    assert data['nodes_total'] is None  # not counted: 0 in the message
 
 
 def test_ranked_cages_to_msgs():

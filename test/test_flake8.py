@@ -20,7 +20,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 # Files and directories in the ament style (a directory: every .py file in it).
 AMENT_STYLE = [
-    'cage_planner/__init__.py', 'cage_planner/app/cli.py', 'cage_planner/core',
+    'cage_planner/__init__.py', 'cage_planner/app/cli.py', 'cage_planner/app/report.py',
+    'cage_planner/core',
     'cage_planner/ros/node.py', 'cage_planner/ros/conversions.py', 'cage_planner/ros/markers.py',
     'cage_planner/ros/parameters.py', 'cage_planner/ros/demo.py',
     'cage_planner/app/compute_pool.py',

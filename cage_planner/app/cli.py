@@ -17,6 +17,7 @@ import sys
 
 import numpy as np
 
+from . import report
 from ..core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
 from ..objects import bundled as bundled_meshes
 
@@ -146,7 +147,7 @@ def _grasps(args) -> int:
     for k, r in enumerate(ranked, 1):
         print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '
               f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  '
-              f'{_grasp(r.grasp)}')
+              f'{report.format_grasp(r.grasp.to_dict())}')
     return 0
 
 
@@ -171,48 +172,8 @@ def _demo(args) -> int:
 
 def format_result(result: CagingResult, name: str, poly: Polyhedron) -> str:
     """Human-readable summary of a result (not a parsing contract: use --json)."""
-    req = result.requested
-    lines = [f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)',
-             f"requested grasp: p1 {_pt(req['p1'])}  p2 {_pt(req['p2'])}  "
-             f"opening {req['distance']:.6g}"]
-    if not result.caged:
-        lines.append('squeezing from this grasp lets the object slip out: the fingers '
-                     'reach each other (no immobilizing grasp, no caging set)')
-        if result.escape is not None:
-            lines.append(f'escape at {_grasp(result.escape)}')
-    else:
-        lines.append(f'immobilizing grasp reached by squeezing: {_grasp(result.immobilizing)}')
-        sets = [result.initial, *result.intermediate]
-        if result.maximal is not result.initial:
-            sets.append(result.maximal)
-        for caging_set in sets:
-            lines.append(f'{caging_set.kind} caging set: openings '
-                         f'[{caging_set.sigma_0:.6g}, {caging_set.sigma:.6g})  '
-                         f'{len(caging_set.immobilizing)} immobilizing grasp(s); '
-                         f'puncture {_grasp(caging_set.puncture)}')
-        if result.maximal is result.initial:
-            lines.append('maximal caging set: the initial set (one puncture leads to escape)')
-        holding = next((s for s in sets if req['distance'] < s.sigma), None)
-        lines.append(f"your grasp at opening {req['distance']:.6g} is inside the "
-                     f'{holding.kind} caging set (sigma = {holding.sigma:.6g})' if holding else
-                     f"your grasp at opening {req['distance']:.6g} is above sigma_max = "
-                     f'{result.maximal.sigma:.6g}: not caged at this opening (the object can '
-                     'escape before the fingers close)')
-        if result.escape is not None:
-            lines.append(f'escape at {_grasp(result.escape)}')
-    total = result.nodes_total
-    share = f' of {total} ({100.0 * result.nodes_evaluated / total:.2f}%)' if total else ''
-    lines.append(f'search: {result.steps} steps, {result.nodes_evaluated} nodes evaluated'
-                 f'{share}, {result.seconds:.3f} s')
-    return '\n'.join(lines)
-
-
-def _pt(p) -> str:
-    return '(' + ', '.join(f'{v:.5g}' for v in p) + ')'
-
-
-def _grasp(g) -> str:
-    return f'{g.features[0]} {_pt(g.p1)} - {g.features[1]} {_pt(g.p2)}  d = {g.distance:.6g}'
+    return report.format_result(
+        result.to_dict(), f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)')
 
 
 if __name__ == '__main__':

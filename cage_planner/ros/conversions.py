@@ -2,10 +2,12 @@
 Conversions between cage_planner_interfaces messages and the caging core.
 
 Messages in, numpy arrays out (:func:`mesh_msg_to_arrays`,
-:func:`point_to_array`); core results in, messages out
+:func:`point_to_array`); core results in, messages out, once
 (:func:`result_to_msg`, :func:`caging_set_to_msg`,
 :func:`grasp_to_finger_pair`, :func:`tunnel_to_msg`,
-:func:`ranked_cages_to_msgs`). Nothing here
+:func:`ranked_cages_to_msgs`). The node never reads its messages back; a
+client that holds only a CagingResult message turns it into the core's JSON
+form with :func:`result_msg_to_dict`. Nothing here
 needs ``rclpy.init``: the functions take and return plain message objects,
 so they are tested without a ROS context.
 
@@ -242,56 +244,55 @@ def ranked_cages_to_msgs(ranked, poly=None):
     return grasps, max_openings
 
 
-# ------------------------------------------------------- reading results back
-def caging_sets_of(msg):
+# ------------------------------------------------ the client side: to JSON form
+def result_msg_to_dict(msg):
     """
-    Return the distinct caging sets of a CagingResult message, smallest first.
+    Convert a CagingResult message to the JSON form of the core's result.
 
-    With a single puncture the initial and the maximal set are one set;
-    it is returned once (as the initial one). Empty when not caged.
+    The inverse of :func:`result_to_msg` for a client that holds only the
+    message: ``result_msg_to_dict(result_to_msg(r, ...)) == r.to_dict()``
+    (README, "Output format"), so :func:`cage_planner.app.report.format_result`
+    formats it as the CLI formats ``r``. ``nodes_total`` 0 (not counted)
+    becomes None, ``request_in`` "" None, a default ``escape`` None; ``header``
+    and ``object_id`` have no place in that form.
     """
-    if not msg.caged:
-        return []
-    sets = [msg.initial, *msg.intermediate]
-    if msg.maximal.max_opening != msg.initial.max_opening:
-        sets.append(msg.maximal)
-    return sets
+    caged = bool(msg.caged)
+    return {
+        'caged': caged,
+        'requested': {'p1': _xyz(msg.requested.finger1), 'p2': _xyz(msg.requested.finger2),
+                      'distance': msg.requested.opening},
+        'immobilizing': _grasp_dict(msg.grasp) if caged else None,
+        'initial': _caging_set_dict(msg.initial) if caged else None,
+        'intermediate': [_caging_set_dict(s) for s in msg.intermediate],
+        'maximal': _caging_set_dict(msg.maximal) if caged else None,
+        'escape': _grasp_dict(msg.escape) if msg.escape.contact_type else None,
+        'request_in': msg.request_in or None,
+        'steps': msg.steps,
+        'nodes_evaluated': msg.nodes_evaluated,
+        'pairs_evaluated': msg.pairs_evaluated,
+        'nodes_total': msg.nodes_total or None,
+        'seconds': msg.planning_time,
+        'closed_list_openings': list(msg.closed_list_openings),
+        'puncture_steps': list(msg.puncture_steps),
+        'immobilizing_steps': list(msg.immobilizing_steps),
+        'tunnels': [{'start': _grasp_dict(t.start), 'end': _grasp_dict(t.end),
+                     'moved_finger': t.moved_finger, 'fingers_meet': t.fingers_meet,
+                     'hit': _xyz(t.hit[0]) if len(t.hit) else None} for t in msg.tunnels],
+    }
 
 
-def closed_list_marks(msg):
-    """
-    Locate the immobilizing and puncture grasps of a result in its closed list.
-
-    The message carries the openings of the closed list, not the positions
-    of its marked nodes; a node's opening is copied unchanged into the
-    message, so the positions are found by exact equality, with the core's
-    tie rules (:mod:`cage_planner.core.analysis`): an immobilizing grasp is
-    the first node popped at its opening (v0 is position 0), a puncture the
-    last node at its opening before the sequence first drops below it (the
-    saddle nearest the new basin). On a plateau of equal openings that
-    another branch of the search pops as well, a mark can land on a
-    neighbouring position of the same opening.
-
-    Returns
-    -------
-    minima_steps, puncture_steps : list of int
-
-    """
-    d = np.asarray(msg.closed_list_openings, dtype=np.float64)
-    minima, punctures = set(), set()
-    for caging_set in caging_sets_of(msg):
-        for grasp in caging_set.immobilizing_grasps:
-            hits = np.flatnonzero(d == grasp.opening)
-            if hits.size:
-                minima.add(int(hits[0]))
-        hits = np.flatnonzero(d == caging_set.max_opening)
-        if hits.size:
-            drops = np.flatnonzero(d[hits[0]:] < caging_set.max_opening)
-            end = hits[0] + drops[0] if drops.size else len(d)
-            punctures.add(int(hits[hits < end][-1]))
-    return sorted(minima), sorted(punctures)
+def _xyz(point):
+    return [point.x, point.y, point.z]
 
 
-def _pair_key(pair):
-    return (pair.finger1.x, pair.finger1.y, pair.finger1.z,
-            pair.finger2.x, pair.finger2.y, pair.finger2.z, pair.opening)
+def _grasp_dict(pair):
+    return {'p1': _xyz(pair.finger1), 'p2': _xyz(pair.finger2), 'distance': pair.opening,
+            'features': [f'{pair.feature1_kind} {pair.feature1_index}',
+                         f'{pair.feature2_kind} {pair.feature2_index}'],
+            'contact_type': pair.contact_type}
+
+
+def _caging_set_dict(caging_set):
+    return {'sigma': caging_set.max_opening, 'sigma_0': caging_set.min_opening,
+            'puncture': _grasp_dict(caging_set.puncture),
+            'immobilizing': [_grasp_dict(g) for g in caging_set.immobilizing_grasps]}

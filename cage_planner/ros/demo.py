@@ -8,10 +8,12 @@ The ROS 2 demo: the cage_planner node and a client in one process.
 2. publishes the bundled default object on ``objects`` (frame
    ``default_frame``);
 3. calls ``compute_caging_sets`` through a real rclpy client with the
-   object's demo grasp and prints the caging sets from the response;
+   object's demo grasp, turns the response's CagingResult into the core's
+   JSON form once (:func:`~cage_planner.ros.conversions.result_msg_to_dict`)
+   and prints it with the CLI's formatter (:mod:`cage_planner.app.report`);
 4. receives the MarkerArray on ``caging_markers`` and the CagingResult on
    ``caging_results`` with subscribers of its own and prints what came;
-5. saves the paper's Fig. 3 (closed list) from the response message;
+5. saves the paper's Fig. 3 (closed list) from that JSON form;
 6. shuts everything down.
 
 Discovery is kept on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``)
@@ -90,6 +92,7 @@ def _demo(node, client, executor, plot, object_name, timeout_sec, out):
     from visualization_msgs.msg import MarkerArray
 
     from . import conversions
+    from ..app.report import format_result
     from ..objects import bundled as bundled_meshes
     from .markers import count_by_namespace, NAMESPACES
 
@@ -131,7 +134,8 @@ def _demo(node, client, executor, plot, object_name, timeout_sec, out):
               file=sys.stderr)
         return 1
     print(f'compute_caging_sets: {response.message}', file=out)
-    print(format_result_msg(response.result), file=out)
+    data = conversions.result_msg_to_dict(response.result)
+    print(format_result(data), file=out)
 
     if not _wait(lambda: marker_arrays and results, executor, timeout_sec):
         print('cage-planner demo: caging_markers / caging_results not received',
@@ -147,8 +151,7 @@ def _demo(node, client, executor, plot, object_name, timeout_sec, out):
           f'{last.caged}, {len(last.closed_list_openings)} closed-list openings', file=out)
     if plot:
         from ..app.plotting import plot_closed_list
-        path = plot_closed_list(plot_data(response.result), plot,
-                                title=f'{name} (from the ROS response)')
+        path = plot_closed_list(plot_data(data), plot, title=f'{name} (from the ROS response)')
         print(f'plot: {path}', file=out)
     return 0
 
@@ -163,64 +166,22 @@ def _wait(predicate, executor, timeout_sec):
     return True
 
 
-def plot_data(msg):
-    """Build what ``plot_closed_list`` reads from a CagingResult message."""
-    from .conversions import caging_sets_of, closed_list_marks
+def plot_data(data):
+    """
+    Build what ``plot_closed_list`` reads from a result in its JSON form.
 
-    minima, punctures = closed_list_marks(msg)
-    sets = [SimpleNamespace(sigma=s.max_opening) for s in caging_sets_of(msg)]
+    Field for field (the step marks are the core's, carried by the message):
+    ``plot_closed_list`` takes the core's attribute names.
+    """
+    from ..app.report import caging_sets
+
+    sets = [SimpleNamespace(sigma=s['sigma']) for _, s in caging_sets(data)]
     return SimpleNamespace(
-        closed_list_openings=np.asarray(msg.closed_list_openings, dtype=np.float64),
-        minima_steps=minima, puncture_steps=punctures,
-        escape=msg.escape if msg.escape.contact_type else None,
-        initial=sets[0] if sets else None, intermediate=sets[1:-1],
+        closed_list_openings=np.asarray(data['closed_list_openings'], dtype=np.float64),
+        minima_steps=list(data['immobilizing_steps']),
+        puncture_steps=list(data['puncture_steps']),
+        escape=data['escape'], initial=sets[0] if sets else None, intermediate=sets[1:-1],
         maximal=sets[-1] if sets else None)
-
-
-def format_result_msg(msg):
-    """Format the caging sets of a CagingResult message (cli.format_result style)."""
-    from .conversions import caging_sets_of
-
-    req = msg.requested
-    lines = [f'requested grasp: p1 {_pt(req.finger1)}  p2 {_pt(req.finger2)}  '
-             f'opening {req.opening:.6g}']
-    sets = caging_sets_of(msg)
-    if not msg.caged:
-        lines.append('squeezing from this grasp lets the object slip out: the fingers '
-                     'reach each other (no immobilizing grasp, no caging set)')
-    else:
-        lines.append(f'immobilizing grasp reached by squeezing: {_grasp(msg.grasp)}')
-        names = {0: 'initial', 1: 'intermediate', 2: 'maximal'}
-        for caging_set in sets:
-            lines.append(f'{names[caging_set.kind]} caging set: openings '
-                         f'[{caging_set.min_opening:.6g}, {caging_set.max_opening:.6g})  '
-                         f'{len(caging_set.immobilizing_grasps)} immobilizing grasp(s); '
-                         f'puncture {_grasp(caging_set.puncture)}')
-        if len(sets) == 1:
-            lines.append('maximal caging set: the initial set (one puncture leads to escape)')
-        holding = next((s for s in sets if req.opening < s.max_opening), None)
-        lines.append(f'your grasp at opening {req.opening:.6g} is inside the '
-                     f'{names[holding.kind]} caging set (sigma = {holding.max_opening:.6g})'
-                     if holding else
-                     f'your grasp at opening {req.opening:.6g} is above sigma_max = '
-                     f'{sets[-1].max_opening:.6g}: not caged at this opening')
-    if msg.escape.contact_type:
-        lines.append(f'escape at {_grasp(msg.escape)}')
-    total = msg.nodes_total
-    share = f' of {total} ({100.0 * msg.nodes_evaluated / total:.2f}%)' if total else ''
-    lines.append(f'search: {msg.steps} steps, {msg.nodes_evaluated} nodes evaluated{share}, '
-                 f'{msg.planning_time:.3f} s')
-    return '\n'.join(lines)
-
-
-def _pt(p):
-    return '(' + ', '.join(f'{v:.5g}' for v in (p.x, p.y, p.z)) + ')'
-
-
-def _grasp(pair):
-    return (f'{pair.feature1_kind} {pair.feature1_index} {_pt(pair.finger1)} - '
-            f'{pair.feature2_kind} {pair.feature2_index} {_pt(pair.finger2)}  '
-            f'd = {pair.opening:.6g}')
 
 
 def main(argv=None):
