@@ -2,7 +2,7 @@
 # Set up (scripts/setup.sh, quick when nothing changed), then run the tests:
 #   scripts/test.sh                      # every test under test/
 #   scripts/test.sh -k squeeze -x        # extra pytest options, still on test/
-#   scripts/test.sh test/test_ros_smoke.py
+#   scripts/test.sh test/test_node.py
 # Paths may be given relative to the current directory or to the repo root.
 # ROS discovery stays on loopback; ROS_DOMAIN_ID defaults to one derived from
 # this script's PID (1..100), so parallel runs do not hear each other.

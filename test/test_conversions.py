@@ -263,6 +263,18 @@ def test_result_with_intermediate_sets_keeps_their_order_and_kinds():
     assert conversions.result_msg_to_dict(msg)['escape'] is None
 
 
+def test_result_to_msg_fills_every_field_of_the_message(grooves, pit):
+    # A field added to CagingResult.msg and not filled by result_to_msg stays at
+    # its default in all of these results (together they have every part).
+    filled = set()
+    for poly, result in (grooves, pit, (None, _synthetic())):
+        msg = conversions.result_to_msg(result, _header(), 'x', poly)
+        default = CagingResultMsg()
+        filled |= {name for name in CagingResultMsg.get_fields_and_field_types()
+                   if getattr(msg, name) != getattr(default, name)}
+    assert filled == set(CagingResultMsg.get_fields_and_field_types())
+
+
 @pytest.mark.parametrize('name', bundled_meshes.names())
 def test_message_round_trips_to_the_json_form_on_bundled_meshes(name):
     poly, result = _solve(name, count_total=True)
@@ -282,9 +294,11 @@ def test_message_round_trips_with_tunnels_and_intermediate_sets(request, solved)
 
 
 def test_ranked_cages_to_msgs():
-    ranked = [SimpleNamespace(grasp=_grasp(0.02), robustness=0.01),
-              SimpleNamespace(grasp=_grasp(0.01), robustness=0.004)]
+    ranked = [SimpleNamespace(grasp=_grasp(0.02), robustness=0.01,
+                              result=SimpleNamespace(maximal=SimpleNamespace(sigma=0.03))),
+              SimpleNamespace(grasp=_grasp(0.01), robustness=0.004,
+                              result=SimpleNamespace(maximal=SimpleNamespace(sigma=0.014)))]
     grasps, max_openings = conversions.ranked_cages_to_msgs(ranked)
     assert [g.opening for g in grasps] == [0.02, 0.01]
-    assert max_openings == pytest.approx([0.03, 0.014])
+    assert max_openings == [0.03, 0.014]
     assert grasps[0].feature1_kind == 'vertex' and grasps[0].feature2_index == 1

@@ -92,9 +92,17 @@ def test_grasp_markers_spheres_and_line(caged):
     assert sphere2.color.g < sphere1.color.g and sphere2.color.a == sphere1.color.a
 
 
-def test_namespaces_have_distinct_colours():
-    rgb = {ns: markers.COLORS[ns][:3] for ns in markers.NAMESPACES}
-    assert len(set(rgb.values())) == len(markers.NAMESPACES)
+def test_each_namespace_is_drawn_in_a_colour_of_its_own(caged):
+    poly, result = caged
+    built = markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE)
+    colours = {}
+    for marker in built:
+        finger2 = marker.type == Marker.SPHERE and marker.id % 3 == 1
+        if not finger2:
+            colours.setdefault(marker.ns, set()).add(
+                (marker.color.r, marker.color.g, marker.color.b))
+    assert all(len(c) == 1 for c in colours.values()), colours  # sphere 1 and line agree
+    assert len({c.pop() for c in colours.values()}) == len(markers.NAMESPACES)
 
 
 def test_several_grasps_get_consecutive_ids(caged):

@@ -18,7 +18,7 @@ import sys
 import threading
 import time
 
-from cage_planner.core import plan_cage, Polyhedron
+from cage_planner.core import find_immobilizing_grasps, plan_cage, Polyhedron
 from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.objects.test_solids import pit_bracket
 from cage_planner.ros import conversions
@@ -207,18 +207,17 @@ def test_object_on_topic_then_service_call(shared):
     shared.publish_and_wait(mesh_msg(name, frame='table'))
     response = shared.call(shared.compute, compute_request(name))
     assert response.success, response.message
-    poly, expected = core_result(name)
+    _, expected = core_result(name)
     result = response.result
     assert result.object_id == name and result.header.frame_id == 'table'
     assert result.header.stamp.sec > 0
     assert result.caged and response.message.startswith('caged')
-    assert result.grasp.opening == pytest.approx(expected.immobilizing.distance)
-    assert result.grasp.contact_type == expected.immobilizing.contact_type
-    assert result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
-    assert result.initial.min_opening == pytest.approx(expected.initial.sigma_0)
-    assert result.steps == expected.steps
-    assert len(result.closed_list_openings) == len(expected.closed_list_openings)
-    assert result.requested.opening == pytest.approx(expected.requested['distance'])
+    # a worker gives the in-process answer bit for bit; only the timing differs
+    answer = conversions.result_msg_to_dict(result)
+    reference = expected.to_dict()
+    assert 0.0 < answer.pop('seconds') < TIMEOUT_SEC
+    reference.pop('seconds')
+    assert answer == reference
 
 
 def test_inline_mesh(shared):
@@ -329,7 +328,12 @@ def test_find_immobilizing_grasps_ordering_and_max_results(shared):
     robustness = [m - g.opening for g, m in zip(response.grasps, response.max_openings)]
     assert all(r >= 0.0 for r in robustness)
     assert all(a >= b for a, b in zip(robustness, robustness[1:])), robustness
-    assert all(g.contact_type and g.feature1_kind for g in response.grasps)
+    ranked = find_immobilizing_grasps(Polyhedron.from_trimesh(bundled_meshes.load(name)))
+    assert [(g.opening, g.contact_type, g.feature1_index, g.feature2_index)
+            for g in response.grasps] == [
+        (r.grasp.distance, r.grasp.contact_type,
+         *(int(label.split()[1]) for label in r.grasp.features)) for r in ranked]
+    assert list(response.max_openings) == [r.result.maximal.sigma for r in ranked]
     assert shared.spin_until(lambda: shared.marker_arrays and sum(
         m.ns == 'immobilizing' and m.action == Marker.ADD
         for m in shared.marker_arrays[-1].markers) == 3 * len(response.grasps))
@@ -432,7 +436,8 @@ def test_subscription_receives_during_a_long_request(shared, big_pockets):
         assert stored_while_running == 3, 'objects were not stored while the request ran'
         response = future.result()
         assert time.monotonic() - started > 1.0
-        assert response.success or 'time limit exceeded' in response.message, response.message
+        assert response.success is False, response.message
+        assert response.message.startswith('time limit exceeded (parameter time_limit = 2 s)')
     finally:
         shared.node.set_parameters([Parameter('time_limit', value=30.0)])
 
@@ -619,6 +624,8 @@ def test_node_alive_after_everything(shared):
     assert shared.compute.service_is_ready() and shared.find.service_is_ready()
     response = shared.call(shared.compute, compute_request('crossed_grooves'))
     assert response.success, response.message
-    assert np.isfinite(response.result.planning_time)
+    _, expected = core_result('crossed_grooves')
+    assert response.result.steps == expected.steps == 14
+    assert 0.0 < response.result.planning_time < TIMEOUT_SEC
     missing = compute_request('crossed_grooves', object_id='missing')
     assert not shared.call(shared.compute, missing).success

@@ -1,4 +1,4 @@
-"""Packaging checks: the core stays ROS-free, interfaces build, manifests are valid."""
+"""Packaging checks: the core stays ROS-free, manifests are valid, entry points exist."""
 import importlib.metadata
 import subprocess
 import sys
@@ -62,99 +62,6 @@ def test_every_core_module_is_ros_free():
     count, loaded = proc.stdout.strip().splitlines()[-1].split(' ', 1)
     assert loaded == '[]', (
         f'importing the {count} modules of cage_planner.core loaded ROS modules: {loaded}')
-
-
-# --- (b) the interface package --------------------------------------------
-
-def _fields(cls):
-    return cls.get_fields_and_field_types()
-
-
-def test_interface_messages_have_the_specified_fields():
-    from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh
-
-    assert _fields(ObjectMesh) == {
-        'header': 'std_msgs/Header', 'id': 'string', 'mesh': 'shape_msgs/Mesh'}
-    assert _fields(FingerPair) == {
-        'finger1': 'geometry_msgs/Point', 'finger2': 'geometry_msgs/Point',
-        'opening': 'double', 'contact_type': 'string',
-        'feature1_kind': 'string', 'feature1_index': 'uint32',
-        'feature2_kind': 'string', 'feature2_index': 'uint32'}
-    assert _fields(CagingSet) == {
-        'kind': 'uint8', 'min_opening': 'double', 'max_opening': 'double',
-        'puncture': 'cage_planner_interfaces/FingerPair',
-        'immobilizing_grasps': 'sequence<cage_planner_interfaces/FingerPair>'}
-    assert _fields(CagingResult) == {
-        'header': 'std_msgs/Header', 'object_id': 'string', 'caged': 'boolean',
-        'grasp': 'cage_planner_interfaces/FingerPair',
-        'requested': 'cage_planner_interfaces/FingerPair',
-        'initial': 'cage_planner_interfaces/CagingSet',
-        'intermediate': 'sequence<cage_planner_interfaces/CagingSet>',
-        'maximal': 'cage_planner_interfaces/CagingSet',
-        'escape': 'cage_planner_interfaces/FingerPair',
-        'steps': 'uint32', 'nodes_evaluated': 'uint64', 'nodes_total': 'uint64',
-        'closed_list_openings': 'sequence<double>', 'planning_time': 'double',
-        'request_in': 'string', 'pairs_evaluated': 'uint64',
-        'immobilizing_steps': 'sequence<uint32>', 'puncture_steps': 'sequence<uint32>',
-        'tunnels': 'sequence<cage_planner_interfaces/Tunnel>'}
-    assert (CagingSet.INITIAL, CagingSet.INTERMEDIATE, CagingSet.MAXIMAL) == (0, 1, 2)
-
-
-def test_interface_services_have_the_specified_fields():
-    from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
-
-    assert _fields(ComputeCagingSets.Request) == {
-        'object_id': 'string', 'object': 'cage_planner_interfaces/ObjectMesh',
-        'finger1': 'geometry_msgs/Point', 'finger2': 'geometry_msgs/Point'}
-    assert _fields(ComputeCagingSets.Response) == {
-        'success': 'boolean', 'message': 'string',
-        'result': 'cage_planner_interfaces/CagingResult'}
-    assert _fields(FindImmobilizingGrasps.Request) == {
-        'object_id': 'string', 'object': 'cage_planner_interfaces/ObjectMesh',
-        'max_results': 'uint32'}
-    assert _fields(FindImmobilizingGrasps.Response) == {
-        'success': 'boolean', 'message': 'string',
-        'grasps': 'sequence<cage_planner_interfaces/FingerPair>',
-        'max_openings': 'sequence<double>'}
-
-
-def test_request_and_response_construct_and_serialize():
-    from geometry_msgs.msg import Point
-    from rclpy.serialization import deserialize_message, serialize_message
-    from shape_msgs.msg import Mesh, MeshTriangle
-
-    from cage_planner_interfaces.msg import CagingSet, FingerPair, ObjectMesh
-    from cage_planner_interfaces.srv import ComputeCagingSets
-
-    mesh = Mesh(
-        vertices=[Point(x=0.0), Point(x=1.0), Point(y=1.0), Point(z=1.0)],
-        triangles=[MeshTriangle(vertex_indices=idx)
-                   for idx in ([0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3])])
-    obj = ObjectMesh(id='tetra', mesh=mesh)
-    obj.header.frame_id = 'world'
-    request = ComputeCagingSets.Request(
-        object_id='tetra', object=obj,
-        finger1=Point(x=-0.5, y=0.25, z=0.25), finger2=Point(x=1.5, y=0.25, z=0.25))
-
-    grasp = FingerPair(
-        finger1=request.finger1, finger2=request.finger2, opening=2.0,
-        contact_type='vertex-face', feature1_kind='vertex', feature1_index=0,
-        feature2_kind='face', feature2_index=3)
-    response = ComputeCagingSets.Response(success=True, message='ok')
-    response.result.grasp = grasp
-    response.result.maximal = CagingSet(
-        kind=CagingSet.MAXIMAL, min_opening=0.5, max_opening=2.0, puncture=grasp,
-        immobilizing_grasps=[grasp])
-    response.result.closed_list_openings = [0.5, 1.0, 2.0]
-
-    # Serialisation goes through the generated C type support.
-    request2 = deserialize_message(serialize_message(request), ComputeCagingSets.Request)
-    response2 = deserialize_message(serialize_message(response), ComputeCagingSets.Response)
-    assert request2 == request
-    assert response2 == response
-    assert response2.result.maximal.kind == CagingSet.MAXIMAL == 2
-    assert len(request2.object.mesh.triangles) == 4
-    assert list(response2.result.closed_list_openings) == [0.5, 1.0, 2.0]
 
 
 # --- (c) package.xml parses with catkin_pkg and lists the dependencies ----

@@ -236,11 +236,12 @@ def ranked_cages_to_msgs(ranked, poly=None):
     -------
     grasps : list of FingerPair
     max_openings : list of float
-        sigma_max of each grasp: ``opening + robustness`` (metres).
+        sigma_max of each grasp: the ``max_opening`` of its maximal caging set
+        (metres; ``opening + robustness`` up to rounding).
 
     """
     grasps = [grasp_to_finger_pair(r.grasp, poly) for r in ranked]
-    max_openings = [float(r.grasp.distance + r.robustness) for r in ranked]
+    max_openings = [float(r.result.maximal.sigma) for r in ranked]
     return grasps, max_openings
 
 
