@@ -18,8 +18,9 @@ import sys
 import threading
 import time
 
-from cage_planner.core import plan_cage, Polyhedron
+from cage_planner.core import find_immobilizing_grasps, plan_cage, Polyhedron
 from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.test_solids import pit_bracket
 from cage_planner.ros import conversions
 from cage_planner.ros.node import CagePlannerNode, executor_threads, MeshCache, StoredObject
 from cage_planner.ros.node import UnknownObjectError
@@ -206,18 +207,17 @@ def test_object_on_topic_then_service_call(shared):
     shared.publish_and_wait(mesh_msg(name, frame='table'))
     response = shared.call(shared.compute, compute_request(name))
     assert response.success, response.message
-    poly, expected = core_result(name)
+    _, expected = core_result(name)
     result = response.result
     assert result.object_id == name and result.header.frame_id == 'table'
     assert result.header.stamp.sec > 0
     assert result.caged and response.message.startswith('caged')
-    assert result.grasp.opening == pytest.approx(expected.immobilizing.distance)
-    assert result.grasp.contact_type == expected.immobilizing.contact_type
-    assert result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
-    assert result.initial.min_opening == pytest.approx(expected.initial.sigma_0)
-    assert result.steps == expected.steps
-    assert len(result.closed_list_openings) == len(expected.closed_list_openings)
-    assert result.requested.opening == pytest.approx(expected.requested['distance'])
+    # a worker gives the in-process answer bit for bit; only the timing differs
+    answer = conversions.result_msg_to_dict(result)
+    reference = expected.to_dict()
+    assert 0.0 < answer.pop('seconds') < TIMEOUT_SEC
+    reference.pop('seconds')
+    assert answer == reference
 
 
 def test_inline_mesh(shared):
@@ -240,6 +240,25 @@ def test_not_caged_is_success_with_caged_false(shared):
     assert 'not caged' in response.message and 'slip out' in response.message
     assert response.result.intermediate == []
     assert response.result.maximal.max_opening == 0.0
+
+
+def test_summary_says_which_set_holds_the_requested_opening(shared):
+    name = 'crossed_grooves'
+    inside = shared.call(shared.compute, compute_request(name, '', mesh_msg(name)))
+    assert inside.success and inside.result.request_in == 'initial'
+    assert inside.message.startswith('caged: immobilizing grasp at opening 0.022 m (edge-edge); '
+                                     '1 caging set(s), maximal up to opening 0.03 m; the '
+                                     'requested opening is in the initial set; ')
+    # the pit bracket of test_tunnels: caged (through a tunnel), the request above sigma_max
+    pit = trimesh.Trimesh(*pit_bracket(0.03, 0.01, 0.012, 0.008, 0.004, 0.006), process=False)
+    above = shared.call(shared.compute, compute_request(
+        'pit', '', mesh_msg(pit, 'pit'), grasp=([0.004, 0.001, -0.008], [-0.004, -0.001, 0.019])))
+    assert above.success, above.message
+    assert above.result.caged and above.result.request_in == ''
+    assert above.result.maximal.max_opening == pytest.approx(0.012)
+    assert above.result.requested.opening > 0.012
+    assert ('maximal up to opening 0.012 m; the requested opening is at or above it: not caged '
+            'as requested; ') in above.message
 
 
 def test_result_published_on_caging_results(shared):
@@ -309,7 +328,19 @@ def test_find_immobilizing_grasps_ordering_and_max_results(shared):
     robustness = [m - g.opening for g, m in zip(response.grasps, response.max_openings)]
     assert all(r >= 0.0 for r in robustness)
     assert all(a >= b for a, b in zip(robustness, robustness[1:])), robustness
-    assert all(g.contact_type and g.feature1_kind for g in response.grasps)
+    ranked = find_immobilizing_grasps(Polyhedron.from_trimesh(bundled_meshes.load(name)))
+    assert [(g.opening, g.contact_type, g.feature1_index, g.feature2_index)
+            for g in response.grasps] == [
+        (r.grasp.distance, r.grasp.contact_type,
+         *(int(label.split()[1]) for label in r.grasp.features)) for r in ranked]
+    assert list(response.max_openings) == [r.result.maximal.sigma for r in ranked]
+    assert shared.spin_until(lambda: shared.marker_arrays and sum(
+        m.ns == 'immobilizing' and m.action == Marker.ADD
+        for m in shared.marker_arrays[-1].markers) == 3 * len(response.grasps))
+    spheres = {m.id: m.pose.position for m in shared.marker_arrays[-1].markers
+               if m.ns == 'immobilizing' and m.type == Marker.SPHERE}
+    assert [(spheres[3 * k].x, spheres[3 * k + 1].x) for k in range(len(response.grasps))] == [
+        (g.finger1.x, g.finger2.x) for g in response.grasps]
     limited = shared.call(shared.find,
                           FindImmobilizingGrasps.Request(object_id=name, max_results=1),
                           timeout_sec=60.0)
@@ -327,6 +358,12 @@ def test_markers_published_and_replaced(make_harness):
     first = harness.marker_arrays[-1]
     keys = {(m.ns, m.id) for m in first.markers}
     assert {ns for ns, _ in keys} == {'object', 'immobilizing', 'puncture', 'escape'}
+    _, expected = core_result(caged)
+    spheres = {(m.ns, m.id): [m.pose.position.x, m.pose.position.y, m.pose.position.z]
+               for m in first.markers if m.type == Marker.SPHERE}
+    for ns, grasp in (('immobilizing', expected.immobilizing),
+                      ('puncture', expected.maximal.puncture), ('escape', expected.escape)):
+        assert [spheres[ns, 0], spheres[ns, 1]] == [grasp.p1.tolist(), grasp.p2.tolist()]
     for marker in first.markers:
         assert marker.header.frame_id == 'bench'  # default_frame: the mesh had none
         assert marker.header.stamp.sec > 0 or marker.header.stamp.nanosec > 0
@@ -399,7 +436,8 @@ def test_subscription_receives_during_a_long_request(shared, big_pockets):
         assert stored_while_running == 3, 'objects were not stored while the request ran'
         response = future.result()
         assert time.monotonic() - started > 1.0
-        assert response.success or 'time limit exceeded' in response.message, response.message
+        assert response.success is False, response.message
+        assert response.message.startswith('time limit exceeded (parameter time_limit = 2 s)')
     finally:
         shared.node.set_parameters([Parameter('time_limit', value=30.0)])
 
@@ -586,6 +624,8 @@ def test_node_alive_after_everything(shared):
     assert shared.compute.service_is_ready() and shared.find.service_is_ready()
     response = shared.call(shared.compute, compute_request('crossed_grooves'))
     assert response.success, response.message
-    assert np.isfinite(response.result.planning_time)
+    _, expected = core_result('crossed_grooves')
+    assert response.result.steps == expected.steps == 14
+    assert 0.0 < response.result.planning_time < TIMEOUT_SEC
     missing = compute_request('crossed_grooves', object_id='missing')
     assert not shared.call(shared.compute, missing).success

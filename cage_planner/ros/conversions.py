@@ -2,9 +2,12 @@
 Conversions between cage_planner_interfaces messages and the caging core.
 
 Messages in, numpy arrays out (:func:`mesh_msg_to_arrays`,
-:func:`point_to_array`); core results in, messages out
+:func:`point_to_array`); core results in, messages out, once
 (:func:`result_to_msg`, :func:`caging_set_to_msg`,
-:func:`grasp_to_finger_pair`, :func:`ranked_cages_to_msgs`). Nothing here
+:func:`grasp_to_finger_pair`, :func:`tunnel_to_msg`,
+:func:`ranked_cages_to_msgs`). The node never reads its messages back; a
+client that holds only a CagingResult message turns it into the core's JSON
+form with :func:`result_msg_to_dict`. Nothing here
 needs ``rclpy.init``: the functions take and return plain message objects,
 so they are tested without a ROS context.
 
@@ -14,7 +17,7 @@ edge ``j`` of ``Polyhedron.edges``, triangle ``k``), as ``Polyhedron``
 numbers them after validation.
 """
 
-from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh
+from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh, Tunnel
 from geometry_msgs.msg import Point
 import numpy as np
 from shape_msgs.msg import Mesh, MeshTriangle
@@ -100,13 +103,30 @@ def grasp_to_finger_pair(grasp, poly=None):
     if poly is not None:
         kinds = [KIND_NAMES[int(poly.feature_kind(fid))] for fid in grasp.feature_ids]
         indices = [poly.local_index(fid) for fid in grasp.feature_ids]
+        _set_features(pair, kinds, indices)
     else:
-        labels = [label.split() for label in grasp.features]
-        kinds = [kind for kind, _ in labels]
-        indices = [int(index) for _, index in labels]
+        _set_labels(pair, grasp.features)
+    return pair
+
+
+def grasp_dict_to_finger_pair(grasp):
+    """Convert a grasp in the JSON form (``Grasp.to_dict()``) to a FingerPair."""
+    pair = FingerPair(
+        finger1=array_to_point(grasp['p1']), finger2=array_to_point(grasp['p2']),
+        opening=float(grasp['distance']), contact_type=grasp['contact_type'])
+    _set_labels(pair, grasp['features'])
+    return pair
+
+
+def _set_labels(pair, labels):
+    """Set the feature kinds and indices of ``pair`` from labels like ``"edge 12"``."""
+    kinds, indices = zip(*(label.split() for label in labels))
+    _set_features(pair, kinds, [int(index) for index in indices])
+
+
+def _set_features(pair, kinds, indices):
     pair.feature1_kind, pair.feature2_kind = kinds
     pair.feature1_index, pair.feature2_index = indices
-    return pair
 
 
 def requested_finger_pair(requested):
@@ -135,6 +155,21 @@ def caging_set_to_msg(caging_set, poly=None):
         immobilizing_grasps=[grasp_to_finger_pair(g, poly) for g in caging_set.immobilizing])
 
 
+def tunnel_to_msg(tunnel):
+    """
+    Convert a tunnel report of a core CagingResult (``result.tunnels[k]``) to a Tunnel.
+
+    ``hit`` is a sequence of at most one point: empty when the fingers met.
+    """
+    msg = Tunnel(start=grasp_dict_to_finger_pair(tunnel['start']),
+                 end=grasp_dict_to_finger_pair(tunnel['end']),
+                 moved_finger=int(tunnel['moved_finger']),
+                 fingers_meet=bool(tunnel['fingers_meet']))
+    if tunnel['hit'] is not None:
+        msg.hit = [array_to_point(tunnel['hit'])]
+    return msg
+
+
 def result_to_msg(result, header, object_id, poly=None):
     """
     Convert a core CagingResult to a CagingResult message.
@@ -157,7 +192,7 @@ def result_to_msg(result, header, object_id, poly=None):
     a default message when the result has none (its ``contact_type`` is
     then ""). With a single puncture ``initial`` and ``maximal`` hold the
     same set (kinds INITIAL and MAXIMAL). ``nodes_total`` is 0 when the core
-    did not count the graph.
+    did not count the graph; ``request_in`` is "" when the core's is None.
 
     """
     msg = CagingResult(header=header, object_id=object_id, caged=bool(result.caged))
@@ -177,6 +212,11 @@ def result_to_msg(result, header, object_id, poly=None):
     msg.nodes_total = 0 if result.nodes_total is None else int(result.nodes_total)
     msg.closed_list_openings = np.asarray(result.closed_list_openings, dtype=np.float64).tolist()
     msg.planning_time = float(result.seconds)
+    msg.request_in = result.request_in or ''
+    msg.pairs_evaluated = int(result.pairs_evaluated)
+    msg.immobilizing_steps = [int(p) for p in result.minima_steps]
+    msg.puncture_steps = [int(p) for p in result.puncture_steps]
+    msg.tunnels = [tunnel_to_msg(t) for t in result.tunnels]
     return msg
 
 
@@ -196,93 +236,64 @@ def ranked_cages_to_msgs(ranked, poly=None):
     -------
     grasps : list of FingerPair
     max_openings : list of float
-        sigma_max of each grasp: ``opening + robustness`` (metres).
+        sigma_max of each grasp: the ``max_opening`` of its maximal caging set
+        (metres; ``opening + robustness`` up to rounding).
 
     """
     grasps = [grasp_to_finger_pair(r.grasp, poly) for r in ranked]
-    max_openings = [float(r.grasp.distance + r.robustness) for r in ranked]
+    max_openings = [float(r.result.maximal.sigma) for r in ranked]
     return grasps, max_openings
 
 
-# ------------------------------------------------------- reading results back
-def result_grasps(msg):
+# ------------------------------------------------ the client side: to JSON form
+def result_msg_to_dict(msg):
     """
-    Return the grasps a CagingResult message shows, by marker namespace.
+    Convert a CagingResult message to the JSON form of the core's result.
 
-    Returns
-    -------
-    dict
-        ``{"immobilizing": [FingerPair], "puncture": [FingerPair, ...],
-        "escape": [FingerPair]}``; the puncture grasps of the initial,
-        intermediate and maximal sets, each once. Empty lists when absent
-        (a default FingerPair, ``contact_type == ""``, is absent).
-
+    The inverse of :func:`result_to_msg` for a client that holds only the
+    message: ``result_msg_to_dict(result_to_msg(r, ...)) == r.to_dict()``
+    (README, "Output format"), so :func:`cage_planner.app.report.format_result`
+    formats it as the CLI formats ``r``. ``nodes_total`` 0 (not counted)
+    becomes None, ``request_in`` "" None, a default ``escape`` None; ``header``
+    and ``object_id`` have no place in that form.
     """
-    punctures = []
-    if msg.caged:
-        sets = [msg.initial, *msg.intermediate, msg.maximal]
-        seen = set()
-        for caging_set in sets:
-            key = _pair_key(caging_set.puncture)
-            if key not in seen:
-                seen.add(key)
-                punctures.append(caging_set.puncture)
+    caged = bool(msg.caged)
     return {
-        'immobilizing': [msg.grasp] if msg.caged else [],
-        'puncture': punctures,
-        'escape': [msg.escape] if msg.escape.contact_type else [],
+        'caged': caged,
+        'requested': {'p1': _xyz(msg.requested.finger1), 'p2': _xyz(msg.requested.finger2),
+                      'distance': msg.requested.opening},
+        'immobilizing': _grasp_dict(msg.grasp) if caged else None,
+        'initial': _caging_set_dict(msg.initial) if caged else None,
+        'intermediate': [_caging_set_dict(s) for s in msg.intermediate],
+        'maximal': _caging_set_dict(msg.maximal) if caged else None,
+        'escape': _grasp_dict(msg.escape) if msg.escape.contact_type else None,
+        'request_in': msg.request_in or None,
+        'steps': msg.steps,
+        'nodes_evaluated': msg.nodes_evaluated,
+        'pairs_evaluated': msg.pairs_evaluated,
+        'nodes_total': msg.nodes_total or None,
+        'seconds': msg.planning_time,
+        'closed_list_openings': list(msg.closed_list_openings),
+        'puncture_steps': list(msg.puncture_steps),
+        'immobilizing_steps': list(msg.immobilizing_steps),
+        'tunnels': [{'start': _grasp_dict(t.start), 'end': _grasp_dict(t.end),
+                     'moved_finger': t.moved_finger, 'fingers_meet': t.fingers_meet,
+                     'hit': _xyz(t.hit[0]) if len(t.hit) else None} for t in msg.tunnels],
     }
 
 
-def caging_sets_of(msg):
-    """
-    Return the distinct caging sets of a CagingResult message, smallest first.
-
-    With a single puncture the initial and the maximal set are one set;
-    it is returned once (as the initial one). Empty when not caged.
-    """
-    if not msg.caged:
-        return []
-    sets = [msg.initial, *msg.intermediate]
-    if msg.maximal.max_opening != msg.initial.max_opening:
-        sets.append(msg.maximal)
-    return sets
+def _xyz(point):
+    return [point.x, point.y, point.z]
 
 
-def closed_list_marks(msg):
-    """
-    Locate the immobilizing and puncture grasps of a result in its closed list.
-
-    The message carries the openings of the closed list, not the positions
-    of its marked nodes; a node's opening is copied unchanged into the
-    message, so the positions are found by exact equality, with the core's
-    tie rules (:mod:`cage_planner.core.analysis`): an immobilizing grasp is
-    the first node popped at its opening (v0 is position 0), a puncture the
-    last node at its opening before the sequence first drops below it (the
-    saddle nearest the new basin). On a plateau of equal openings that
-    another branch of the search pops as well, a mark can land on a
-    neighbouring position of the same opening.
-
-    Returns
-    -------
-    minima_steps, puncture_steps : list of int
-
-    """
-    d = np.asarray(msg.closed_list_openings, dtype=np.float64)
-    minima, punctures = set(), set()
-    for caging_set in caging_sets_of(msg):
-        for grasp in caging_set.immobilizing_grasps:
-            hits = np.flatnonzero(d == grasp.opening)
-            if hits.size:
-                minima.add(int(hits[0]))
-        hits = np.flatnonzero(d == caging_set.max_opening)
-        if hits.size:
-            drops = np.flatnonzero(d[hits[0]:] < caging_set.max_opening)
-            end = hits[0] + drops[0] if drops.size else len(d)
-            punctures.add(int(hits[hits < end][-1]))
-    return sorted(minima), sorted(punctures)
+def _grasp_dict(pair):
+    return {'p1': _xyz(pair.finger1), 'p2': _xyz(pair.finger2), 'distance': pair.opening,
+            'features': [f'{pair.feature1_kind} {pair.feature1_index}',
+                         f'{pair.feature2_kind} {pair.feature2_index}'],
+            'contact_type': pair.contact_type}
 
 
-def _pair_key(pair):
-    return (pair.finger1.x, pair.finger1.y, pair.finger1.z,
-            pair.finger2.x, pair.finger2.y, pair.finger2.z, pair.opening)
+def _caging_set_dict(caging_set):
+    return {'sigma': caging_set.max_opening, 'sigma_0': caging_set.min_opening,
+            'puncture': _grasp_dict(caging_set.puncture),
+            'immobilizing': [_grasp_dict(g) for g in caging_set.immobilizing_grasps]}
