@@ -423,3 +423,40 @@ def test_local_minimum_check_detects_non_minima(name):
     p1, p2 = bm.BUNDLED[name].demo_grasp
     with pytest.raises(AssertionError):
         assert_local_minimum(mesh, p1, p2, float(np.linalg.norm(np.subtract(p1, p2))), radius=0.01)
+
+
+# ---------------------------------------------------------------------------
+# multi-piece objects (planned on after the object pipeline's union)
+# ---------------------------------------------------------------------------
+
+def test_multi_piece_registry():
+    assert bm.piece_names() == ["grooved_pieces"]
+    assert not set(bm.piece_names()) & set(bm.names())
+    assert bm.entry("grooved_pieces") is bm.BUNDLED_PIECES["grooved_pieces"]
+    with pytest.raises(ValueError, match="known: crossed_grooves.*grooved_pieces"):
+        bm.entry("teapot")
+
+
+def test_grooved_pieces_are_convex_pieces_whose_union_cages_like_the_block():
+    from cage_planner.core import find_immobilizing_grasps, plan_cage, prepare_object
+    soup = bm.load("grooved_pieces")
+    pieces = soup.split(only_watertight=False)
+    assert len(pieces) == 4 and all(p.is_convex and p.is_watertight for p in pieces)
+    prepared = prepare_object(np.array(soup.vertices), np.array(soup.faces))
+    assert len(prepared.bodies) == 1
+    body = prepared.bodies[0]
+    # the union is the crossed_grooves solid: the same volume (hand formula in its notes)
+    block = bm.load("crossed_grooves")
+    assert body.trimesh.volume == pytest.approx(block.volume, rel=1e-9)
+    p1, p2 = map(np.array, bm.entry("grooved_pieces").demo_grasp)
+    assert surface_distance(body.trimesh, p1) < ON_SURFACE
+    assert surface_distance(body.trimesh, p2) < ON_SURFACE
+    result = plan_cage(body, p1, p2)
+    # CROSSED_GROOVES' hand derivation: sigma_0 = 2c - h1 - h2, sigma_max = sigma_0 + min(h1, h2)
+    assert result.caged
+    assert result.immobilizing.distance == pytest.approx(bm.CROSSED_GROOVES.sigma_0, abs=1e-12)
+    assert result.maximal.sigma == pytest.approx(bm.CROSSED_GROOVES.sigma_max, abs=1e-12)
+    # each piece alone is convex and never cages (DESIGN.md 6b): it has no immobilizing grasp
+    for piece in pieces:
+        poly = prepare_object(np.array(piece.vertices), np.array(piece.faces)).bodies[0]
+        assert find_immobilizing_grasps(poly) == []

@@ -143,25 +143,9 @@ def test_pieces_farther_apart_than_the_tolerance_are_separate_bodies():
 
 
 # -- a convex decomposition (VHACD-like) and a cage on it ---------------------------------------
-def crossed_groove_pieces(shape=CROSSED_GROOVES):
-    """
-    The crossed-grooves block as four convex prisms, VHACD-style.
-
-    Two prisms along x make the top (y <= 0 and y >= 0, sharing the face y = 0, each cut by
-    half the top groove), z from -0.005 up; two prisms along y make the bottom likewise
-    (sharing x = 0), z up to +0.005. Top and bottom overlap in the slab |z| <= 0.005, which
-    no groove reaches (top valley at c - h1 = 0.010, bottom at -c + h2 = -0.012).
-    """
-    a, c = shape.a, shape.c
-    w1, w2 = shape.top_half_width, shape.bottom_half_width
-    zt, zb, overlap = shape.top_valley_z, shape.bottom_valley_z, 0.005
-    pieces = []
-    for s in (-1.0, 1.0):
-        section = [(s * a, -overlap), (0.0, -overlap), (0.0, zt), (s * w1, c), (s * a, c)]
-        pieces.append([(x, y, z) for x in (-a, a) for y, z in section])
-        section = [(s * a, overlap), (0.0, overlap), (0.0, zb), (s * w2, -c), (s * a, -c)]
-        pieces.append([(x, y, z) for y in (-a, a) for x, z in section])
-    return [trimesh.convex.convex_hull(np.array(p)) for p in pieces]
+def crossed_groove_pieces():
+    """Return the four convex prisms of the bundled ``grooved_pieces`` object, one by one."""
+    return bundled_meshes.load('grooved_pieces').split(only_watertight=False)
 
 
 def test_convex_pieces_sharing_faces_give_the_crossed_grooves_block():

@@ -1336,9 +1336,81 @@ def _registry() -> dict[str, BundledMesh]:
 BUNDLED: dict[str, BundledMesh] = _registry()
 
 
+# ---------------------------------------------------------------------------
+# Multi-piece objects (what procedural generators and convex decompositions
+# give): each build returns the pieces as one soup, every piece keeping its
+# own vertices. The object pipeline (cage_planner.core.object_pipeline)
+# unions them into the solid the planner plans on.
+# ---------------------------------------------------------------------------
+
+def build_grooved_pieces(shape: CrossedGrooves = CROSSED_GROOVES) -> trimesh.Trimesh:
+    """
+    Return the crossed-grooves block as four overlapping convex prisms (VHACD-style).
+
+    Two prisms along x make the top (y <= 0 and y >= 0, sharing the face
+    y = 0, each cut by half the top groove), z from -0.005 up; two prisms
+    along y make the bottom likewise (sharing x = 0), z up to +0.005. Top and
+    bottom overlap in the slab |z| <= 0.005, which no groove reaches (top
+    valley at c - h1 = 0.010, bottom at -c + h2 = -0.012). Their union is
+    the ``crossed_grooves`` solid.
+    """
+    a, c = shape.a, shape.c
+    w1, w2 = shape.top_half_width, shape.bottom_half_width
+    zt, zb, overlap = shape.top_valley_z, shape.bottom_valley_z, 0.005
+    pieces = []
+    for s in (-1.0, 1.0):
+        section = [(s * a, -overlap), (0.0, -overlap), (0.0, zt), (s * w1, c), (s * a, c)]
+        pieces.append([(x, y, z) for x in (-a, a) for y, z in section])
+        section = [(s * a, overlap), (0.0, overlap), (0.0, zb), (s * w2, -c), (s * a, -c)]
+        pieces.append([(x, y, z) for y in (-a, a) for x, z in section])
+    hulls = [trimesh.convex.convex_hull(np.array(p)) for p in pieces]
+    return trimesh.util.concatenate(hulls)  # each piece keeps its own vertices
+
+
+_GROOVED_PIECES_NOTES = f"""\
+Four overlapping convex prisms (VHACD-style) whose union is the
+crossed_grooves block: two top prisms share the face y = 0, two bottom
+prisms share x = 0, and top and bottom overlap in the slab |z| <= 0.005.
+Each piece alone is convex and never cages; their union is the block, so
+its hand derivation holds: sigma_0 = {CROSSED_GROOVES.sigma_0:.3f} m (EE
+grasp of the valley lines), sigma_max = {CROSSED_GROOVES.sigma_max:.3f} m
+(a finger climbs over the shallower groove's rim).
+"""
+
+#: Multi-piece bundled objects, planned on after the object pipeline's union.
+BUNDLED_PIECES: dict[str, BundledMesh] = {
+    'grooved_pieces': BundledMesh(
+        'grooved_pieces', 'crossed_grooves as four overlapping convex pieces (a convex '
+        'decomposition; the pipeline unions them)', build_grooved_pieces,
+        CROSSED_GROOVES.demo_grasp(), _GROOVED_PIECES_NOTES),
+}
+
+
 def names() -> list[str]:
-    """Names of the bundled meshes, in registry order."""
+    """Names of the bundled single-solid meshes, in registry order."""
     return list(BUNDLED)
+
+
+def piece_names() -> list[str]:
+    """Names of the bundled multi-piece objects (:data:`BUNDLED_PIECES`)."""
+    return list(BUNDLED_PIECES)
+
+
+def entry(name: str) -> BundledMesh:
+    """
+    Return the registry entry of a single-solid or multi-piece bundled object.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+
+    """
+    found = BUNDLED.get(name) or BUNDLED_PIECES.get(name)
+    if found is None:
+        known = ', '.join([*BUNDLED, *BUNDLED_PIECES])
+        raise ValueError(f'unknown bundled mesh {name!r}; known: {known}')
+    return found
 
 
 def default_name() -> str:
@@ -1348,12 +1420,13 @@ def default_name() -> str:
 
 @functools.lru_cache(maxsize=None)
 def _cached(name: str) -> trimesh.Trimesh:
-    return BUNDLED[name].build()
+    return entry(name).build()
 
 
 def load(name: str) -> trimesh.Trimesh:
     """
-    Return a copy of the (cached) bundled mesh ``name``.
+    Return a copy of the (cached) bundled mesh ``name`` (a multi-piece soup for
+    the names of :func:`piece_names`).
 
     Raises
     ------
@@ -1361,6 +1434,5 @@ def load(name: str) -> trimesh.Trimesh:
         For an unknown name.
 
     """
-    if name not in BUNDLED:
-        raise ValueError(f"unknown bundled mesh {name!r}; known: {', '.join(BUNDLED)}")
+    entry(name)  # raises for an unknown name
     return _cached(name).copy()
