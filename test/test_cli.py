@@ -7,6 +7,7 @@ import pytest
 import trimesh
 
 from cage_planner.app import cli
+from cage_planner.core import count_nodes
 from cage_planner.objects import bundled as bundled_meshes
 
 CONTRACT_KEYS = {"caged", "requested", "immobilizing", "initial", "intermediate", "maximal",
@@ -34,7 +35,22 @@ def test_solve_json_contract(capsys):
         assert {"p1", "p2", "distance", "features"} <= data[key]["puncture"].keys()
     assert data["maximal"]["sigma"] == pytest.approx(0.030)
     assert isinstance(data["intermediate"], list)
-    assert data["nodes_total"] > data["nodes_evaluated"] > 0
+    assert data["nodes_evaluated"] > 0
+    assert data["nodes_total"] is None  # the O(n^2) count is not the default
+
+
+def test_nodes_total_only_with_count(capsys):
+    p1, p2 = bundled_meshes.BUNDLED["crossed_grooves"].demo_grasp
+    grasp = ["--grasp", *map(str, p1 + p2), "--json"]
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--count")
+    counted = json.loads(out)
+    poly = cli.load_mesh("crossed_grooves")[0]
+    # the count is the whole graph: count_nodes's total, larger than the explored part
+    assert counted["nodes_total"] == count_nodes(poly)["total"]
+    assert counted["nodes_total"] > counted["nodes_evaluated"]
+    # --no-count is still accepted (old scripts) and changes nothing
+    code, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--no-count")
+    assert code == 0 and json.loads(out)["nodes_total"] is None
 
 
 def test_not_caged_is_an_answer_with_exit_0(capsys):

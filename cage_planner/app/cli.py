@@ -20,10 +20,6 @@ import numpy as np
 from ..core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
 from ..objects import bundled as bundled_meshes
 
-#: Above this many faces ``solve`` skips the O(n^2) count of nodes_total
-#: unless ``--count`` asks for it (about a minute at this size).
-COUNT_MAX_FACES = 20_000
-
 _NEGATIVE_NUMBER = re.compile(r'^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$')
 
 
@@ -51,11 +47,12 @@ def _parser() -> argparse.ArgumentParser:
                             'demo grasp)')
     solve.add_argument('--json', action='store_true', help='print one JSON object')
     solve.add_argument('--plot', metavar='FILE.png', help='write the closed-list plot (Fig. 3)')
-    solve.add_argument('--no-count', action='store_true',
-                       help='skip counting all nodes of G (nodes_total is then null)')
     solve.add_argument('--count', action='store_true',
-                       help=f'count all nodes of G even above {COUNT_MAX_FACES} faces '
-                            '(O(n^2) time)')
+                       help='also count every node of G (nodes_total; O(n^2) time: 75 s at '
+                            '9k faces). Off by default: nodes_total is then null')
+    solve.add_argument('--no-count', action='store_true',
+                       help='accepted for compatibility and ignored: not counting is the '
+                            'default now')
     solve.add_argument('--time-limit', type=float, default=None, help='seconds for the search')
     solve.add_argument('--all-tunnels', action='store_true',
                        help='find every false immobilizing grasp first, so tunnel curves are '
@@ -108,11 +105,7 @@ def _solve(args) -> int:
         p1, p2 = map(np.array, bundled_meshes.BUNDLED[args.mesh].demo_grasp)
     else:
         raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
-    count = not args.no_count and (args.count or poly.n_faces <= COUNT_MAX_FACES)
-    if not count and not args.no_count:
-        print(f'cage-planner: note: {poly.n_faces} faces: nodes_total not counted '
-              '(O(n^2); pass --count to count it)', file=sys.stderr)
-    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count,
+    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=args.count,
                        all_tunnels=args.all_tunnels)
     if args.plot:
         from .plotting import plot_closed_list
