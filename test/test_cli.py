@@ -131,3 +131,34 @@ def test_demo_prints_sets_and_writes_the_plot(capsys, tmp_path):
     assert code == 0, err
     assert bundled_meshes.default_name() in out and plot.exists()
     assert np.isfinite(float(out.split("search: ")[1].split(" steps")[0]))
+
+
+def test_solve_reports_the_depth_and_flags_a_shallow_cage(capsys):
+    shape = bundled_meshes.CROSSED_GROOVES
+    depth = shape.sigma_max - shape.sigma_0  # 8 mm, by hand (CrossedGrooves.sigma_max)
+    grasp = ["--grasp", *map(str, shape.demo_grasp()[0] + shape.demo_grasp()[1])]
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--json")
+    data = json.loads(out)
+    assert data["depth"] == pytest.approx(depth) and data["shallow"] is False
+    scale = cli.load_mesh("crossed_grooves")[0].scale
+    above = str(2 * depth / scale)  # a minimum of twice the depth: flagged, still caged
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--json", "--min-depth", above)
+    data = json.loads(out)
+    assert data["caged"] is True and data["shallow"] is True
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--min-depth", above)
+    assert "SHALLOW" in out
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp)
+    assert "cage depth" in out and "SHALLOW" not in out
+
+
+def test_grasps_min_depth_is_relative_to_the_size(capsys):
+    shape = bundled_meshes.CROSSED_GROOVES
+    relative = (shape.sigma_max - shape.sigma_0) / cli.load_mesh("crossed_grooves")[0].scale
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json",
+                    "--min-depth", str(0.5 * relative))
+    assert len(json.loads(out)["grasps"]) == 1
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json",
+                    "--min-depth", str(2 * relative))
+    assert json.loads(out)["grasps"] == []
+    code, _, err = run(capsys, "grasps", "crossed_grooves", "--min-depth", "-1")
+    assert code == 2 and "--min-depth" in err

@@ -74,7 +74,7 @@ def test_screen_misses_no_minimum(name, seed):
         vertices += np.random.default_rng(seed).uniform(-2e-3, 2e-3, size=vertices.shape)
     poly = Polyhedron.from_arrays(vertices, mesh.faces)
     expected = brute_force_minima(poly)
-    found = find_immobilizing_grasps(poly)
+    found = find_immobilizing_grasps(poly, min_depth=0.0)  # the screen, not the depth filter
     # each cage found is one plateau minimum of the brute force, and every
     # brute-force minimum with a non-empty cage is found
     found_nodes = [r.grasp.node for r in found]
@@ -102,3 +102,38 @@ def test_ranking_and_max_results():
 def test_time_limit():
     with pytest.raises(SearchLimitError, match="time limit"):
         find_immobilizing_grasps(poly_of("dimpled_dumbbell"), time_limit=0.0)
+
+
+# A groove block whose cage depth is known by hand (CrossedGrooves.sigma_max:
+# sigma_0 + min(h1, h2)): the bundled block is 8 mm deep, this one 0.3 mm
+# (h1 = 0.4 mm, h2 = 0.3 mm, different so that no twin saddles appear). Both
+# have the bundled block's outline, so one size (scale) and one threshold.
+SHALLOW_GROOVES = bundled_meshes.CrossedGrooves(top_depth=0.0004, bottom_depth=0.0003)
+DEEP_GROOVES = bundled_meshes.CROSSED_GROOVES
+
+
+def grooves(shape):
+    return Polyhedron.from_trimesh(shape.build())
+
+
+@pytest.mark.parametrize("shape", [SHALLOW_GROOVES, DEEP_GROOVES])
+def test_groove_cage_depth_is_the_hand_value(shape):
+    ranked = find_immobilizing_grasps(grooves(shape), min_depth=0.0)
+    assert len(ranked) == 1
+    assert ranked[0].robustness == pytest.approx(shape.sigma_max - shape.sigma_0)
+
+
+def test_min_depth_drops_the_shallow_cage_only():
+    shallow, deep = grooves(SHALLOW_GROOVES), grooves(DEEP_GROOVES)
+    assert shallow.scale == pytest.approx(deep.scale)
+    shallow_depth = SHALLOW_GROOVES.sigma_max - SHALLOW_GROOVES.sigma_0
+    deep_depth = DEEP_GROOVES.sigma_max - DEEP_GROOVES.sigma_0
+    between = 0.5 * (shallow_depth + deep_depth)
+    assert find_immobilizing_grasps(shallow, min_depth=between) == []
+    assert len(find_immobilizing_grasps(deep, min_depth=between)) == 1
+    # the default (1e-4 of the size: 9.4 um here) keeps both real cages
+    assert shallow_depth > shallow.tol.min_depth * shallow.scale
+    assert len(find_immobilizing_grasps(shallow)) == 1
+    # a cage exactly at the minimum is kept (shallower than the minimum is dropped)
+    assert len(find_immobilizing_grasps(deep, min_depth=deep_depth * (1 - 1e-9))) == 1
+    assert find_immobilizing_grasps(deep, min_depth=deep_depth * (1 + 1e-9)) == []

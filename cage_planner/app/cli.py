@@ -17,7 +17,9 @@ import sys
 
 import numpy as np
 
-from ..core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
+from ..core import (CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage,
+                    Polyhedron, TOL)
+from ..core.planner import cage_depth
 from ..objects import bundled as bundled_meshes
 
 _NEGATIVE_NUMBER = re.compile(r'^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$')
@@ -57,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument('--all-tunnels', action='store_true',
                        help='find every false immobilizing grasp first, so tunnel curves are '
                             'known from both ends (O(n^2) extra work)')
+    solve.add_argument('--min-depth', type=float, default=None, metavar='R',
+                       help='flag a cage shallower than R times the object size (bounding-box '
+                            'diagonal) as shallow; default %g' % TOL.min_depth)
     solve.set_defaults(func=_solve)
     # argparse takes "-1.5e-05" for an option (its negative-number pattern
     # has no exponent); coordinates print that way, so accept them.
@@ -71,6 +76,10 @@ def _parser() -> argparse.ArgumentParser:
                         help='keep false immobilizing grasps and skip tunnel curves '
                              '(the plain contact-space answer)')
     grasps.add_argument('--time-limit', type=float, default=None, help='seconds in all')
+    grasps.add_argument('--min-depth', type=float, default=None, metavar='R',
+                        help='drop cages shallower (sigma_max - sigma_0) than R times the object '
+                             'size (bounding-box diagonal); default %g, 0 keeps all'
+                             % TOL.min_depth)
     grasps.set_defaults(func=_grasps)
 
     meshes = sub.add_parser('meshes', help='list the bundled meshes')
@@ -107,13 +116,20 @@ def _solve(args) -> int:
         raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
     result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=args.count,
                        all_tunnels=args.all_tunnels)
+    depth = cage_depth(result, poly, _min_depth(args, poly))
     if args.plot:
         from .plotting import plot_closed_list
         plot_closed_list(result, args.plot, title=name)
     if args.json:
-        print(json.dumps(result.to_dict()))
+        print(json.dumps({**result.to_dict(), 'depth': depth['depth'],
+                          'shallow': depth['shallow']}))
     else:
         print(format_result(result, name, poly))
+        if result.caged:
+            print(f"cage depth (sigma_max - sigma_0): {depth['depth']:.6g}"
+                  + (f" < minimum {depth['min_depth']:.3g}: SHALLOW, not a usable cage (float or "
+                     'tessellation noise; --min-depth sets the minimum)'
+                     if depth['shallow'] else ''))
         if args.plot:
             print(f'plot: {args.plot}')
     return 0
@@ -124,7 +140,8 @@ def _grasps(args) -> int:
     if args.top is not None and args.top < 1:
         raise CagePlannerError('--top must be at least 1')
     ranked = find_immobilizing_grasps(poly, args.top, time_limit=args.time_limit,
-                                      tunnels=not args.contact_space)
+                                      tunnels=not args.contact_space,
+                                      min_depth=_min_depth(args, poly))
     if args.json:
         print(json.dumps({'object': name, 'grasps': [
             {'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
@@ -143,6 +160,14 @@ def _grasps(args) -> int:
     return 0
 
 
+def _min_depth(args, poly: Polyhedron) -> float:
+    """``--min-depth`` (relative to the object's size) as a length."""
+    relative = poly.tol.min_depth if args.min_depth is None else args.min_depth
+    if not relative >= 0:
+        raise CagePlannerError(f'--min-depth must be >= 0, got {relative}')
+    return relative * poly.scale
+
+
 def _meshes(args) -> int:
     for name in bundled_meshes.names():
         entry = bundled_meshes.BUNDLED[name]
@@ -157,7 +182,7 @@ def _demo(args) -> int:
         name = bundled_meshes.default_name()
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
                                          no_count=False, count=False, time_limit=None,
-                                         all_tunnels=False))
+                                         all_tunnels=False, min_depth=None))
     from ..ros.demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
 

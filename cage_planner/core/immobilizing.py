@@ -33,6 +33,10 @@ Each grasp then gets its caging sets by the same search as a request
 (:func:`planner.plan_cage_at_node`, with tunnel curves) and the list is
 ranked by robustness ``sigma_max - sigma_0``, largest first.
 
+*Filter.* A cage shallower than ``min_depth`` (default
+``Tolerances.min_depth`` of the object's size) is not a usable cage (float
+or tessellation noise, DESIGN.md section 6b): it is dropped.
+
 Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
 (as ``count_nodes``), plus one search per grasp found.
 """
@@ -81,6 +85,7 @@ class RankedCage:
 
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
+                             min_depth: float | None = None,
                              chunk: int = 1_000_000) -> list[RankedCage]:
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
@@ -97,12 +102,19 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         True (default): only true immobilizing grasps (Theorem 1; false ones,
         Section IX.C, are dropped) and caging sets with tunnel curves. False:
         every contact-space minimum and plain contact-space cages.
+    min_depth : float, optional
+        Smallest cage depth ``sigma_max - sigma_0`` kept (a length, the
+        mesh's unit); shallower cages are dropped. None (default):
+        ``poly.tol.min_depth * poly.scale`` (:class:`Tolerances`); 0 keeps
+        every cage.
     chunk : int
         Pairs screened per vectorised batch (memory ~ 200 bytes each).
 
     """
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
+    if min_depth is None:
+        min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
     keys, openings = screen_minima(poly, graph, chunk, deadline)
     eps = poly.tol.plateau * poly.scale
@@ -124,6 +136,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         if not result.caged:
             continue  # a degenerate minimum whose cage is empty
         robustness = result.maximal.sigma - result.immobilizing.distance
+        if robustness < min_depth:
+            continue  # too shallow to be a usable cage (Tolerances.min_depth)
         ranked.append(RankedCage(result.immobilizing, result, robustness,
                                  robustness / result.immobilizing.distance))
     ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))

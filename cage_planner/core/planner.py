@@ -213,6 +213,24 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     return _assemble(graph, squeezed, trace, requested, nodes_total, seconds, found)
 
 
+def cage_depth(result: CagingResult, poly: Polyhedron, min_depth: float | None = None) -> dict:
+    """
+    Depth of a result's cage and whether it is too shallow to be usable.
+
+    ``{"depth": sigma_max - sigma_0, "min_depth": m, "shallow": depth < m}``
+    (lengths; ``m`` defaults to ``poly.tol.min_depth * poly.scale``), or
+    depth None and shallow False when the request is not caged. ``caged``
+    itself is not changed: a shallow cage is still a cage of contact space,
+    one a user should not rely on (``Tolerances.min_depth``).
+    """
+    if min_depth is None:
+        min_depth = poly.tol.min_depth * poly.scale
+    if not result.caged:
+        return {'depth': None, 'min_depth': min_depth, 'shallow': False}
+    depth = result.maximal.sigma - result.immobilizing.distance
+    return {'depth': depth, 'min_depth': min_depth, 'shallow': bool(depth < min_depth)}
+
+
 def _tunnel_hook(graph: CagingGraph, found: list):
     """``at_minimum`` for the search: tunnel curves of false immobilizing grasps."""
     done: set[int] = {t.start for t in found}

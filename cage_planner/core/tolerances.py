@@ -35,6 +35,14 @@ class Tolerances:
     plateau : float
         Two openings are equal when they differ by less than
         ``plateau * scale`` (ties and plateaus in the search analysis).
+    min_depth : float
+        A cage is usable only when its depth ``sigma_max - sigma_0`` is at
+        least ``min_depth * scale``: shallower ones come from float and
+        tessellation noise (a tessellated sphere showed "cages" 3e-7 of its
+        size deep) or are too shallow for any real finger to hold, so
+        ``find_immobilizing_grasps`` drops them and ``solve`` flags them.
+        1e-4 of the bounding-box diagonal is 10 um on a 10 cm part, far above
+        float noise (``plateau``) and below any cage a gripper relies on.
 
     """
 
@@ -45,6 +53,7 @@ class Tolerances:
     merge: float = 1e-10
     surface: float = 1e-6
     plateau: float = 1e-9
+    min_depth: float = 1e-4
 
 
 TOL = Tolerances()
