@@ -162,3 +162,9 @@ def test_grasps_min_depth_is_relative_to_the_size(capsys):
     assert json.loads(out)["grasps"] == []
     code, _, err = run(capsys, "grasps", "crossed_grooves", "--min-depth", "-1")
     assert code == 2 and "--min-depth" in err
+
+
+def test_grasps_json_counts_duplicates(capsys):
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
+    (only,) = json.loads(out)["grasps"]
+    assert only["duplicates"] == 0

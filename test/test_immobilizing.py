@@ -6,6 +6,7 @@ import pytest
 from cage_planner.core import (CagingGraph, Polyhedron, SearchLimitError,
                                find_immobilizing_grasps, plan_cage_at_node)
 from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.test_solids import pit_bracket, pyramid, RectMesh
 
 
 def poly_of(name):
@@ -137,3 +138,65 @@ def test_min_depth_drops_the_shallow_cage_only():
     # a cage exactly at the minimum is kept (shallower than the minimum is dropped)
     assert len(find_immobilizing_grasps(deep, min_depth=deep_depth * (1 - 1e-9))) == 1
     assert find_immobilizing_grasps(deep, min_depth=deep_depth * (1 + 1e-9)) == []
+
+
+def pit_slab(n_pits, spacing=0.03, a=0.012, c=0.01, b=0.006, hp=0.003):
+    """
+    A slab |y| <= a, |z| <= c with ``n_pits`` identical pit pairs along x.
+
+    Pit k is a square pyramidal pit (half-width b, depth hp) on top at
+    x = (k - (n - 1) / 2) spacing, with its mirror image underneath. By hand:
+    each pair of pit bottoms is an immobilizing grasp with sigma_0 =
+    2 c - 2 hp, and each cage breaks when a finger climbs over its pit's rim
+    onto the flat faces, sigma_max = 2 c. A finger in pit k against one in
+    pit j != k is no minimum (the slant of the grasp line, 2 spacing over
+    2 c - 2 hp, exceeds the pit walls' slope hp / b), so the n grasps are
+    translated copies of one cage: n - 1 duplicates.
+    """
+    centres = [(k - (n_pits - 1) / 2) * spacing for k in range(n_pits)]
+    half = centres[-1] + spacing / 2
+    xs = [-half] + [v for x in centres for v in (x - b, x + b)] + [half]
+    ys = [-a, -b, b, a]
+    mesh = RectMesh()
+    for i in range(len(xs) - 1):
+        x0, x1 = xs[i], xs[i + 1]
+        for j in range(3):
+            y0, y1 = ys[j], ys[j + 1]
+            if not (i % 2 == 1 and j == 1):  # the pit cells stay open
+                for z, normal in ((c, (0, 0, 1)), (-c, (0, 0, -1))):
+                    mesh.polygon([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)], normal)
+        for y, normal in ((-a, (0, -1, 0)), (a, (0, 1, 0))):
+            mesh.polygon([(x0, y, -c), (x1, y, -c), (x1, y, c), (x0, y, c)], normal)
+    for j in range(3):
+        y0, y1 = ys[j], ys[j + 1]
+        for x, normal in ((-half, (-1, 0, 0)), (half, (1, 0, 0))):
+            mesh.polygon([(x, y0, -c), (x, y1, -c), (x, y1, c), (x, y0, c)], normal)
+    for x in centres:
+        for z, normal in ((c, (0, 0, 1)), (-c, (0, 0, -1))):
+            square = [(x - b, -b, z), (x + b, -b, z), (x + b, b, z), (x - b, b, z)]
+            pyramid(mesh, square, (x, 0, z - np.sign(z) * hp), normal, bump=False)
+    return Polyhedron.from_arrays(*mesh.arrays())
+
+
+@pytest.mark.parametrize("n_pits", [2, 3])
+def test_symmetric_copies_are_one_cage(n_pits):
+    poly = pit_slab(n_pits)
+    every = find_immobilizing_grasps(poly, dedupe_copies=False)
+    assert len(every) == n_pits  # hand count (pit_slab doc)
+    assert all(r.grasp.distance == pytest.approx(0.014) for r in every)  # 2 c - 2 hp
+    assert all(r.result.maximal.sigma == pytest.approx(0.020) for r in every)  # 2 c
+    ranked = find_immobilizing_grasps(poly)
+    assert len(ranked) == 1
+    assert len(ranked[0].duplicates) == n_pits - 1
+    # the duplicates are the other pits' grasps, far from the kept one
+    bottoms = {round(r.grasp.p1[0], 9) for r in every}
+    listed = {round(g.p1[0], 9) for g in (ranked[0].grasp, *ranked[0].duplicates)}
+    assert listed == bottoms and len(bottoms) == n_pits
+
+
+def test_different_cages_are_not_merged():
+    # pit_bracket: two cages of equal depth 6 mm but sigma_0 6 mm and 38 mm
+    # (parity baseline): equal robustness alone does not make a duplicate
+    ranked = find_immobilizing_grasps(Polyhedron.from_arrays(*pit_bracket()))
+    assert len(ranked) == 2 and not any(r.duplicates for r in ranked)
+    assert ranked[0].robustness == pytest.approx(ranked[1].robustness)

@@ -146,7 +146,7 @@ def _grasps(args) -> int:
         print(json.dumps({'object': name, 'grasps': [
             {'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
              'sigma_max': r.result.maximal.sigma, 'robustness': r.robustness,
-             'relative_robustness': r.relative_robustness,
+             'relative_robustness': r.relative_robustness, 'duplicates': len(r.duplicates),
              'initial': r.result.initial.to_dict(),
              'intermediate': [s.to_dict() for s in r.result.intermediate],
              'maximal': r.result.maximal.to_dict()} for r in ranked]}))
@@ -154,9 +154,10 @@ def _grasps(args) -> int:
     print(f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): '
           f'{len(ranked)} immobilizing grasp(s)')
     for k, r in enumerate(ranked, 1):
+        copies = f'  (+{len(r.duplicates)} duplicate(s))' if r.duplicates else ''
         print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '
               f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  '
-              f'{_grasp(r.grasp)}')
+              f'{_grasp(r.grasp)}{copies}')
     return 0
 
 

@@ -35,7 +35,9 @@ ranked by robustness ``sigma_max - sigma_0``, largest first.
 
 *Filter.* A cage shallower than ``min_depth`` (default
 ``Tolerances.min_depth`` of the object's size) is not a usable cage (float
-or tessellation noise, DESIGN.md section 6b): it is dropped.
+or tessellation noise, DESIGN.md section 6b): it is dropped. Near-duplicate
+cages are then merged (:func:`dedupe`): one is kept, the others are listed
+in its ``duplicates``.
 
 Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
 (as ``count_nodes``), plus one search per grasp found.
@@ -43,7 +45,7 @@ Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import time
 
 import numpy as np
@@ -74,6 +76,9 @@ class RankedCage:
         still hold the object caged.
     relative_robustness : float
         ``robustness / sigma_0`` (dimensionless).
+    duplicates : tuple of Grasp
+        Near-duplicates dropped in favour of this grasp (the same cage by
+        symmetry or through adjacent features: see :func:`dedupe`).
 
     """
 
@@ -81,11 +86,12 @@ class RankedCage:
     result: CagingResult
     robustness: float
     relative_robustness: float
+    duplicates: tuple[Grasp, ...] = ()
 
 
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
-                             min_depth: float | None = None,
+                             min_depth: float | None = None, dedupe_copies: bool = True,
                              chunk: int = 1_000_000) -> list[RankedCage]:
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
@@ -107,6 +113,9 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         mesh's unit); shallower cages are dropped. None (default):
         ``poly.tol.min_depth * poly.scale`` (:class:`Tolerances`); 0 keeps
         every cage.
+    dedupe_copies : bool
+        Merge near-duplicate cages (:func:`dedupe`; default). False lists
+        every symmetric copy.
     chunk : int
         Pairs screened per vectorised batch (memory ~ 200 bytes each).
 
@@ -141,7 +150,42 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         ranked.append(RankedCage(result.immobilizing, result, robustness,
                                  robustness / result.immobilizing.distance))
     ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
+    if dedupe_copies:
+        ranked = dedupe(ranked, eps)
     return ranked if max_results is None else ranked[:max_results]
+
+
+def dedupe(ranked: list[RankedCage], eps: float) -> list[RankedCage]:
+    """
+    Merge near-duplicate cages of a ranked list, keeping the first of each.
+
+    Rule: two cages are the same when their sigma_0 agree within ``eps``
+    and so do their sigma_max (``eps = tol.plateau * scale``, the tolerance
+    under which two openings are equal everywhere else). A symmetric copy
+    of a cage (a rotated or mirrored placement on a symmetric object) has
+    exactly these two numbers, up to float rounding; so has the same cage
+    reached at two minima through adjacent features. Finger positions are
+    deliberately not compared: copies by symmetry lie far apart. Two
+    unrelated cages agreeing in both openings to 1e-9 of the object's size
+    is a coincidence the rule accepts: it only lists the second as a
+    duplicate of the first (its grasp stays available in ``duplicates``),
+    never loses it. The list keeps its order (rank); the kept cage is the
+    first of its group in that order.
+    """
+    kept: list[RankedCage] = []
+    copies: list[list[Grasp]] = []
+    for cage in ranked:
+        sigma_0, sigma_max = cage.grasp.distance, cage.result.maximal.sigma
+        for k, other in enumerate(kept):
+            if (abs(other.grasp.distance - sigma_0) <= eps
+                    and abs(other.result.maximal.sigma - sigma_max) <= eps):
+                copies[k].append(cage.grasp)
+                break
+        else:
+            kept.append(cage)
+            copies.append([])
+    return [replace(cage, duplicates=cage.duplicates + tuple(more))
+            for cage, more in zip(kept, copies)]
 
 
 def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
