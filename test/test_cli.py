@@ -164,7 +164,22 @@ def test_grasps_min_depth_is_relative_to_the_size(capsys):
     assert code == 2 and "--min-depth" in err
 
 
+def test_grasps_text_points_paste_back_into_solve(capsys):
+    code, out, _ = run(capsys, "grasps", "ring", "--top", "1")
+    assert code == 0
+    points = out.split("--grasp ")[1].split()[:6]
+    _, best, _ = run(capsys, "grasps", "ring", "--top", "1", "--json")
+    grasp = json.loads(best)["grasps"][0]["grasp"]
+    # repr digits: the printed points are the grasp's floats exactly
+    assert [float(v) for v in points] == grasp["p1"] + grasp["p2"]
+    code, out, err = run(capsys, "solve", "ring", "--grasp", *points, "--json")
+    assert code == 0, err
+    assert json.loads(out)["immobilizing"]["distance"] == grasp["distance"]
+
+
 def test_grasps_json_counts_duplicates(capsys):
     _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
     (only,) = json.loads(out)["grasps"]
     assert only["duplicates"] == 0
+    scale = cli.load_mesh("crossed_grooves")[0].scale
+    assert only["relative_robustness"] == pytest.approx(only["robustness"] / scale)

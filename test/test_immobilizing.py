@@ -24,7 +24,8 @@ def test_crossed_grooves_has_exactly_the_valley_grasp():
     assert best.grasp.distance == pytest.approx(0.022)
     assert best.result.maximal.sigma == pytest.approx(0.030)
     assert best.robustness == pytest.approx(0.008)
-    assert best.relative_robustness == pytest.approx(0.008 / 0.022)
+    # relative to the object's size (bounding-box diagonal of the 6 x 6 x 4 cm block)
+    assert best.relative_robustness == pytest.approx(0.008 / np.sqrt(0.06**2 + 0.06**2 + 0.04**2))
 
 
 def test_pocket_block_has_the_apex_grasp():

@@ -156,8 +156,8 @@ def _grasps(args) -> int:
     for k, r in enumerate(ranked, 1):
         copies = f'  (+{len(r.duplicates)} duplicate(s))' if r.duplicates else ''
         print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '
-              f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  '
-              f'{_grasp(r.grasp)}{copies}')
+              f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.3g}% of the size)  '
+              f'{_grasp_repr(r.grasp)}{copies}')
     return 0
 
 
@@ -167,6 +167,13 @@ def _min_depth(args, poly: Polyhedron) -> float:
     if not relative >= 0:
         raise CagePlannerError(f'--min-depth must be >= 0, got {relative}')
     return relative * poly.scale
+
+
+def _grasp_repr(g) -> str:
+    """A grasp with its points in repr digits: pasted into ``solve --grasp`` they round-trip."""
+    points = ' '.join(repr(float(v)) for v in (*g.p1, *g.p2))
+    return (f'{g.features[0]} - {g.features[1]}  d = {g.distance:.6g}  '
+            f'--grasp {points}')
 
 
 def _meshes(args) -> int:

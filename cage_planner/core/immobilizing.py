@@ -75,7 +75,9 @@ class RankedCage:
         ``sigma_max - sigma_0`` (metres): how far the fingers may open and
         still hold the object caged.
     relative_robustness : float
-        ``robustness / sigma_0`` (dimensionless).
+        ``robustness / poly.scale``: the depth relative to the object's size
+        (bounding-box diagonal), dimensionless, comparable across objects
+        and with ``Tolerances.min_depth``.
     duplicates : tuple of Grasp
         Near-duplicates dropped in favour of this grasp (the same cage by
         symmetry or through adjacent features: see :func:`dedupe`).
@@ -148,7 +150,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         if robustness < min_depth:
             continue  # too shallow to be a usable cage (Tolerances.min_depth)
         ranked.append(RankedCage(result.immobilizing, result, robustness,
-                                 robustness / result.immobilizing.distance))
+                                 robustness / poly.scale))
     ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
     if dedupe_copies:
         ranked = dedupe(ranked, eps)
