@@ -201,3 +201,51 @@ def test_different_cages_are_not_merged():
     ranked = find_immobilizing_grasps(Polyhedron.from_arrays(*pit_bracket()))
     assert len(ranked) == 2 and not any(r.duplicates for r in ranked)
     assert ranked[0].robustness == pytest.approx(ranked[1].robustness)
+
+
+def perturbed(name, seed, amplitude):
+    mesh = bundled_meshes.load(name)
+    jitter = np.random.default_rng(seed).uniform(-amplitude, amplitude, mesh.vertices.shape)
+    return Polyhedron.from_arrays(np.array(mesh.vertices) + jitter, mesh.faces)
+
+
+# the bundled meshes, and perturbed copies: 2 mm dents (many minima: see
+# test_screen_misses_no_minimum) and 20 um jitter (near-degenerate ties)
+PRUNE_CASES = ([poly_of(name) for name in bundled_meshes.names()]
+               + [perturbed(name, seed, amplitude)
+                  for name, seed, amplitude in [("pocket_block", 0, 2e-3), ("ring", 3, 2e-3),
+                                                ("crossed_grooves", 4, 2e-3),
+                                                ("dimpled_dumbbell", 5, 2e-5)]]
+               + [Polyhedron.from_arrays(*pit_bracket()), pit_slab(2)])
+
+
+@pytest.mark.parametrize("poly", PRUNE_CASES)
+def test_pruning_never_drops_a_screened_node(poly):
+    from cage_planner.core.immobilizing import screen_minima
+    pruned = screen_minima(poly, prune=True)
+    plain = screen_minima(poly, prune=False)
+    # identical keys in identical order, identical openings: the prune only
+    # removes pairs the exact screen rejects
+    assert np.array_equal(pruned[0], plain[0]) and np.array_equal(pruned[1], plain[1])
+    # small blocks (down to one row at a time) give the same stream
+    tiny = screen_minima(poly, chunk=64)
+    assert np.array_equal(tiny[0], plain[0])
+
+
+def test_pruning_is_not_vacuous():
+    # the prune must reject pairs before their closed forms, or it saves nothing:
+    # on the dumbbell (680 faces) at most 1% of the candidate pairs reach them
+    from cage_planner.core import immobilizing
+    poly = poly_of("dimpled_dumbbell")
+    calls = []
+    original = dict(immobilizing.CLOSED_FORMS)
+    try:
+        for kind, form in original.items():
+            immobilizing.CLOSED_FORMS[kind] = (
+                lambda form: lambda p, a, b: calls.append(len(a)) or form(p, a, b))(form)
+        immobilizing.screen_minima(poly)
+    finally:
+        immobilizing.CLOSED_FORMS.update(original)
+    nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
+    candidates = nv * (nv - 1) // 2 + nv * ne + nv * nf + ne * (ne - 1) // 2
+    assert 0 < sum(calls) < 0.01 * candidates

@@ -170,7 +170,7 @@ def _min_depth(args, poly: Polyhedron) -> float:
 
 
 def _grasp_repr(g) -> str:
-    """A grasp with its points in repr digits: pasted into ``solve --grasp`` they round-trip."""
+    """Format a grasp with its points in repr digits (pasted into ``solve --grasp``: exact)."""
     points = ' '.join(repr(float(v)) for v in (*g.p1, *g.p2))
     return (f'{g.features[0]} - {g.features[1]}  d = {g.distance:.6g}  '
             f'--grasp {points}')

@@ -289,7 +289,7 @@ CLOSED_FORMS = {VV: vertex_vertex, VE: vertex_edge, VF: vertex_face, EE: edge_ed
 
 
 # --------------------------------------------------------- whole-mesh counts
-def count_nodes(poly: Polyhedron, chunk: int = 2_000_000) -> dict[str, int]:
+def count_nodes(poly: Polyhedron, chunk: int = 1 << 17) -> dict[str, int]:
     """
     Count every node of the caging graph by type, without storing them.
 

@@ -52,12 +52,26 @@ import numpy as np
 
 from .caging_graph import CagingGraph
 from .classification import classify_node
-from .critical_points import CLOSED_FORMS, EE, pair_chunks, VE, VF, VV
+from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .planner import CagingResult, Grasp, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .squeeze import plateau_exit
 from .tunnels import tunnels_at
+
+
+#: Elements (candidate pairs x extreme directions x corners) per vectorised
+#: block of the screen. It bounds the screen's working memory (a few float64
+#: arrays of this many elements, ~50 MB in all) whatever the mesh size: a
+#: block holds fewer pairs where vertices have more edges (a UV sphere's poles).
+BLOCK_ELEMENTS = 1 << 19
+
+
+#: Relative float allowance of the pruning bounds (see :func:`iter_screened`).
+FLOAT_SLACK = 1e-12
+
+#: Edge directions per vertex the pruning uses (a subset: see :func:`iter_screened`).
+PRUNE_DIRECTIONS = 6
 
 
 @dataclass(frozen=True)
@@ -94,7 +108,8 @@ class RankedCage:
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
-                             chunk: int = 1_000_000) -> list[RankedCage]:
+                             prune: bool = True,
+                             chunk: int = BLOCK_ELEMENTS) -> list[RankedCage]:
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
 
@@ -118,8 +133,13 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     dedupe_copies : bool
         Merge near-duplicate cages (:func:`dedupe`; default). False lists
         every symmetric copy.
+    prune : bool
+        Drop pairs that cannot pass the screen before their closed forms
+        (:func:`iter_screened`; changes no answer, only the work). False: the
+        plain screen, kept as a reference.
     chunk : int
-        Pairs screened per vectorised batch (memory ~ 200 bytes each).
+        Elements (pairs x directions x corners) per screening block: the
+        screen's memory is O(n) tables plus a few arrays of this size.
 
     """
     t0 = time.perf_counter()
@@ -127,7 +147,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
-    keys, openings = screen_minima(poly, graph, chunk, deadline)
+    keys, openings = screen_minima(poly, graph, chunk, deadline, prune)
     eps = poly.tol.plateau * poly.scale
     minima, covered = [], set()
     for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
@@ -216,34 +236,164 @@ def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
     return added
 
 
-def screen_minima(poly: Polyhedron, graph: CagingGraph, chunk: int = 1_000_000,
-                  deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Keys and openings of the nodes of G that pass the first-order screen."""
-    nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
-    vertices, edges, faces = np.arange(nv), np.arange(ne), np.arange(nf)
-    offsets = {VV: (0, 0), VE: (0, nv), VF: (0, nv + ne), EE: (nv, nv)}
-    kinds = {VV: ('vertex', 'vertex'), VE: ('vertex', 'edge'),
-             VF: ('vertex', 'face'), EE: ('edge', 'edge')}
-    rates = _RateTables.of(poly)
-    jobs = ((VV, vertices, vertices), (VE, vertices, edges), (VF, vertices, faces),
-            (EE, edges, edges))
-    keys, openings = [], []
-    n = poly.n_features
-    for kind, first, second in jobs:
-        for a, b in pair_chunks(first, second, chunk, upper=kind in (VV, EE)):
-            _check_deadline(deadline, None)
-            ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
-            g = p1 - p2
-            d = np.sqrt((g * g).sum(axis=1))
-            ok &= d > poly.tol.zero * poly.scale
-            kind1, kind2 = kinds[kind]
-            ok &= rates.passes(kind1, a, g, poly.tol.interior)
-            ok &= rates.passes(kind2, b, -g, poly.tol.interior)
-            x = a[ok] + offsets[kind][0]
-            y = b[ok] + offsets[kind][1]
-            keys.append(x * n + y)
-            openings.append(d[ok])
+def screen_minima(poly: Polyhedron, graph: CagingGraph | None = None,
+                  chunk: int = BLOCK_ELEMENTS, deadline: float | None = None,
+                  prune: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Keys and openings of the nodes of G that pass the first-order screen.
+
+    The order is that of :func:`iter_screened` (kind, then key), and only
+    passing nodes are kept: O(n) of them on the meshes measured, never the
+    O(n^2) candidate pairs. ``graph`` is accepted for old callers and unused.
+    """
+    keys, openings = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+    for block_keys, block_d in iter_screened(poly, chunk, deadline, prune):
+        keys.append(block_keys)
+        openings.append(block_d)
     return np.concatenate(keys), np.concatenate(openings)
+
+
+def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
+                  deadline: float | None = None, prune: bool = True):
+    """
+    Yield ``(keys, openings)`` of screened nodes, block by block.
+
+    Blocks are rows of features against a range of columns, each at most
+    ``chunk`` elements (pairs x directions x corners), so memory is O(n)
+    tables plus O(chunk). Within a kind (VV, VE, VF, EE) the keys come in
+    increasing order. The deadline is checked before every block (a block is
+    a few milliseconds of work).
+
+    *Pruning* (``prune``, exact as a necessary condition). The screen asks,
+    for every extreme surface direction t at finger 1 (module doc), that
+    ``t.g >= -tol |t| |g|``, g = p - q, and the same at finger 2 with -g. A
+    vertex's and an edge's extreme directions do not depend on where in the
+    feature the finger is, and ``t.(p - q)`` over p in feature a and q in
+    feature b is largest at ``h_a(t) - min_{q in b} t.q``, with ``h_a`` the
+    support function of a: a linear function over a vertex, segment or
+    triangle is extreme at a corner, so both terms are maxima / minima over
+    corners (for an edge, t is perpendicular to it and t.p is the same at
+    both ends). If that largest value is below ``-tol |t| g_max`` (g_max =
+    ``poly.scale``, the bounding-box diagonal, bounds every opening), no
+    placement in the cell passes, so the closed form need not be evaluated:
+    the pair is dropped before it. The normal-cone picture: at a minimum g
+    lies in the cone {g : t.g >= 0 for every extreme t}, the negative of the
+    feature's normal cone, and the test asks whether the directions from
+    cell b to cell a can meet that cone at all. For VF the direction of g is
+    known (the face normal n, g = h n with h the vertex height over the face
+    plane) and the test is exact: ``h (t.n) >= -tol |t| |h|``. Any subset
+    of a feature's directions gives a valid (weaker) test, so a vertex of
+    high degree (a UV sphere's pole) prunes with :data:`PRUNE_DIRECTIONS` of
+    its edges, spread over its edge list, and the work per pair stays
+    bounded. A float
+    allowance ``FLOAT_SLACK * R |t|`` (R the largest coordinate magnitude)
+    covers the rounding between these products and the closed forms.
+    Pruned pairs are a subset of those the screen rejects, so the screened
+    set is the same with and without pruning (tested).
+    """
+    rates = _RateTables.of(poly)
+    tol = poly.tol.interior
+    nv, ne, n = poly.n_vertices, poly.n_edges, poly.n_features
+    reach = float(np.abs(poly.vertices).max())
+    slack = tol * poly.scale + FLOAT_SLACK * (reach + poly.scale)
+    tables = {'vertex': (rates.pruning_directions(), np.arange(nv)[:, None]),
+              'edge': (rates.edge_directions, poly.edges),
+              'face': (None, poly.faces)}
+    offsets = {'vertex': 0, 'edge': nv, 'face': nv + ne}
+    exact_width = 2 * max(rates.vertex_directions.shape[1], 2) + 8  # floats held per pair
+    jobs = ((VV, 'vertex', 'vertex'), (VE, 'vertex', 'edge'), (VF, 'vertex', 'face'),
+            (EE, 'edge', 'edge'))
+    for kind, row_kind, col_kind in jobs:
+        upper = row_kind == col_kind
+        t_rows, corners_rows = tables[row_kind]
+        t_cols, corners_cols = tables[col_kind]
+        n_rows, n_cols = len(corners_rows), len(corners_cols)
+        width = max(t_rows.shape[1] * corners_cols.shape[1],
+                    0 if t_cols is None else t_cols.shape[1] * corners_rows.shape[1], 3)
+        start = 0
+        while start < n_rows:
+            _check_deadline(deadline, None)
+            c0 = start + 1 if upper else 0
+            n_c = n_cols - c0
+            rows = max(1, chunk // max(1, n_c * width))
+            stop = min(n_rows, start + rows)
+            if n_c <= 0:
+                start = stop
+                continue
+            a_ids, b_ids = np.arange(start, stop), np.arange(c0, n_cols)
+            if prune and kind == VF:
+                keep = _face_side_test(poly, t_rows[a_ids], a_ids, b_ids, slack)
+            elif prune:
+                keep = _support_test(poly, t_rows[a_ids], corners_rows[a_ids],
+                                     corners_cols[b_ids], slack)
+                keep &= _support_test(poly, t_cols[b_ids], corners_cols[b_ids],
+                                      corners_rows[a_ids], slack).T
+            else:
+                keep = np.ones((len(a_ids), n_c), dtype=bool)
+            if upper:
+                keep &= b_ids[None, :] > a_ids[:, None]
+            ia, ib = np.nonzero(keep)
+            start = stop
+            if not len(ia):
+                continue
+            # the exact screen, in pieces sized by the full vertex degree
+            for lo in range(0, len(ia), max(1, chunk // exact_width)):
+                a = a_ids[ia[lo:lo + chunk // exact_width]]
+                b = b_ids[ib[lo:lo + chunk // exact_width]]
+                ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
+                g = p1 - p2
+                d = np.sqrt((g * g).sum(axis=1))
+                ok &= d > poly.tol.zero * poly.scale
+                ok &= rates.passes(row_kind, a, g, tol)
+                ok &= rates.passes(col_kind, b, -g, tol)
+                yield (a[ok] + offsets[row_kind]) * n + b[ok] + offsets[col_kind], d[ok]
+
+
+def _support_test(poly, t, own, other, slack) -> np.ndarray:
+    """
+    ``(len(own), len(other))`` bool: no extreme direction rules the pair out.
+
+    ``t`` (r, k, 3): extreme directions of the r features whose corners are
+    ``own`` (r, m); ``other`` (c, m'): the corners of the other features.
+    Pair (i, j) survives when for every t of feature i,
+    ``max_own t.x - min_other t.x >= -slack |t|``.
+    """
+    x = poly.vertices
+    r, k = t.shape[:2]
+    norms = np.sqrt(dot(t, t))                                                  # (r, k)
+    own_top = dot(t, x[own[:, 0]][:, None, :])
+    for corner in range(1, own.shape[1]):
+        np.maximum(own_top, dot(t, x[own[:, corner]][:, None, :]), out=own_top)
+    if len(other) * other.shape[1] > len(x):   # many others: project every vertex once
+        proj = (t.reshape(-1, 3) @ x.T).reshape(r, k, len(x))
+        low = proj[:, :, other[:, 0]]
+        for corner in range(1, other.shape[1]):
+            np.minimum(low, proj[:, :, other[:, corner]], out=low)
+    else:                                      # few others: project just their corners
+        proj = (t.reshape(-1, 3) @ x[other.T.ravel()].T).reshape(r, k, other.shape[1], -1)
+        low = proj[:, :, 0, :]
+        for corner in range(1, other.shape[1]):
+            np.minimum(low, proj[:, :, corner, :], out=low)
+    low -= (own_top + slack * norms)[:, :, None]
+    keep = low[:, 0, :] <= 0.0
+    for direction in range(1, k):   # a loop over the few directions beats a strided reduce
+        keep &= low[:, direction, :] <= 0.0
+    return keep
+
+
+def _face_side_test(poly, t, u, f, slack) -> np.ndarray:
+    """VF pruning, exact direction: ``h (t.n) >= -(tol |h| + slack) |t|`` for every t at u."""
+    x, normal = poly.vertices[u], poly.face_normals[f]
+    origin = poly.geometry.face_origin[f]
+    height = x @ normal.T - (origin * normal).sum(axis=1)[None, :]            # (r, c)
+    norms = np.sqrt(np.einsum('rkj,rkj->rk', t, t))
+    rate = (t.reshape(-1, 3) @ normal.T).reshape(len(t), -1, len(f)) * height[:, None, :]
+    allowance = (poly.tol.interior * np.abs(height)[:, None, :] + slack) * norms[:, :, None]
+    rate += allowance
+    keep = rate[:, 0, :] >= 0.0
+    for direction in range(1, rate.shape[1]):
+        keep &= rate[:, direction, :] >= 0.0
+    return keep
 
 
 @dataclass(frozen=True)
@@ -275,6 +425,17 @@ class _RateTables:
         towards = poly.vertices[third] - geo.edge_start[:, None, :]
         towards -= (towards * unit[:, None, :]).sum(axis=2)[..., None] * unit[:, None, :]
         return cls(directions, towards)
+
+    def pruning_directions(self) -> np.ndarray:
+        """(nv, min(k, PRUNE_DIRECTIONS), 3): up to that many edge directions per vertex."""
+        degree = (np.abs(self.vertex_directions).sum(axis=2) > 0).sum(axis=1)
+        k = min(self.vertex_directions.shape[1], PRUNE_DIRECTIONS)
+        j = np.arange(k)[None, :]
+        slot = np.where(degree[:, None] > k, (j * degree[:, None]) // k,  # spread out
+                        np.minimum(j, np.maximum(degree[:, None] - 1, 0)))
+        subset = np.take_along_axis(self.vertex_directions, slot[:, :, None], axis=1)
+        subset[j >= degree[:, None]] = 0.0  # fewer edges than k: pad (neutral)
+        return subset
 
     def passes(self, kind: str, index: np.ndarray, g: np.ndarray, tol: float) -> np.ndarray:
         """No extreme direction at the finger decreases d: ``t.g >= -tol |t||g|``."""
