@@ -183,3 +183,14 @@ def test_grasps_json_counts_duplicates(capsys):
     assert only["duplicates"] == 0
     scale = cli.load_mesh("crossed_grooves")[0].scale
     assert only["relative_robustness"] == pytest.approx(only["robustness"] / scale)
+
+
+def test_grasps_time_limit_is_partial_with_exit_0(capsys):
+    code, out, _ = run(capsys, "grasps", "dimpled_dumbbell", "--json", "--time-limit", "0")
+    assert code == 0
+    data = json.loads(out)
+    assert data["partial"] is True and data["grasps"] == []
+    code, out, _ = run(capsys, "grasps", "dimpled_dumbbell", "--time-limit", "0")
+    assert code == 0 and "partial" in out
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
+    assert json.loads(out)["partial"] is False

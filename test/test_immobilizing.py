@@ -1,10 +1,14 @@
 """Enumeration of immobilizing grasps: hand cases and a brute-force check of the screen."""
 
+import pickle
+import time
+
 import numpy as np
 import pytest
+import trimesh
 
-from cage_planner.core import (CagingGraph, Polyhedron, SearchLimitError,
-                               find_immobilizing_grasps, plan_cage_at_node)
+from cage_planner.core import (CagingGraph, Polyhedron, find_immobilizing_grasps,
+                               plan_cage_at_node)
 from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.objects.test_solids import pit_bracket, pyramid, RectMesh
 
@@ -101,9 +105,37 @@ def test_ranking_and_max_results():
     assert [r.grasp.node for r in top] == [r.grasp.node for r in ranked[:2]]
 
 
-def test_time_limit():
-    with pytest.raises(SearchLimitError, match="time limit"):
-        find_immobilizing_grasps(poly_of("dimpled_dumbbell"), time_limit=0.0)
+def test_time_limit_returns_a_partial_list():
+    ranked = find_immobilizing_grasps(poly_of("dimpled_dumbbell"), time_limit=0.0)
+    assert ranked.partial and list(ranked) == []
+    whole = find_immobilizing_grasps(poly_of("dimpled_dumbbell"), time_limit=600.0)
+    assert not whole.partial and len(whole) == 1  # the dimple cage (parity baseline)
+    assert whole.stats["searched"] >= 1 and whole.stats["screened"] >= whole.stats["minima"]
+
+
+def bumpy_sphere(subdivisions, seed, amplitude=0.02):
+    """An icosphere of radius 1 with seeded radial noise: a scan-like blob, many minima."""
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    radius = 1.0 + np.random.default_rng(seed).uniform(-amplitude, amplitude, len(mesh.vertices))
+    return Polyhedron.from_arrays(mesh.vertices * radius[:, None], mesh.faces)
+
+
+def test_time_limit_is_checked_often():
+    # 5,120 faces: the screen alone takes seconds; a 50 ms limit must stop it within
+    # a few blocks (each a few ms), here allowed 0.5 s on a loaded 2-core machine
+    poly = bumpy_sphere(4, seed=1)
+    t0 = time.perf_counter()
+    ranked = find_immobilizing_grasps(poly, time_limit=0.05)
+    assert ranked.partial
+    assert time.perf_counter() - t0 < 0.05 + 0.5
+
+
+def test_partial_list_pickles():
+    # the compute pool sends results between processes
+    ranked = find_immobilizing_grasps(poly_of("crossed_grooves"))
+    back = pickle.loads(pickle.dumps(ranked))
+    assert back.partial is False and back.stats == ranked.stats
+    assert [r.grasp.node for r in back] == [r.grasp.node for r in ranked]
 
 
 # A groove block whose cage depth is known by hand (CrossedGrooves.sigma_max:

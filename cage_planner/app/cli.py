@@ -75,7 +75,9 @@ def _parser() -> argparse.ArgumentParser:
     grasps.add_argument('--contact-space', action='store_true',
                         help='keep false immobilizing grasps and skip tunnel curves '
                              '(the plain contact-space answer)')
-    grasps.add_argument('--time-limit', type=float, default=None, help='seconds in all')
+    grasps.add_argument('--time-limit', type=float, default=None, metavar='S',
+                        help='seconds in all: then the grasps found so far, marked partial '
+                             '(exit status 0)')
     grasps.add_argument('--min-depth', type=float, default=None, metavar='R',
                         help='drop cages shallower (sigma_max - sigma_0) than R times the object '
                              'size (bounding-box diagonal); default %g, 0 keeps all'
@@ -143,7 +145,7 @@ def _grasps(args) -> int:
                                       tunnels=not args.contact_space,
                                       min_depth=_min_depth(args, poly))
     if args.json:
-        print(json.dumps({'object': name, 'grasps': [
+        print(json.dumps({'object': name, 'partial': ranked.partial, 'grasps': [
             {'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
              'sigma_max': r.result.maximal.sigma, 'robustness': r.robustness,
              'relative_robustness': r.relative_robustness, 'duplicates': len(r.duplicates),
@@ -153,6 +155,9 @@ def _grasps(args) -> int:
         return 0
     print(f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): '
           f'{len(ranked)} immobilizing grasp(s)')
+    if ranked.partial:
+        print(f'partial: the time limit of {args.time_limit:g} s ran out; these are the cages '
+              'found so far')
     for k, r in enumerate(ranked, 1):
         copies = f'  (+{len(r.duplicates)} duplicate(s))' if r.duplicates else ''
         print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '

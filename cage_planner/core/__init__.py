@@ -21,7 +21,7 @@ from .caging_graph import CagingGraph
 from .classification import classify, classify_node, NodeClass
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
-from .immobilizing import find_immobilizing_grasps, RankedCage
+from .immobilizing import find_immobilizing_grasps, RankedCage, RankedCages
 from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .search import best_first_search
@@ -31,6 +31,7 @@ from .tunnels import Tunnel
 __all__ = [
     'CagePlannerError', 'CagingGraph', 'CagingResult', 'CagingSet', 'Grasp',
     'GraspRequestError', 'MeshValidationError', 'NodeClass', 'Polyhedron', 'RankedCage',
+    'RankedCages',
     'SearchLimitError', 'TOL', 'Tolerances', 'Tunnel', 'best_first_search', 'classify',
     'classify_node', 'count_nodes', 'evaluate_pairs', 'find_immobilizing_grasps',
     'plan_cage', 'plan_cage_at_node',

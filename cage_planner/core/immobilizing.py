@@ -109,7 +109,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
                              prune: bool = True,
-                             chunk: int = BLOCK_ELEMENTS) -> list[RankedCage]:
+                             chunk: int = BLOCK_ELEMENTS) -> 'RankedCages':
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
 
@@ -120,7 +120,10 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     max_results : int, optional
         Keep the best this many.
     time_limit : float, optional
-        Seconds for the whole enumeration; :class:`SearchLimitError` beyond.
+        Seconds for the whole enumeration. When it runs out the cages found
+        so far are returned, with ``partial`` set (checked before every
+        screening block, plateau, classification and search pop: a few
+        milliseconds apart).
     tunnels : bool
         True (default): only true immobilizing grasps (Theorem 1; false ones,
         Section IX.C, are dropped) and caging sets with tunnel curves. False:
@@ -141,40 +144,91 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         Elements (pairs x directions x corners) per screening block: the
         screen's memory is O(n) tables plus a few arrays of this size.
 
+    Returns
+    -------
+    RankedCages
+        A list of :class:`RankedCage`, best first, with ``partial`` and
+        ``stats``.
+
     """
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
-    keys, openings = screen_minima(poly, graph, chunk, deadline, prune)
     eps = poly.tol.plateau * poly.scale
-    minima, covered = [], set()
-    for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
-        if key in covered:
-            continue
-        _check_deadline(deadline, time_limit)
-        way_down, plateau = plateau_exit(graph, key, level, eps)
-        if way_down is None:
-            minima.append(key)
-            covered |= plateau
-    if tunnels:
-        minima = [key for key in minima if not classify_node(graph, key).false_immobilizing]
-    ranked = []
-    for key in minima:
-        remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
-        result = plan_cage_at_node(graph, key, time_limit=remaining, tunnels=tunnels)
-        if not result.caged:
-            continue  # a degenerate minimum whose cage is empty
-        robustness = result.maximal.sigma - result.immobilizing.distance
-        if robustness < min_depth:
-            continue  # too shallow to be a usable cage (Tolerances.min_depth)
-        ranked.append(RankedCage(result.immobilizing, result, robustness,
-                                 robustness / poly.scale))
+    stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
+                           'duplicates'), 0)
+    ranked: list[RankedCage] = []
+    partial = False
+    try:
+        keys, openings = screen_minima(poly, graph, chunk, deadline, prune)
+        stats['screened'] = len(keys)
+        minima, covered = [], set()
+        for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
+            if key in covered:
+                continue
+            _check_deadline(deadline, time_limit)
+            way_down, plateau = plateau_exit(graph, key, level, eps)
+            if way_down is None:
+                minima.append(key)
+                covered |= plateau
+        stats['minima'] = len(minima)
+        if tunnels:
+            true_minima = []
+            for key in minima:
+                _check_deadline(deadline, time_limit)
+                if not classify_node(graph, key).false_immobilizing:
+                    true_minima.append(key)
+            stats['false'] = len(minima) - len(true_minima)
+            minima = true_minima
+        for key in minima:
+            remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
+            result = plan_cage_at_node(graph, key, time_limit=remaining, tunnels=tunnels)
+            stats['searched'] += 1
+            if not result.caged:
+                stats['not_caged'] += 1
+                continue  # a degenerate minimum whose cage is empty
+            robustness = result.maximal.sigma - result.immobilizing.distance
+            if robustness < min_depth:
+                stats['shallow'] += 1
+                continue  # too shallow to be a usable cage (Tolerances.min_depth)
+            ranked.append(RankedCage(result.immobilizing, result, robustness,
+                                     robustness / poly.scale))
+    except SearchLimitError:
+        if deadline is None:
+            raise  # not our time limit: a search bound of its own
+        partial = True  # out of time: what was found so far, marked partial
     ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
     if dedupe_copies:
         ranked = dedupe(ranked, eps)
-    return ranked if max_results is None else ranked[:max_results]
+    stats['duplicates'] = sum(len(r.duplicates) for r in ranked)
+    stats['seconds'] = time.perf_counter() - t0
+    return RankedCages(ranked if max_results is None else ranked[:max_results], partial, stats)
+
+
+class RankedCages(list):
+    """
+    The ranked cages of :func:`find_immobilizing_grasps`: a list, plus how it was found.
+
+    Attributes
+    ----------
+    partial : bool
+        The time limit ran out: these are the cages found so far (every
+        listed cage is complete; others may be missing).
+    stats : dict
+        ``screened`` (nodes passing the first-order screen), ``minima``
+        (plateau minima among them), ``false`` (false immobilizing grasps
+        dropped), ``searched``, ``not_caged`` (empty cages), ``shallow``
+        (below the minimum depth), ``duplicates`` (merged copies) and
+        ``seconds``.
+
+    """
+
+    def __init__(self, cages=(), partial: bool = False, stats: dict | None = None):
+        super().__init__(cages)
+        self.partial = partial
+        self.stats = dict(stats or {})
 
 
 def dedupe(ranked: list[RankedCage], eps: float) -> list[RankedCage]:
