@@ -461,7 +461,7 @@ def test_ring_has_a_false_immobilizing_grasp():
     # the edge raises d), but in free space finger 1 can move towards finger 2.
     poly = bundled("ring")
     graph = CagingGraph(poly)
-    ranked = find_immobilizing_grasps(poly, tunnels=False)  # contact-space minima
+    ranked = find_immobilizing_grasps(poly, tunnels=False, min_depth=0.0)  # every minimum
     across = [r for r in ranked if r.grasp.distance > 0.08]
     assert len(across) == 1
     got = classify_node(graph, across[0].grasp.node)
@@ -471,7 +471,7 @@ def test_ring_has_a_false_immobilizing_grasp():
     assert inside and all(classify_node(graph, r.grasp.node).free == "immobilizing"
                           for r in inside)
     # with classification on, the enumeration keeps exactly the true ones
-    true_ones = find_immobilizing_grasps(poly)
+    true_ones = find_immobilizing_grasps(poly, min_depth=0.0)
     assert {r.grasp.node for r in true_ones} == {r.grasp.node for r in inside}
 
 

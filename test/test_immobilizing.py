@@ -228,11 +228,13 @@ def test_symmetric_copies_are_one_cage(n_pits):
 
 
 def test_different_cages_are_not_merged():
-    # pit_bracket: two cages of equal depth 6 mm but sigma_0 6 mm and 38 mm
-    # (parity baseline): equal robustness alone does not make a duplicate
+    # pit_bracket's defaults: two cages of equal depth hp = 3 mm (each breaks
+    # when a finger leaves its pit) at different sigma_0: equal robustness
+    # alone does not make a duplicate
     ranked = find_immobilizing_grasps(Polyhedron.from_arrays(*pit_bracket()))
     assert len(ranked) == 2 and not any(r.duplicates for r in ranked)
-    assert ranked[0].robustness == pytest.approx(ranked[1].robustness)
+    assert ranked[0].robustness == pytest.approx(ranked[1].robustness) == pytest.approx(0.003)
+    assert abs(ranked[0].grasp.distance - ranked[1].grasp.distance) > 0.01
 
 
 def perturbed(name, seed, amplitude):

@@ -39,8 +39,15 @@ or tessellation noise, DESIGN.md section 6b): it is dropped. Near-duplicate
 cages are then merged (:func:`dedupe`): one is kept, the others are listed
 in its ``duplicates``.
 
-Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
-(as ``count_nodes``), plus one search per grasp found.
+Cost: the screen considers O(nv^2 + nv ne + nv nf + ne^2) pairs (as
+``count_nodes``) in bounded blocks (:func:`iter_screened`: memory O(n)
+tables plus ``BLOCK_ELEMENTS``), and a bound per block drops almost all of
+them before any closed form is evaluated; then one search per minimum.
+Where the memory went before (1,792-face UV sphere, 4.8 GB peak, measured
+with getrusage on the screen alone, the searches added nothing): the
+screen gathered each pair's edge directions, padded to the largest vertex
+degree (32 at a UV sphere's poles), for 1M-pair chunks, and kept several
+such (1M, 32, 3) arrays alive at once.
 """
 
 from __future__ import annotations
