@@ -6,6 +6,7 @@ import pytest
 import trimesh
 
 from cage_planner.app import cli, report
+from cage_planner.core import count_nodes
 from cage_planner.objects import bundled as bundled_meshes
 
 CONTRACT_KEYS = {"caged", "requested", "immobilizing", "initial", "intermediate", "maximal",
@@ -33,7 +34,22 @@ def test_solve_json_contract(capsys):
         assert {"p1", "p2", "distance", "features"} <= data[key]["puncture"].keys()
     assert data["maximal"]["sigma"] == pytest.approx(0.030)
     assert isinstance(data["intermediate"], list)
-    assert data["nodes_total"] > data["nodes_evaluated"] > 0
+    assert data["nodes_evaluated"] > 0
+    assert data["nodes_total"] is None  # the O(n^2) count is not the default
+
+
+def test_nodes_total_only_with_count(capsys):
+    p1, p2 = bundled_meshes.BUNDLED["crossed_grooves"].demo_grasp
+    grasp = ["--grasp", *map(str, p1 + p2), "--json"]
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--count")
+    counted = json.loads(out)
+    poly = cli.load_mesh("crossed_grooves")[0]
+    # the count is the whole graph: count_nodes's total, larger than the explored part
+    assert counted["nodes_total"] == count_nodes(poly)["total"]
+    assert counted["nodes_total"] > counted["nodes_evaluated"]
+    # --no-count is still accepted (old scripts) and changes nothing
+    code, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--no-count")
+    assert code == 0 and json.loads(out)["nodes_total"] is None
 
 
 def test_not_caged_is_an_answer_with_exit_0(capsys):
@@ -139,14 +155,16 @@ def test_text_names_every_caging_set_by_its_kind():
     assert "maximal caging set: openings [0.01, 0.05)  4 immobilizing grasp(s); puncture " \
         "edge 3 - face 4, opening 0.05, fingers at 0.0 0.0 0.025  0.0 0.0 -0.025" in lines
     # the set holding the request is the core's request_in: the second intermediate one
-    assert lines[-2] == "your grasp at opening 0.035 is inside the intermediate caging set " \
+    assert lines[-3] == "your grasp at opening 0.035 is inside the intermediate caging set " \
         "(sigma = 0.04)"
+    # depth = maximal sigma - sigma_0 of the immobilizing grasp: 0.05 - 0.01 (_four_sets)
+    assert lines[-2] == "cage depth (sigma_max - sigma_0): 0.04"
     assert lines[-1] == "search: 9 steps, 20 nodes evaluated of 80 (25.00%), 0.500 s"
 
 
 def test_text_of_a_request_above_sigma_max():
     lines = report.format_result(_four_sets(0.06, None)).splitlines()
-    assert lines[-2] == "your grasp at opening 0.06 is at or above sigma_max = 0.05: not " \
+    assert lines[-3] == "your grasp at opening 0.06 is at or above sigma_max = 0.05: not " \
         "caged at this opening (the object can escape before the fingers close)"
 
 
@@ -185,3 +203,66 @@ def test_demo_prints_what_solve_prints_and_writes_the_plot(capsys, tmp_path):
     assert demo[start + len(body)].startswith("search: 19 steps, ")
     assert f"result received on 'caging_results': object_id {name!r}, caged True, " \
         "19 closed-list openings" in demo
+
+
+def test_solve_reports_the_depth_and_flags_a_shallow_cage(capsys):
+    shape = bundled_meshes.CROSSED_GROOVES
+    depth = shape.sigma_max - shape.sigma_0  # 8 mm, by hand (CrossedGrooves.sigma_max)
+    grasp = ["--grasp", *map(str, shape.demo_grasp()[0] + shape.demo_grasp()[1])]
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--json")
+    data = json.loads(out)
+    assert data["depth"] == pytest.approx(depth) and data["shallow"] is False
+    scale = cli.load_mesh("crossed_grooves")[0].scale
+    above = str(2 * depth / scale)  # a minimum of twice the depth: flagged, still caged
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--json", "--min-depth", above)
+    data = json.loads(out)
+    assert data["caged"] is True and data["shallow"] is True
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp, "--min-depth", above)
+    assert "SHALLOW" in out
+    _, out, _ = run(capsys, "solve", "crossed_grooves", *grasp)
+    assert "cage depth" in out and "SHALLOW" not in out
+
+
+def test_grasps_min_depth_is_relative_to_the_size(capsys):
+    shape = bundled_meshes.CROSSED_GROOVES
+    relative = (shape.sigma_max - shape.sigma_0) / cli.load_mesh("crossed_grooves")[0].scale
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json",
+                    "--min-depth", str(0.5 * relative))
+    assert len(json.loads(out)["grasps"]) == 1
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json",
+                    "--min-depth", str(2 * relative))
+    assert json.loads(out)["grasps"] == []
+    code, _, err = run(capsys, "grasps", "crossed_grooves", "--min-depth", "-1")
+    assert code == 2 and "--min-depth" in err
+
+
+def test_grasps_text_points_paste_back_into_solve(capsys):
+    code, out, _ = run(capsys, "grasps", "ring", "--top", "1")
+    assert code == 0
+    points = out.split("fingers at ")[1].split()[:6]
+    _, best, _ = run(capsys, "grasps", "ring", "--top", "1", "--json")
+    grasp = json.loads(best)["grasps"][0]["grasp"]
+    # repr digits: the printed points are the grasp's floats exactly
+    assert [float(v) for v in points] == grasp["p1"] + grasp["p2"]
+    code, out, err = run(capsys, "solve", "ring", "--grasp", *points, "--json")
+    assert code == 0, err
+    assert json.loads(out)["immobilizing"]["distance"] == grasp["distance"]
+
+
+def test_grasps_json_counts_duplicates(capsys):
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
+    (only,) = json.loads(out)["grasps"]
+    assert only["duplicates"] == 0
+    scale = cli.load_mesh("crossed_grooves")[0].scale
+    assert only["relative_robustness"] == pytest.approx(only["robustness"] / scale)
+
+
+def test_grasps_time_limit_is_partial_with_exit_0(capsys):
+    code, out, _ = run(capsys, "grasps", "dimpled_dumbbell", "--json", "--time-limit", "0")
+    assert code == 0
+    data = json.loads(out)
+    assert data["partial"] is True and data["grasps"] == []
+    code, out, _ = run(capsys, "grasps", "dimpled_dumbbell", "--time-limit", "0")
+    assert code == 0 and "partial" in out
+    _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
+    assert json.loads(out)["partial"] is False

@@ -18,12 +18,10 @@ import sys
 import numpy as np
 
 from . import report
-from ..core import CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage, Polyhedron
+from ..core import (CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage,
+                    Polyhedron, TOL)
+from ..core.planner import cage_depth
 from ..objects import bundled as bundled_meshes
-
-#: Above this many faces ``solve`` skips the O(n^2) count of nodes_total
-#: unless ``--count`` asks for it (about a minute at this size).
-COUNT_MAX_FACES = 20_000
 
 _NEGATIVE_NUMBER = re.compile(r'^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$')
 
@@ -52,15 +50,19 @@ def _parser() -> argparse.ArgumentParser:
                             'demo grasp)')
     solve.add_argument('--json', action='store_true', help='print one JSON object')
     solve.add_argument('--plot', metavar='FILE.png', help='write the closed-list plot (Fig. 3)')
-    solve.add_argument('--no-count', action='store_true',
-                       help='skip counting all nodes of G (nodes_total is then null)')
     solve.add_argument('--count', action='store_true',
-                       help=f'count all nodes of G even above {COUNT_MAX_FACES} faces '
-                            '(O(n^2) time)')
+                       help='also count every node of G (nodes_total; O(n^2) time: 75 s at '
+                            '9k faces). Off by default: nodes_total is then null')
+    solve.add_argument('--no-count', action='store_true',
+                       help='accepted for compatibility and ignored: not counting is the '
+                            'default now')
     solve.add_argument('--time-limit', type=float, default=None, help='seconds for the search')
     solve.add_argument('--all-tunnels', action='store_true',
                        help='find every false immobilizing grasp first, so tunnel curves are '
                             'known from both ends (O(n^2) extra work)')
+    solve.add_argument('--min-depth', type=float, default=None, metavar='R',
+                       help='flag a cage shallower than R times the object size (bounding-box '
+                            'diagonal) as shallow; default %g' % TOL.min_depth)
     solve.set_defaults(func=_solve)
     # argparse takes "-1.5e-05" for an option (its negative-number pattern
     # has no exponent); coordinates print that way, so accept them.
@@ -74,7 +76,13 @@ def _parser() -> argparse.ArgumentParser:
     grasps.add_argument('--contact-space', action='store_true',
                         help='keep false immobilizing grasps and skip tunnel curves '
                              '(the plain contact-space answer)')
-    grasps.add_argument('--time-limit', type=float, default=None, help='seconds in all')
+    grasps.add_argument('--time-limit', type=float, default=None, metavar='S',
+                        help='seconds in all: then the grasps found so far, marked partial '
+                             '(exit status 0)')
+    grasps.add_argument('--min-depth', type=float, default=None, metavar='R',
+                        help='drop cages shallower (sigma_max - sigma_0) than R times the object '
+                             'size (bounding-box diagonal); default %g, 0 keeps all'
+                             % TOL.min_depth)
     grasps.set_defaults(func=_grasps)
 
     meshes = sub.add_parser('meshes', help='list the bundled meshes')
@@ -109,19 +117,18 @@ def _solve(args) -> int:
         p1, p2 = map(np.array, bundled_meshes.BUNDLED[args.mesh].demo_grasp)
     else:
         raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
-    count = not args.no_count and (args.count or poly.n_faces <= COUNT_MAX_FACES)
-    if not count and not args.no_count:
-        print(f'cage-planner: note: {poly.n_faces} faces: nodes_total not counted '
-              '(O(n^2); pass --count to count it)', file=sys.stderr)
-    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=count,
+    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=args.count,
                        all_tunnels=args.all_tunnels)
+    depth = cage_depth(result, poly, _min_depth(args, poly))
     if args.plot:
         from .plotting import plot_closed_list
         plot_closed_list(result, args.plot, title=name)
+    data = {**result.to_dict(), **depth}
     if args.json:
-        print(json.dumps(result.to_dict()))
+        print(json.dumps(data))
     else:
-        print(format_result(result, name, poly))
+        print(report.format_result(
+            data, f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)'))
         if args.plot:
             print(f'plot: {args.plot}')
     return 0
@@ -132,23 +139,36 @@ def _grasps(args) -> int:
     if args.top is not None and args.top < 1:
         raise CagePlannerError('--top must be at least 1')
     ranked = find_immobilizing_grasps(poly, args.top, time_limit=args.time_limit,
-                                      tunnels=not args.contact_space)
+                                      tunnels=not args.contact_space,
+                                      min_depth=_min_depth(args, poly))
     if args.json:
-        print(json.dumps({'object': name, 'grasps': [
+        print(json.dumps({'object': name, 'partial': ranked.partial, 'grasps': [
             {'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
              'sigma_max': r.result.maximal.sigma, 'robustness': r.robustness,
-             'relative_robustness': r.relative_robustness,
+             'relative_robustness': r.relative_robustness, 'duplicates': len(r.duplicates),
              'initial': r.result.initial.to_dict(),
              'intermediate': [s.to_dict() for s in r.result.intermediate],
              'maximal': r.result.maximal.to_dict()} for r in ranked]}))
         return 0
     print(f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): '
           f'{len(ranked)} immobilizing grasp(s)')
+    if ranked.partial:
+        print(f'partial: the time limit of {args.time_limit:g} s ran out; these are the cages '
+              'found so far')
     for k, r in enumerate(ranked, 1):
+        copies = f'  (+{len(r.duplicates)} duplicate(s))' if r.duplicates else ''
         print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '
-              f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.1f}%)  '
-              f'{report.format_grasp(r.grasp.to_dict())}')
+              f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.3g}% of the size)  '
+              f'{report.format_grasp(r.grasp.to_dict())}{copies}')
     return 0
+
+
+def _min_depth(args, poly: Polyhedron) -> float:
+    """``--min-depth`` (relative to the object's size) as a length."""
+    relative = poly.tol.min_depth if args.min_depth is None else args.min_depth
+    if not relative >= 0:
+        raise CagePlannerError(f'--min-depth must be >= 0, got {relative}')
+    return relative * poly.scale
 
 
 def _meshes(args) -> int:
@@ -165,7 +185,7 @@ def _demo(args) -> int:
         name = bundled_meshes.default_name()
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
                                          no_count=False, count=False, time_limit=None,
-                                         all_tunnels=False))
+                                         all_tunnels=False, min_depth=None))
     from ..ros.demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
 

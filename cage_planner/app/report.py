@@ -73,6 +73,7 @@ def format_result(data: dict, title: str | None = None) -> str:
         if len(sets) == 1:
             lines.append('maximal caging set: the initial set (one puncture leads to escape)')
         lines.append(_request_line(data, sets))
+        lines.append(_depth_line(data))
     if data['escape'] is not None:
         lines.append(f"escape at {format_grasp(data['escape'])}")
     for tunnel in data['tunnels']:
@@ -86,6 +87,22 @@ def format_result(data: dict, title: str | None = None) -> str:
     lines.append(f"search: {data['steps']} steps, {data['nodes_evaluated']} nodes evaluated"
                  f"{share}, {data['seconds']:.3f} s")
     return '\n'.join(lines)
+
+
+def _depth_line(data):
+    """
+    Give the cage's depth sigma_max - sigma_0, flagged when ``data`` says it is shallow.
+
+    ``data['shallow']`` and ``data['min_depth']`` are the CLI's (``solve``
+    judges the depth against ``--min-depth``); without them only the depth
+    is printed.
+    """
+    depth = data['maximal']['sigma'] - data['immobilizing']['distance']
+    line = f'cage depth (sigma_max - sigma_0): {depth:.6g}'
+    if data.get('shallow'):
+        line += (f" < minimum {data['min_depth']:.3g}: SHALLOW, not a usable cage (float or "
+                 'tessellation noise; --min-depth sets the minimum)')
+    return line
 
 
 def _request_line(data, sets):

@@ -23,7 +23,7 @@ from .caging_graph import CagingGraph
 from .classification import classify, classify_node, NodeClass
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
-from .immobilizing import find_immobilizing_grasps, RankedCage
+from .immobilizing import find_immobilizing_grasps, RankedCage, RankedCages
 from .object_pipeline import (PipelineReport, prepare_mesh_file, prepare_object,
                               PreparedObject, StepReport)
 from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_node
@@ -35,7 +35,8 @@ from .tunnels import Tunnel
 __all__ = [
     'CagePlannerError', 'CagingGraph', 'CagingResult', 'CagingSet', 'Grasp',
     'GraspRequestError', 'MeshValidationError', 'NodeClass', 'PipelineReport', 'Polyhedron',
-    'PreparedObject', 'RankedCage', 'StepReport', 'prepare_mesh_file', 'prepare_object',
+    'PreparedObject', 'RankedCage', 'RankedCages', 'StepReport', 'prepare_mesh_file',
+    'prepare_object',
     'SearchLimitError', 'TOL', 'Tolerances', 'Tunnel', 'best_first_search', 'classify',
     'classify_node', 'count_nodes', 'evaluate_pairs', 'find_immobilizing_grasps',
     'plan_cage', 'plan_cage_at_node',

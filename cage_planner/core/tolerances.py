@@ -46,6 +46,14 @@ class Tolerances:
         Object pipeline: an open boundary loop is filled only when all its
         vertices lie within ``hole_plane * scale`` of its best-fit plane
         (and it is star-shaped about its centroid in that plane).
+    min_depth : float
+        A cage is usable only when its depth ``sigma_max - sigma_0`` is at
+        least ``min_depth * scale``: shallower ones come from float and
+        tessellation noise (a tessellated sphere showed "cages" 3e-7 of its
+        size deep) or are too shallow for any real finger to hold, so
+        ``find_immobilizing_grasps`` drops them and ``solve`` flags them.
+        1e-4 of the bounding-box diagonal is 10 um on a 10 cm part, far above
+        float noise (``plateau``) and below any cage a gripper relies on.
 
     """
 
@@ -58,6 +66,7 @@ class Tolerances:
     plateau: float = 1e-9
     weld: float = 1e-4
     hole_plane: float = 1e-4
+    min_depth: float = 1e-4
 
 
 TOL = Tolerances()

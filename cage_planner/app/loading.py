@@ -1,0 +1,139 @@
+"""
+From a command-line MESH argument to the prepared bodies the planner plans on.
+
+One path for every command (``solve``, ``grasps``, ``prepare``): a bundled
+name or a file (any format trimesh reads, or a URDF) goes through the
+object pipeline (:mod:`cage_planner.core.object_pipeline`: units, weld,
+pieces, holes, orientation, union, clean, validation), so a multi-piece,
+seamed or millimetre mesh is planned on as the solid it describes. A mesh
+that already is one valid polyhedron passes through unchanged.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..core import CagePlannerError, GraspRequestError, Polyhedron
+from ..core.object_pipeline import prepare_mesh_file, prepare_object, PreparedObject, UNITS
+from ..objects import bundled
+
+
+@dataclass(frozen=True)
+class LoadedObject:
+    """
+    A MESH argument, prepared.
+
+    Attributes
+    ----------
+    name : str
+        What the user named (a path or a bundled name).
+    prepared : PreparedObject
+        Bodies in metres, largest first, and the pipeline's report.
+
+    """
+
+    name: str
+    prepared: PreparedObject
+
+    @property
+    def bodies(self) -> list[Polyhedron]:
+        """Return the bodies (metres), largest first."""
+        return self.prepared.bodies
+
+    def describe(self) -> str:
+        """Return one line: name, bodies, their sizes, the unit."""
+        sizes = ', '.join(f'{b.n_vertices} vertices, {b.n_faces} faces' for b in self.bodies)
+        unit = self.prepared.input_unit
+        scaled = '' if unit == 'm' and self.prepared.factor == 1.0 else (
+            f'; input in {unit}, x{self.prepared.factor:g} to metres')
+        plural = 'body' if len(self.bodies) == 1 else 'bodies'
+        return f'object: {self.name} ({len(self.bodies)} {plural}: {sizes}; lengths in m{scaled})'
+
+    def to_dict(self) -> dict:
+        """Return the JSON form: name, unit, bodies and the pipeline report."""
+        return {'name': self.name, 'unit': 'm', 'input_unit': self.prepared.input_unit,
+                'factor': self.prepared.factor,
+                'bodies': [{'vertices': b.n_vertices, 'faces': b.n_faces}
+                           for b in self.bodies],
+                'pipeline': self.prepared.report.to_dict()}
+
+
+def add_object_options(parser: argparse.ArgumentParser) -> None:
+    """Add MESH and the options every command shares: --units, --scale, --save-mesh."""
+    parser.add_argument('mesh', help='mesh file (STL, OBJ, PLY, OFF, GLB, ...), a URDF (its '
+                                     'first link), or a bundled mesh name')
+    parser.add_argument('--units', choices=sorted(UNITS), default=None,
+                        help="unit of the file's coordinates (default m; results are in m)")
+    parser.add_argument('--scale', type=float, default=1.0, metavar='S',
+                        help='extra factor on the coordinates (default 1)')
+    parser.add_argument('--save-mesh', metavar='OUT', default=None,
+                        help='write the prepared solid(s) the planner uses (format from the '
+                             'suffix: .ply, .obj, .off, .stl)')
+
+
+def load_object(args: argparse.Namespace) -> LoadedObject:
+    """
+    Prepare the object named by ``args.mesh`` with ``args.units`` and ``args.scale``.
+
+    Writes ``args.save_mesh`` when given.
+
+    Raises
+    ------
+    CagePlannerError
+        Neither a file nor a bundled name, or a pipeline step refused.
+
+    """
+    name = args.mesh
+    path = Path(name)
+    if path.is_file():
+        prepared = prepare_mesh_file(path, units=args.units, scale=args.scale)
+    elif name in bundled.names():
+        mesh = bundled.load(name)
+        prepared = prepare_object(np.array(mesh.vertices), np.array(mesh.faces),
+                                  units=args.units or 'm', scale=args.scale)
+    else:
+        raise CagePlannerError(
+            f'{name!r} is neither a mesh file nor a bundled mesh '
+            f"(bundled: {', '.join(bundled.names())})")
+    loaded = LoadedObject(name, prepared)
+    if getattr(args, 'save_mesh', None):
+        prepared.write(args.save_mesh)
+    return loaded
+
+
+def body_of_grasp(loaded: LoadedObject, p1, p2) -> int:
+    """
+    Return the index of the body both finger points lie on.
+
+    With one body that is body 0 (the on-surface check is the planner's).
+    With several, each point belongs to the body whose surface is nearest;
+    a grasp across two bodies is refused: the paper's fingers cage one solid.
+
+    Raises
+    ------
+    GraspRequestError
+        The two points are nearest to different bodies.
+
+    """
+    if len(loaded.bodies) == 1:
+        return 0
+    owners = [_nearest_body(loaded.bodies, np.asarray(p, dtype=float)) for p in (p1, p2)]
+    if owners[0] != owners[1]:
+        raise GraspRequestError(
+            f'the finger points lie on different bodies ({owners[0]} and {owners[1]}) of '
+            f'{loaded.name}; the object has {len(loaded.bodies)} separate bodies (pieces '
+            'farther apart than the weld tolerance): grasp one of them')
+    return owners[0]
+
+
+def _nearest_body(bodies, point) -> int:
+    """Index of the body whose surface is nearest to ``point`` (3,)."""
+    distances = []
+    for body in bodies:
+        _, distance, _ = body.trimesh.nearest.on_surface(point[None, :])
+        distances.append(float(distance[0]))
+    return int(np.argmin(distances))
