@@ -20,7 +20,7 @@ class GraphStub:
     """Just what analysis needs: tolerances, a scale and adjacency."""
 
     def __init__(self, adjacency):
-        self.poly = SimpleNamespace(tol=TOL, scale=1.0)
+        self.poly = SimpleNamespace(plateau_eps=TOL.plateau * 1.0)
         self._adjacency = adjacency
 
     def neighbours(self, node):

@@ -43,7 +43,7 @@ def brute_force_minima(poly):
     """Every node of G whose plateau has no lower neighbour (no screen)."""
     graph = CagingGraph(poly)
     keys, d = graph.all_nodes()
-    eps = poly.tol.plateau * poly.scale
+    eps = poly.plateau_eps
     neighbourhoods = graph.neighbourhoods(keys.tolist())
     lowest = np.array([nd.min() if len(nd) else np.inf for _, nd in neighbourhoods])
     value = dict(zip(keys.tolist(), d.tolist()))

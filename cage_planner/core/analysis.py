@@ -23,7 +23,7 @@ neighbours are all at least as high (within eps), grouping adjacent
 equal-valued nodes into one plateau and keeping one representative per
 plateau (the first popped), which contains every Definition-11 minimum.
 
-The tolerance is ``eps = tol.plateau * scale`` (a length).
+The tolerance is ``eps = poly.plateau_eps`` (``tol.plateau * scale``, a length).
 
 The caging set bounded by puncture k is the component of v0 in
 ``{d < sigma_k}``: in Prim's order exactly the nodes popped before the
@@ -87,7 +87,7 @@ class ClosedListAnalysis:
 
 def analyse_closed_list(graph: CagingGraph, trace: SearchTrace) -> ClosedListAnalysis:
     """Punctures and minima of a search trace (module doc for the rules)."""
-    eps = graph.poly.tol.plateau * graph.poly.scale
+    eps = graph.poly.plateau_eps
     return ClosedListAnalysis(
         punctures=_punctures(trace, eps),
         minima_positions=_minima(graph, trace, eps),

@@ -30,7 +30,7 @@ false immobilizing grasp (Theorem 1, Section IX.C,
 plain contact-space answer.
 
 Each grasp then gets its caging sets by the same search as a request
-(:func:`planner.plan_cage_at_node`, with tunnel curves) and the list is
+(:func:`caging_sets.plan_cage_at_node`, with tunnel curves) and the list is
 ranked by robustness ``sigma_max - sigma_0``, largest first.
 
 Cost: the screen is O(nv^2 + nv ne + nv nf + ne^2) closed-form evaluations
@@ -45,13 +45,12 @@ import time
 import numpy as np
 
 from .caging_graph import CagingGraph
+from .caging_sets import CagingResult, Grasp, plan_cage_at_node
 from .classification import classify_node
 from .critical_points import CLOSED_FORMS, EE, pair_chunks, VE, VF, VV
 from .exceptions import SearchLimitError
-from .planner import CagingResult, Grasp, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .squeeze import plateau_exit
-from .tunnels import tunnels_at
 
 
 @dataclass(frozen=True)
@@ -105,7 +104,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     deadline = None if time_limit is None else t0 + time_limit
     graph = CagingGraph(poly)
     keys, openings = screen_minima(poly, graph, chunk, deadline)
-    eps = poly.tol.plateau * poly.scale
+    eps = poly.plateau_eps
     minima, covered = [], set()
     for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
         if key in covered:
@@ -128,32 +127,6 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                                  robustness / result.immobilizing.distance))
     ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
     return ranked if max_results is None else ranked[:max_results]
-
-
-def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
-    """
-    Find every false immobilizing grasp of the object and add its tunnel edges.
-
-    With the tunnels known from both ends, a search that reaches a tunnel's
-    lower end can climb it before it meets the false minimum through contact
-    space (Section IX.E adds every tunnel to G). Cost: the O(n^2) screen of
-    :func:`screen_minima`.
-
-    Returns
-    -------
-    list of tunnels.Tunnel
-
-    """
-    poly = graph.poly
-    eps = poly.tol.plateau * poly.scale
-    keys, openings = screen_minima(poly, graph, chunk)
-    added = []
-    for key, level in zip(keys.tolist(), openings.tolist()):
-        if plateau_exit(graph, key, level, eps)[0] is None:
-            for tunnel in tunnels_at(graph, key):
-                graph.add_edge(key, tunnel.end)
-                added.append(tunnel)
-    return added
 
 
 def screen_minima(poly: Polyhedron, graph: CagingGraph, chunk: int = 1_000_000,

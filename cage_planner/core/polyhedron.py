@@ -87,7 +87,7 @@ class Polyhedron:
         vertices, faces = _merge_and_compact(vertices, faces, tol)
         _validate_faces(vertices, faces, tol)
         _validate_closed_manifold(faces, len(vertices))
-        _validate_volume(vertices, faces)
+        _validate_volume(vertices, faces, tol)
         vertices.setflags(write=False)
         faces.setflags(write=False)
         return cls(vertices, faces, tol)
@@ -137,6 +137,16 @@ class Polyhedron:
     def scale(self) -> float:
         """Length of the bounding-box diagonal (the unit of every tolerance)."""
         return float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
+
+    @cached_property
+    def plateau_eps(self) -> float:
+        """
+        Return the opening tolerance ``tol.plateau * scale`` (metres).
+
+        Two openings closer than this are equal: ties and plateaus in the
+        squeeze, the search, the closed-list analysis and the enumeration.
+        """
+        return self.tol.plateau * self.scale
 
     def feature_kind(self, ids) -> np.ndarray:
         """Kind (VERTEX, EDGE, FACE) of global feature ids, shape of ``ids``."""
@@ -430,7 +440,7 @@ def _validate_closed_manifold(faces, n_vertices):
             'separate fans of faces (bow-tie vertices)')
 
 
-def _validate_volume(vertices, faces):
+def _validate_volume(vertices, faces, tol):
     n_faces = len(faces)
     edge_faces = np.argsort(
         np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
@@ -446,7 +456,7 @@ def _validate_volume(vertices, faces):
     signed = np.einsum('ij,ij->i', tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
     volume = np.bincount(label, weights=signed, minlength=n_parts)
     scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    if volume[0] <= 1e-12 * scale ** 3:
+    if volume[0] <= tol.volume * scale ** 3:
         raise MeshValidationError(
             f'mesh has non-positive volume {volume[0]:.3g}: its faces are wound '
             'inward (an inside-out mesh); flip the winding')

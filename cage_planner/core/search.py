@@ -119,7 +119,7 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
     deadline = None if time_limit is None else t0 + time_limit
     counter = itertools.count()
     window = LOOKAHEAD if lookahead is None else lookahead
-    eps = graph.poly.tol.plateau * graph.poly.scale
+    eps = graph.poly.plateau_eps
     heappush, heappop = heapq.heappush, heapq.heappop
     # heap entries: (d, tie-breaking counter, node key, parent position in X)
     open_heap = [(float(start_d), next(counter), int(start), -1)]

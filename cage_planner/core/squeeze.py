@@ -119,7 +119,7 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
 
     """
     poly = graph.poly
-    eps = poly.tol.plateau * poly.scale
+    eps = poly.plateau_eps
     closure1 = poly.face_closure[f1]
     closure2 = poly.face_closure[f2]
     keys, d = graph.nodes_among(closure1, closure2)

@@ -34,7 +34,15 @@ class Tolerances:
         ``surface * scale`` of it.
     plateau : float
         Two openings are equal when they differ by less than
-        ``plateau * scale`` (ties and plateaus in the search analysis).
+        ``plateau * scale`` (ties and plateaus; ``Polyhedron.plateau_eps``).
+    ray : float
+        Ray casts of the tunnel curves (Section IX.E): a hit within
+        ``ray * scale`` of the ray's origin is the contact the ray leaves
+        from, and a first hit within ``ray * scale`` of the other finger (or
+        none) means the fingers meet.
+    volume : float
+        A closed mesh whose volume is at most ``volume * scale**3`` is
+        inside-out (wound inward) or flat.
 
     """
 
@@ -45,6 +53,8 @@ class Tolerances:
     merge: float = 1e-10
     surface: float = 1e-6
     plateau: float = 1e-9
+    ray: float = 1e-9
+    volume: float = 1e-12
 
 
 TOL = Tolerances()

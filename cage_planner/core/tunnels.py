@@ -11,11 +11,13 @@ node; if the fingers meet first, the curve ends at an escape. d decreases
 along the whole curve, so the tunnel is an edge of G from q0 to a lower node
 and the sublevel equivalence of F, U and G is restored (IX.E).
 
-When tunnels are known. The planner adds a tunnel when the squeeze or the
-search meets its false minimum (lazily, at no cost elsewhere);
-``plan_cage(..., all_tunnels=True)`` first finds every false minimum of the
-object (``immobilizing.add_all_tunnels``, an O(n^2) screen) so each tunnel is
-usable from its lower end too, as G with all tunnel edges of Section IX.E.
+When tunnels are known. :class:`TunnelSet` is the one owner of the tunnels
+found on a graph. As the search's (and the squeeze's) ``at_minimum`` hook it
+adds a tunnel when they meet its false minimum (lazily, at no cost
+elsewhere); ``plan_cage(..., all_tunnels=True)`` first pre-fills it with
+every false minimum of the object (:meth:`TunnelSet.add_false_minima` on the
+O(n^2) screen ``immobilizing.screen_minima``) so each tunnel is usable from
+its lower end too, as G with all tunnel edges of Section IX.E.
 
 Which finger moves. With M_i' empty the surface near p_i lies outside the
 open medial hemisphere H_i, so H_i is all free or all solid; M_i non-empty
@@ -32,6 +34,7 @@ import numpy as np
 
 from .caging_graph import CagingGraph
 from .classification import classify_node
+from .squeeze import plateau_exit
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,75 @@ class Tunnel:
     meets: bool
 
 
+class TunnelSet:
+    """
+    The tunnel curves found on one caging graph; the ``at_minimum`` hook.
+
+    Each node is classified once. A tunnel found is added to the graph as
+    an edge (:meth:`CagingGraph.add_edge`) and kept in :attr:`found`, in the
+    order found.
+
+    Parameters
+    ----------
+    graph : CagingGraph
+        The graph the tunnels are added to.
+
+    """
+
+    def __init__(self, graph: CagingGraph):
+        self.graph = graph
+        #: The tunnels added so far, in the order found.
+        self.found: list[Tunnel] = []
+        self._tried: set[int] = set()
+
+    def __call__(self, key: int, d: float) -> list[tuple[int, float]]:
+        """
+        Return the tunnel ends from node ``key``: the search's ``at_minimum`` hook.
+
+        Parameters
+        ----------
+        key : int
+            A popped node none of whose neighbours is lower.
+        d : float
+            Its opening (metres; unused: the classification decides).
+
+        Returns
+        -------
+        list of (int, float)
+            Key and opening of each tunnel's end (empty unless ``key`` is a
+            false immobilizing grasp).
+
+        """
+        self._try(int(key))
+        return [(t.end, t.end_d) for t in self.found if t.start == key]
+
+    def add_false_minima(self, keys: np.ndarray, openings: np.ndarray) -> None:
+        """
+        Add the tunnels of every screened node that is a contact-space minimum.
+
+        Parameters
+        ----------
+        keys : (m,) int64
+            Candidate nodes (the first-order screen of
+            ``immobilizing.screen_minima``).
+        openings : (m,) float
+            Their openings (metres).
+
+        """
+        eps = self.graph.poly.plateau_eps
+        for key, level in zip(keys.tolist(), openings.tolist()):
+            if plateau_exit(self.graph, key, level, eps)[0] is None:
+                self._try(key)
+
+    def _try(self, key: int) -> None:
+        if key in self._tried:
+            return
+        self._tried.add(key)
+        for tunnel in tunnels_at(self.graph, key):
+            self.graph.add_edge(key, tunnel.end)
+            self.found.append(tunnel)
+
+
 def tunnels_at(graph: CagingGraph, key: int) -> list[Tunnel]:
     """Tunnel curves of node ``key``: none unless it is a false immobilizing grasp."""
     node_class = classify_node(graph, key)
@@ -87,7 +159,7 @@ def tunnel_from(graph: CagingGraph, key: int, finger: int) -> Tunnel:
     direction = (fixed - moving) / d0
     reach = _first_hit(poly, moving, direction)
     fixed_faces = poly.incident_faces(fixed_feature)
-    near_fixed = 1e-9 * poly.scale
+    near_fixed = poly.tol.ray * poly.scale
     if reach is None or reach[0] >= d0 - near_fixed:
         # the fingers meet at the fixed finger's point: an escape of P_{f, f}
         # for a face f at the fixed feature; its node is (u, u), u a vertex of f
@@ -112,7 +184,7 @@ def _first_hit(poly, origin, direction):
     if not len(locations):
         return None
     t = (locations - origin) @ direction
-    beyond = t > 1e-9 * poly.scale  # the contact itself is at t = 0
+    beyond = t > poly.tol.ray * poly.scale  # the contact itself is at t = 0
     if not beyond.any():
         return None
     k = np.flatnonzero(beyond)[np.argmin(t[beyond])]

@@ -1,0 +1,268 @@
+"""
+Caging sets of an immobilizing grasp v0, and the planner's answer as plain data.
+
+:func:`plan_cage_at_node` searches G from a node taken as v0 (Section V),
+reads the closed list (:mod:`analysis`, Definitions 11-13) and assembles a
+:class:`CagingResult`; :func:`assemble_result` does the last step for
+:func:`planner.plan_cage` too. The result has a JSON form
+(:meth:`CagingResult.to_dict`), the CLI's stable output contract.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import time
+
+import numpy as np
+
+from .analysis import analyse_closed_list, ClosedListAnalysis
+from .caging_graph import CagingGraph
+from .polyhedron import KIND_NAMES
+from .search import best_first_search, SearchTrace
+from .squeeze import SqueezeResult
+from .tunnels import Tunnel, TunnelSet
+
+INITIAL, INTERMEDIATE, MAXIMAL = 'initial', 'intermediate', 'maximal'
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """
+    A pair of finger placements at a node of G, oriented finger 1 first.
+
+    Attributes
+    ----------
+    p1, p2 : (3,) float
+        Finger points (metres, the mesh frame).
+    distance : float
+        Opening |p1 - p2|.
+    feature_ids : (int, int)
+        Global feature ids touched by finger 1 and finger 2.
+    features : (str, str)
+        Their labels, e.g. ``("edge 12", "vertex 40")``.
+    contact_type : str
+        ``"<kind of finger 1>-<kind of finger 2>"``, e.g. ``"edge-vertex"``.
+    node : int
+        Node key in the caging graph.
+
+    """
+
+    p1: np.ndarray
+    p2: np.ndarray
+    distance: float
+    feature_ids: tuple[int, int]
+    features: tuple[str, str]
+    contact_type: str
+    node: int
+
+    def to_dict(self) -> dict:
+        return {'p1': self.p1.tolist(), 'p2': self.p2.tolist(), 'distance': self.distance,
+                'features': list(self.features), 'contact_type': self.contact_type}
+
+
+@dataclass(frozen=True)
+class CagingSet:
+    """
+    A squeezing caging set: openings ``[sigma_0, sigma)`` around v0.
+
+    Attributes
+    ----------
+    kind : str
+        ``"initial"``, ``"intermediate"`` or ``"maximal"``.
+    sigma_0 : float
+        Opening of the initial immobilizing grasp (lower bound).
+    sigma : float
+        Opening of the puncture grasp that bounds the set (exclusive).
+    puncture : Grasp
+    immobilizing : list of Grasp
+        Immobilizing grasps inside the set (a squeeze from it ends in one).
+
+    """
+
+    kind: str
+    sigma_0: float
+    sigma: float
+    puncture: Grasp
+    immobilizing: list[Grasp]
+
+    def to_dict(self) -> dict:
+        return {'sigma': self.sigma, 'sigma_0': self.sigma_0,
+                'puncture': self.puncture.to_dict(),
+                'immobilizing': [g.to_dict() for g in self.immobilizing]}
+
+
+@dataclass(frozen=True)
+class CagingResult:
+    """
+    Everything the planner found for one request.
+
+    ``caged`` is False when squeezing from the request reaches an escape
+    (the object slips out between the fingers): then ``immobilizing``,
+    ``initial`` and ``maximal`` are None and ``intermediate`` is empty.
+    ``request_in`` names the tightest caging set holding the requested
+    opening (the squeeze from the request to v0 never exceeds it), or None.
+    ``tunnels`` lists the tunnel curves added at false immobilizing grasps
+    (start and end grasps, the finger that moved, whether the fingers met).
+    """
+
+    caged: bool
+    requested: dict
+    immobilizing: Grasp | None
+    initial: CagingSet | None
+    intermediate: list[CagingSet]
+    maximal: CagingSet | None
+    escape: Grasp | None
+    request_in: str | None
+    steps: int
+    nodes_evaluated: int
+    pairs_evaluated: int
+    nodes_total: int | None
+    seconds: float
+    closed_list_openings: np.ndarray = field(repr=False)
+    puncture_steps: list[int] = field(default_factory=list, repr=False)
+    minima_steps: list[int] = field(default_factory=list, repr=False)
+    squeeze_path: list[Grasp] = field(default_factory=list, repr=False)
+    tunnels: list[dict] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """Return the CLI's JSON contract (README, "Output format")."""
+        def opt(item):
+            return None if item is None else item.to_dict()
+        return {
+            'caged': self.caged,
+            'requested': self.requested,
+            'immobilizing': opt(self.immobilizing),
+            'initial': opt(self.initial),
+            'intermediate': [s.to_dict() for s in self.intermediate],
+            'maximal': opt(self.maximal),
+            'escape': opt(self.escape),
+            'request_in': self.request_in,
+            'steps': self.steps,
+            'nodes_evaluated': self.nodes_evaluated,
+            'pairs_evaluated': self.pairs_evaluated,
+            'nodes_total': self.nodes_total,
+            'seconds': self.seconds,
+            'closed_list_openings': self.closed_list_openings.tolist(),
+            'puncture_steps': list(self.puncture_steps),
+            'immobilizing_steps': list(self.minima_steps),
+            'tunnels': list(self.tunnels),
+        }
+
+
+def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None = None,
+                      max_steps: int | None = None, tunnels: bool = True) -> CagingResult:
+    """
+    Caging sets of the grasp at graph node ``key`` taken as v0 (no squeeze).
+
+    For callers that already hold an immobilizing grasp (the enumeration of
+    :mod:`immobilizing`). Finger 1 is the node's feature x.
+    """
+    t0 = time.perf_counter()
+    record = graph.record(key)
+    requested = {'p1': record.p1.tolist(), 'p2': record.p2.tolist(), 'distance': record.d}
+    squeezed = SqueezeResult(int(key), record.d, False, [int(key)])
+    curves = TunnelSet(graph) if tunnels else None
+    trace = None if graph.is_escape(record.d) else best_first_search(
+        graph, int(key), record.d, time_limit=time_limit, max_steps=max_steps,
+        at_minimum=curves)
+    return assemble_result(graph, squeezed, trace, requested, None, time.perf_counter() - t0,
+                           () if curves is None else curves.found)
+
+
+def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTrace | None,
+                    requested: dict, nodes_total: int | None, seconds: float,
+                    tunnels=()) -> CagingResult:
+    """
+    Read a search's closed list and return the planner's answer.
+
+    Parameters
+    ----------
+    graph : CagingGraph
+        The graph searched (its tunnel edges included).
+    squeezed : SqueezeResult
+        The squeeze that reached v0 (``squeezed.node``); its path is reported.
+    trace : SearchTrace or None
+        The search from v0; None when v0 is an escape (not caged).
+    requested : dict
+        The requested placement, ``{'p1', 'p2', 'distance'}``.
+    nodes_total : int or None
+        Every node of G, when counted.
+    seconds : float
+        Planning time.
+    tunnels : sequence of Tunnel
+        Tunnel curves added while planning.
+
+    """
+    swapped = squeezed.swapped
+    q0 = _grasp(graph, squeezed.node, swapped)
+    path = [_grasp_near(graph, n, q0) for n in squeezed.path]
+    tunnel_reports = [_tunnel_report(graph, t, q0) for t in tunnels]
+    if trace is None:
+        return CagingResult(
+            caged=False, requested=requested, immobilizing=None, initial=None,
+            intermediate=[], maximal=None, escape=q0, request_in=None, steps=0,
+            nodes_evaluated=len(set(squeezed.path)), pairs_evaluated=graph.pairs_evaluated,
+            nodes_total=nodes_total, seconds=seconds,
+            closed_list_openings=np.array([q0.distance]), squeeze_path=path,
+            tunnels=tunnel_reports)
+    analysis = analyse_closed_list(graph, trace)
+    sets = _caging_sets(graph, trace, analysis, q0)
+    escape = _grasp_near(graph, int(trace.nodes[-1]), q0) if trace.escaped else None
+    request_in = next((s.kind for s in sets if requested['distance'] < s.sigma), None)
+    return CagingResult(
+        caged=bool(sets), requested=requested,
+        immobilizing=q0 if sets else None,
+        initial=sets[0] if sets else None,
+        intermediate=sets[1:-1],
+        maximal=sets[-1] if sets else None,
+        escape=escape, request_in=request_in, steps=trace.steps,
+        nodes_evaluated=trace.nodes_evaluated, pairs_evaluated=trace.pairs_evaluated,
+        nodes_total=nodes_total, seconds=seconds, closed_list_openings=trace.d,
+        puncture_steps=[p.position for p in analysis.punctures],
+        minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
+        tunnels=tunnel_reports)
+
+
+def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp) -> list[CagingSet]:
+    # A puncture at v0's own opening bounds an empty set: v0 is then a
+    # degenerate (plateau) equilibrium the fingers can leave without opening.
+    eps = graph.poly.plateau_eps
+    punctures = [p for p in analysis.punctures if p.sigma > q0.distance + eps]
+    sets = []
+    last = len(punctures) - 1
+    for k, puncture in enumerate(punctures):
+        kind = INITIAL if k == 0 else MAXIMAL if k == last else INTERMEDIATE
+        minima = [q0] + [_grasp_near(graph, int(trace.nodes[p]), q0)
+                         for p in analysis.minima_before(puncture.position) if p != 0]
+        sets.append(CagingSet(kind, q0.distance, puncture.sigma,
+                              _grasp_near(graph, puncture.node, q0), minima))
+    return sets
+
+
+def _tunnel_report(graph: CagingGraph, tunnel: Tunnel, reference: Grasp) -> dict:
+    start = _grasp_near(graph, tunnel.start, reference)
+    x_is_finger1 = start.feature_ids[0] == graph.features(tunnel.start)[0]
+    moved_finger = 1 if (tunnel.moved_finger == 0) == x_is_finger1 else 2
+    return {'start': start.to_dict(), 'end': _grasp_near(graph, tunnel.end, start).to_dict(),
+            'moved_finger': moved_finger, 'fingers_meet': tunnel.meets,
+            'hit': None if tunnel.hit is None else tunnel.hit.tolist()}
+
+
+def _grasp(graph: CagingGraph, node: int, swapped: bool) -> Grasp:
+    poly = graph.poly
+    record = graph.record(node)
+    x, y, a, b = record.x, record.y, record.p1, record.p2
+    if swapped:
+        x, y, a, b = y, x, b, a
+    kinds = (KIND_NAMES[int(poly.feature_kind(x))], KIND_NAMES[int(poly.feature_kind(y))])
+    return Grasp(a, b, record.d, (x, y),
+                 (poly.feature_label(x), poly.feature_label(y)), f'{kinds[0]}-{kinds[1]}', node)
+
+
+def _grasp_near(graph: CagingGraph, node: int, reference: Grasp) -> Grasp:
+    """Orient a node so its fingers lie nearest the reference grasp's fingers."""
+    record = graph.record(node)
+    a, b = record.p1, record.p2
+    direct = np.linalg.norm(a - reference.p1) + np.linalg.norm(b - reference.p2)
+    swapped = np.linalg.norm(b - reference.p1) + np.linalg.norm(a - reference.p2)
+    return _grasp(graph, node, bool(swapped < direct))
