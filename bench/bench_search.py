@@ -100,7 +100,8 @@ def _rss_bytes() -> int:
 class EagerGraph:
     """The naive baseline: every node and every adjacency list built first.
 
-    It offers the search's graph interface with each node's whole
+    It implements the search's protocol (``graph_protocol.SearchGraph``,
+    checked in test/test_graph_protocol.py) with each node's whole
     neighbourhood as its one "polychoron" (id = the node's key), so
     :func:`best_first_search` pushes the same nodes (those of full
     neighbourhoods) from tables built up front instead of lazily.

@@ -6,26 +6,12 @@ Definition 13 (a local maximum higher than every earlier puncture-related
 local maximum).
 """
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
-from cage_planner.core import TOL
 from cage_planner.core.analysis import analyse_closed_list
 from cage_planner.core.search import SearchTrace
-
-
-class GraphStub:
-    """Just what analysis needs: tolerances, a scale and adjacency."""
-
-    def __init__(self, adjacency):
-        self.poly = SimpleNamespace(plateau_eps=TOL.plateau * 1.0)
-        self._adjacency = adjacency
-
-    def neighbours(self, node):
-        keys = np.array(sorted(self._adjacency.get(node, ())), dtype=np.int64)
-        return keys, np.full(len(keys), np.nan)  # analysis reads openings from the trace
+from support.graph_stub import GraphStub
 
 
 def make_trace(d, parent, min_nb):

@@ -79,6 +79,23 @@ def test_batched_neighbourhoods_equal_single(full):
         assert np.array_equal(keys, alone_keys) and np.array_equal(d, alone_d)
 
 
+def test_neighbourhood_is_the_union_of_its_polychora(full):
+    # the two ways of gathering candidates (caging_graph module doc) give the
+    # same neighbours with the same bits, in the same (sorted) order
+    graph = full.graph
+    for key in full.keys.tolist():
+        ids = graph.polychora(key)
+        keys = np.concatenate([np.asarray(k, dtype=np.int64)
+                               for k, _ in graph.polychoron_node_lists(ids)])
+        d = np.concatenate([np.asarray(v, dtype=float)
+                            for _, v in graph.polychoron_node_lists(ids)])
+        union, first = np.unique(keys, return_index=True)
+        keep = union != key
+        nb_keys, nb_d = graph.neighbours(key)
+        assert np.array_equal(union[keep], nb_keys)
+        assert d[first][keep].tobytes() == nb_d.tobytes()
+
+
 def bottleneck_to_escape(full, start):
     """Exact minimax opening from start to any escape: binary search on a threshold c
     with connected components of {d <= c} (no heap, no search order)."""

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .caging_graph import CagingGraph
+from .graph_protocol import SearchGraph
 from .search import SearchTrace
 
 
@@ -85,7 +85,7 @@ class ClosedListAnalysis:
         return self.minima_positions[self.minima_positions < position]
 
 
-def analyse_closed_list(graph: CagingGraph, trace: SearchTrace) -> ClosedListAnalysis:
+def analyse_closed_list(graph: SearchGraph, trace: SearchTrace) -> ClosedListAnalysis:
     """Punctures and minima of a search trace (module doc for the rules)."""
     eps = graph.poly.plateau_eps
     return ClosedListAnalysis(
@@ -122,7 +122,7 @@ def _saddle_on_tree_path(trace: SearchTrace, event: int, floor: float) -> int:
     raise AssertionError('search tree path to a new basin must cross its saddle')
 
 
-def _minima(graph: CagingGraph, trace: SearchTrace, eps: float) -> np.ndarray:
+def _minima(graph: SearchGraph, trace: SearchTrace, eps: float) -> np.ndarray:
     d = trace.d
     is_candidate = trace.min_neighbour_d >= d - eps
     is_candidate[0] = True  # v0 is an immobilizing grasp by construction

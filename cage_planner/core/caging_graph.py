@@ -16,11 +16,26 @@ paper's example: 729 of 136,632 nodes).
 A node is named by its *pair key* ``x * n_features + y`` (canonical feature
 ids ``x <= y``, see critical_points), an int64. Keys need no table: a key
 decodes to its features, and the closed forms give its opening and finger
-points again whenever a report needs them. A whole neighbourhood is
-evaluated in a handful of numpy calls (one per kind pair), and so are several
-at once (:meth:`CagingGraph.neighbourhoods`). The search's hot path works per
-polychoron instead (:meth:`CagingGraph.polychoron_node_lists`): one kernel
-call per kind pair for a whole batch of polychora, on per-face tables.
+points again whenever a report needs them.
+
+``CagingGraph`` implements the protocols of :mod:`graph_protocol` (what the
+search, the analysis and the squeeze use). Two ways of gathering candidate
+pairs share one arithmetic (the closed-form kernels of critical_points and
+:func:`_distance`):
+
+* per polychoron (:meth:`CagingGraph.polychoron_node_lists`, the search's
+  hot path): fixed 3 x 3 blocks of per-face tables, one kernel call per kind
+  pair for a whole batch of polychora;
+* per product of stars (:meth:`CagingGraph.neighbours`,
+  :meth:`CagingGraph.nodes_among`): a whole neighbourhood in a handful of
+  numpy calls.
+
+A neighbourhood *is* the union of the nodes on the polychora holding the
+node (test_caging_graph checks it, bit for bit, values and order), but it is
+not derived from them: the union evaluates each candidate pair once per
+polychoron it lies on, about 3x the pairs of the star product, which would
+change the ``pairs_evaluated`` the planner reports (its JSON contract and
+bench/parity.py) and cost more in the squeeze and the analysis.
 """
 
 from __future__ import annotations
@@ -66,10 +81,11 @@ class NodeRecord:
 
 class CagingGraph:
     """
-    Lazy caging graph of one polyhedron.
+    Lazy caging graph of one polyhedron (a :class:`graph_protocol.SqueezeGraph`).
 
-    Holds only caches derived from the (immutable) polyhedron, plus any
-    tunnel edges added with :meth:`add_edge`.
+    Holds only caches derived from the (immutable) polyhedron (stars,
+    incident faces, per-face tables), plus any tunnel edges added with
+    :meth:`add_edge`.
 
     Parameters
     ----------
@@ -232,18 +248,21 @@ class CagingGraph:
             self._incident[fid] = entry
         return entry
 
-    def nodes_on_polychora(self, ids) -> list[tuple[np.ndarray, np.ndarray]]:
-        """
-        Keys and openings of the nodes on each polychoron's boundary.
-
-        Returns, for each id, ``(keys (k,) int64 sorted, d (k,) float)``.
-        """
-        keys, d, bounds = self._polychoron_nodes(ids)
-        bounds = bounds.tolist()
-        return [(keys[lo:hi], d[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
-
     def polychoron_node_lists(self, ids) -> list[tuple[list[int], list[float]]]:
-        """:meth:`nodes_on_polychora` as Python lists (for the search's push loop)."""
+        """
+        Return the nodes on each polychoron's boundary, as Python lists (the search's push loop).
+
+        Parameters
+        ----------
+        ids : sequence of int
+            Polychoron ids ``i * n_faces + j``, ``i <= j`` (:meth:`polychora`).
+
+        Returns
+        -------
+        list of (list of int, list of float)
+            For each id: node keys (sorted ascending) and openings (metres).
+
+        """
         keys, d, bounds = self._polychoron_nodes(ids)
         keys, d, bounds = keys.tolist(), d.tolist(), bounds.tolist()
         return [(keys[lo:hi], d[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:])]
@@ -338,7 +357,7 @@ class CagingGraph:
             self.pairs_evaluated += len(a)
             ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
             a, b, owner = a[ok], b[ok], owner[ok]
-            d = np.sqrt(((p1[ok] - p2[ok]) ** 2).sum(axis=1))
+            d = _distance(p1[ok] - p2[ok])
             x = a + offsets[kind][0]
             y = b + offsets[kind][1]
             all_key.append(np.minimum(x, y) * n + np.maximum(x, y))

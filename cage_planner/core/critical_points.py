@@ -122,7 +122,7 @@ def evaluate_pairs(poly: Polyhedron, x, y) -> PairBatch:
 # Each takes LOCAL indices of one kind pair (vertex index, edge index, face
 # index) and returns (ok (k,) bool, p1 (k, 3), p2 (k, 3)). The arithmetic
 # lives in the shape-generic kernels below (``edge_parameter`` etc.), shared with
-# ``CagingGraph.nodes_on_polychora``: they broadcast over any leading axes (points
+# ``CagingGraph.polychoron_node_lists``: they broadcast over any leading axes (points
 # (..., 3), scalars (...)), and every value is the same IEEE operation on the
 # same operands whatever the shapes, so both paths give bit-identical results.
 

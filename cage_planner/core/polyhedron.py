@@ -168,10 +168,6 @@ class Polyhedron:
             return fid - self.n_vertices
         return fid - self.n_vertices - self.n_edges
 
-    def face_id(self, face_index) -> np.ndarray:
-        """Global ids of faces given by index."""
-        return np.asarray(face_index) + self.n_vertices + self.n_edges
-
     # ---------------------------------------------------------- feature tables
     @cached_property
     def _edge_table(self):
@@ -254,13 +250,6 @@ class Polyhedron:
     def geometry(self) -> 'GeometryTables':
         """Per-edge and per-face constants of the closed forms (computed once)."""
         return GeometryTables.of(self)
-
-    def star_by_kind(self, fid: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`star_closure` split into LOCAL vertex, edge and face indices."""
-        star = self.star_closure(fid)
-        nv, nve = self.n_vertices, self.n_vertices + self.n_edges
-        cut = np.searchsorted(star, [nv, nve])
-        return star[:cut[0]], star[cut[0]:cut[1]] - nv, star[cut[1]:] - nve
 
     @cached_property
     def trimesh(self) -> trimesh.Trimesh:

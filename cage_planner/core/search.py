@@ -18,8 +18,8 @@ from typing import Callable
 
 import numpy as np
 
-from .caging_graph import CagingGraph
 from .exceptions import SearchLimitError
+from .graph_protocol import SearchGraph
 
 
 #: Open nodes whose polychora are evaluated together with the popped node's
@@ -80,7 +80,7 @@ class SearchTrace:
         return len(self.nodes)
 
 
-def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
+def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
                       time_limit: float | None = None, max_steps: int | None = None,
                       lookahead: int | None = None,
                       at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None
@@ -90,8 +90,9 @@ def best_first_search(graph: CagingGraph, start: int, start_d: float, *,
 
     Parameters
     ----------
-    graph : CagingGraph
-        The caging graph G of the object.
+    graph : SearchGraph
+        The caging graph G of the object (a ``CagingGraph``, or any graph
+        implementing :class:`graph_protocol.SearchGraph`).
     start : int
         Node key of the initial immobilizing grasp v0.
     start_d : float

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from trimesh.triangles import closest_point
 
-from .caging_graph import CagingGraph
 from .exceptions import GraspRequestError
+from .graph_protocol import SearchGraph, SqueezeGraph
 from .polyhedron import Polyhedron
 
 
@@ -36,14 +36,11 @@ class SurfacePoint:
         The closest surface point (metres).
     face : int
         Index of a face containing it.
-    offset : float
-        Distance of the requested point from the surface (metres).
 
     """
 
     point: np.ndarray
     face: int
-    offset: float
 
 
 @dataclass(frozen=True)
@@ -97,17 +94,17 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
         raise GraspRequestError(
             f'finger point {p.tolist()} is {distance[face]:.6g} from the surface '
             f'(nearest face {face}); the limit is {limit:.3g}')
-    return SurfacePoint(nearest[face], face, float(distance[face]))
+    return SurfacePoint(nearest[face], face)
 
 
-def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> SqueezeResult:
+def squeeze(graph: SqueezeGraph, f1: int, f2: int, p1=None, at_minimum=None) -> SqueezeResult:
     """
     Squeeze from a grasp on faces (f1, f2) down to a local minimum of d on G.
 
     Parameters
     ----------
-    graph : CagingGraph
-        The caging graph G of the object.
+    graph : SqueezeGraph
+        The caging graph G of the object (a ``CagingGraph``).
     f1, f2 : int
         Face indices of finger 1 and finger 2.
     p1 : (3,) float, optional
@@ -145,7 +142,7 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
     return SqueezeResult(current, level, swapped, path)
 
 
-def plateau_exit(graph: CagingGraph, key: int, level: float,
+def plateau_exit(graph: SearchGraph, key: int, level: float,
                  eps: float) -> tuple[tuple[int, float] | None, set[int]]:
     """
     Return the way down from the plateau containing ``key``, and the plateau seen.
@@ -170,7 +167,7 @@ def plateau_exit(graph: CagingGraph, key: int, level: float,
     return None, plateau
 
 
-def _orientation(graph: CagingGraph, key: int, side1, side2, p1) -> bool:
+def _orientation(graph: SqueezeGraph, key: int, side1, side2, p1) -> bool:
     """Whether finger 1 sits on the node's feature y (True) or x (False)."""
     x, y = graph.features(key)
     direct = bool(np.isin(x, side1)) and bool(np.isin(y, side2))

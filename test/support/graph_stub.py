@@ -1,0 +1,50 @@
+"""A hand-written graph implementing the search's protocol (graph_protocol.SearchGraph)."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from cage_planner.core import TOL
+
+
+class GraphStub:
+    """
+    A small graph given by an explicit adjacency and openings.
+
+    Each node is its own "polychoron" holding its whole neighbourhood (as the
+    bench's eager baseline does), so ``best_first_search`` runs on it.
+    Openings default to NaN for the analysis tests, which read them from the
+    trace; a node of opening 0 is an escape. The plateau tolerance is
+    ``TOL.plateau`` (scale 1).
+    """
+
+    def __init__(self, adjacency, d=None):
+        self.poly = SimpleNamespace(plateau_eps=TOL.plateau * 1.0)
+        self.pairs_evaluated = 0
+        self._adjacency = adjacency
+        self._d = d
+
+    def _opening(self, node):
+        return np.nan if self._d is None else float(self._d[node])
+
+    def is_escape(self, d):
+        return d <= 0.0
+
+    def neighbours(self, node):
+        keys = sorted(self._adjacency.get(node, ()))
+        return (np.array(keys, dtype=np.int64),
+                np.array([self._opening(k) for k in keys], dtype=float))
+
+    def extra_neighbours(self, node):
+        return []
+
+    def polychora(self, node):
+        return [int(node)]
+
+    def polychoron_node_lists(self, ids):
+        self.pairs_evaluated += len(ids)
+        out = []
+        for node in ids:
+            keys = sorted(self._adjacency.get(node, ()) | {node})
+            out.append((keys, [self._opening(k) for k in keys]))
+        return out
