@@ -6,6 +6,11 @@ append it to X, stop if it is an escape (d = 0), otherwise push every
 neighbour not yet in X or O. Node priorities are the nodes' own d, so this is
 Prim's order on the node-weighted graph and max(d over X) is the bottleneck
 value sigma_max exactly (DESIGN.md section 3).
+
+:func:`best_first_search` is that loop and reads like the paper; the work
+it does per pop (which polychora to evaluate, in look-ahead batches, and
+which are pushed already) is :class:`PolychoronBatcher`'s, and no result
+depends on it.
 """
 
 from __future__ import annotations
@@ -118,115 +123,188 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
     t0 = time.perf_counter()
     pairs_before = graph.pairs_evaluated
     deadline = None if time_limit is None else t0 + time_limit
-    counter = itertools.count()
-    window = LOOKAHEAD if lookahead is None else lookahead
     eps = graph.poly.plateau_eps
+    batcher = PolychoronBatcher(graph, lookahead)
+    open_list: list[tuple[float, int, int, int]] = []  # O: (d, tie counter, key, parent in X)
+    seen: set[int] = set()  # nodes in X or O
+    counter = itertools.count()
     heappush, heappop = heapq.heappush, heapq.heappop
-    # heap entries: (d, tie-breaking counter, node key, parent position in X)
-    open_heap = [(float(start_d), next(counter), int(start), -1)]
-    seen = {int(start)}
-    # Each polychoron's boundary nodes are pushed once, when the first node on
-    # it is popped: any later node on it finds them seen already, so the set
-    # of pushed nodes (and Prim's order) is that of full neighbourhoods.
-    pushed: set[int] = set()
-    # polychoron id -> (node keys, openings) as lists, evaluated, not yet pushed
-    cached: dict[int, tuple[list[int], list[float]]] = {}
-    evaluated: set[int] = set()  # pushed | cached: never evaluated twice
-    # open node -> graph.polychora(node), computed once (the look-ahead asks
-    # for the same heap-top nodes again and again); dropped when it is popped
-    polychora_of: dict[int, list[int]] = {}
-    # open nodes whose polychora are all evaluated already (a look-ahead took
-    # them): they add nothing to a later look-ahead, so it skips them
-    covered: set[int] = set()
-    order, openings, parents, min_nb = [], [], [], []
-    escaped = False
-    while open_heap:
-        d, _, node, parent = heappop(open_heap)
-        position = len(order)
-        order.append(node)
-        openings.append(d)
-        parents.append(parent)
-        if graph.is_escape(d):
-            min_nb.append(np.inf)
-            escaped = True
-            break
-        polychora = polychora_of.pop(node, None)
-        if polychora is None:
-            polychora = graph.polychora(node)
-        covered.discard(node)
-        fresh = [p for p in polychora if p not in pushed]
-        missing = [p for p in fresh if p not in cached]
-        if missing:
-            # the polychora of the nodes next in line (heap order) join the batch
-            ahead = set()
-            if lookahead is None and position >= LONG_SEARCH:
-                window = LOOKAHEAD_LONG
-            for entry in open_heap[:window - 1]:
-                key = entry[2]
-                if key in covered:
-                    continue
-                polys = polychora_of.get(key)
-                if polys is None:
-                    polys = polychora_of[key] = graph.polychora(key)
-                ahead.update(polys)
-                covered.add(key)
-            ahead = ahead - evaluated
-            batch = missing + sorted(ahead.difference(missing))
-            cached.update(zip(batch, graph.polychoron_node_lists(batch)))
-            evaluated.update(batch)
-        for p in fresh:
-            pushed.add(p)
-            keys, nd = cached.pop(p)
+
+    def push(groups, parent: int) -> None:
+        """Add the nodes of ``groups`` ((keys, openings) lists) in neither X nor O to O."""
+        for keys, openings in groups:
             if seen.issuperset(keys):  # the common case, checked at C speed
                 continue
-            for nb, value in zip(keys, nd):
-                if nb not in seen:
-                    seen.add(nb)
-                    heappush(open_heap, (value, next(counter), nb, position))
-        for nb, value in graph.extra_neighbours(node):  # tunnel edges known up front
-            if nb not in seen:
-                seen.add(nb)
-                heappush(open_heap, (value, next(counter), nb, position))
-        if parent >= 0 and openings[parent] < d - eps:  # the common case, inline
-            min_nb.append(openings[parent])
+            for key, value in zip(keys, openings):
+                if key not in seen:
+                    seen.add(key)
+                    heappush(open_list, (value, next(counter), key, parent))
+
+    # Section V: O sorted by d, X in pop order; pop the lowest, stop at an escape,
+    # else push the neighbours in neither list
+    x_nodes, x_d, x_parent, x_min_nb = [], [], [], []  # X and what the trace keeps of it
+    push([([int(start)], [float(start_d)])], -1)
+    while open_list:
+        d, _, node, parent = heappop(open_list)
+        position = len(x_nodes)
+        x_nodes.append(node)
+        x_d.append(d)
+        x_parent.append(parent)
+        if graph.is_escape(d):  # the fingers coincide: an escape point (Definition 7)
+            x_min_nb.append(np.inf)
+            break
+        push(batcher.fresh_nodes(node, open_list), position)  # Definition 9 edges
+        extra = graph.extra_neighbours(node)  # tunnel edges known up front (Section IX.E)
+        if extra:
+            push([_unzip(extra)], position)
+        if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
+            x_min_nb.append(x_d[parent])
         else:
-            min_nb.append(_lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum,
-                                            open_heap, seen, counter, position))
-        if max_steps is not None and len(order) >= max_steps:
+            x_min_nb.append(_lowest_neighbour(graph, node, d, eps, at_minimum,
+                                              lambda groups: push(groups, position)))
+        if max_steps is not None and len(x_nodes) >= max_steps:
             raise SearchLimitError(f'search exceeded {max_steps} steps without escaping')
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchLimitError(
-                f'search exceeded the time limit of {time_limit:g} s after {len(order)} steps')
+                f'search exceeded the time limit of {time_limit:g} s after {len(x_nodes)} steps')
     return SearchTrace(
-        nodes=np.asarray(order, dtype=np.int64),
-        d=np.asarray(openings),
-        parent=np.asarray(parents, dtype=np.int64),
-        min_neighbour_d=np.asarray(min_nb),
-        escaped=escaped,
+        nodes=np.asarray(x_nodes, dtype=np.int64),
+        d=np.asarray(x_d),
+        parent=np.asarray(x_parent, dtype=np.int64),
+        min_neighbour_d=np.asarray(x_min_nb),
+        escaped=bool(x_nodes) and bool(graph.is_escape(x_d[-1])),
         nodes_evaluated=len(seen),
         pairs_evaluated=graph.pairs_evaluated - pairs_before,
         seconds=time.perf_counter() - t0,
     )
 
 
-def _lowest_neighbour(graph, node, d, parent, openings, eps, at_minimum, open_heap, seen,
-                      counter, position) -> float:
+def _lowest_neighbour(graph: SearchGraph, node: int, d: float, eps: float, at_minimum,
+                      push) -> float:
     """
-    Return the opening of a lower neighbour of ``node``, or its lowest one (see SearchTrace).
+    Return the lowest opening next to ``node``, which has no lower parent (see SearchTrace).
 
-    The parent is a neighbour: when it is lower, ``node`` is no minimum and its
-    opening says so. Otherwise the full neighbourhood decides, and at a
-    contact-space minimum ``at_minimum`` may add tunnel-curve neighbours,
-    pushed here like any other.
+    Parameters
+    ----------
+    graph : SearchGraph
+        The graph searched.
+    node : int
+        The node just popped.
+    d : float
+        Its opening (metres).
+    eps : float
+        Plateau tolerance (metres).
+    at_minimum : callable or None
+        The search's hook: at a contact-space minimum (no neighbour below
+        ``d - eps``) it may name tunnel-curve neighbours ``[(key, d), ...]``.
+    push : callable
+        ``push(groups)`` adds the nodes of ``(keys, openings)`` groups to the
+        open list as neighbours of ``node``.
+
     """
-    if parent >= 0 and openings[parent] < d - eps:
-        return openings[parent]
     keys, nd = graph.neighbours(node)
     lowest = float(nd.min()) if len(nd) else np.inf
     if at_minimum is not None and lowest >= d - eps:
-        for nb, value in at_minimum(node, d):
+        ends = at_minimum(node, d)
+        for _, value in ends:
             lowest = min(lowest, value)
-            if nb not in seen:
-                seen.add(nb)
-                heapq.heappush(open_heap, (value, next(counter), nb, position))
+        push([_unzip(ends)])
     return lowest
+
+
+def _unzip(pairs: list[tuple[int, float]]) -> tuple[list[int], list[float]]:
+    """Split ``[(key, d), ...]`` into a keys list and an openings list."""
+    return [k for k, _ in pairs], [v for _, v in pairs]
+
+
+class PolychoronBatcher:
+    """
+    Hands the search the polychora to push at each pop, evaluated in look-ahead batches.
+
+    Each polychoron's boundary nodes are pushed once, when the first node on
+    it is popped: any later node on it finds them seen already, so the set
+    of pushed nodes (and Prim's order) is that of full neighbourhoods. When
+    the popped node's polychora are not all evaluated yet, the polychora of
+    the nodes next in line (the top of the heap) join the batch. That
+    changes only the work per call, never a result.
+
+    Parameters
+    ----------
+    graph : SearchGraph
+        The graph searched.
+    lookahead : int or None
+        Open nodes whose polychora join a batch (>= 1, fixed); None:
+        :data:`LOOKAHEAD`, then :data:`LOOKAHEAD_LONG` after
+        :data:`LONG_SEARCH` pops.
+
+    """
+
+    def __init__(self, graph: SearchGraph, lookahead: int | None):
+        self.graph = graph
+        self.lookahead = lookahead
+        self.pops = 0
+        self.pushed: set[int] = set()  # polychora whose nodes were pushed
+        # polychoron id -> (node keys, openings) as lists, evaluated, not yet pushed
+        self.cached: dict[int, tuple[list[int], list[float]]] = {}
+        self.evaluated: set[int] = set()  # pushed | cached: never evaluated twice
+        # open node -> graph.polychora(node), computed once (the look-ahead asks
+        # for the same heap-top nodes again and again); dropped when it is popped
+        self.polychora_of: dict[int, list[int]] = {}
+        # open nodes whose polychora are all evaluated already (a look-ahead took
+        # them): they add nothing to a later look-ahead, so it skips them
+        self.covered: set[int] = set()
+
+    def fresh_nodes(self, node: int, open_list: list) -> list[tuple[list[int], list[float]]]:
+        """
+        Return the nodes of the polychora at ``node`` not pushed before, and mark them pushed.
+
+        Parameters
+        ----------
+        node : int
+            The node just popped (once per pop, in pop order).
+        open_list : list
+            The search's heap O after the pop; its first entries are the
+            look-ahead.
+
+        Returns
+        -------
+        list of (list of int, list of float)
+            Node keys and openings (metres) of each fresh polychoron, in
+            the order of ``graph.polychora(node)``.
+
+        """
+        position, self.pops = self.pops, self.pops + 1
+        pushed, cached = self.pushed, self.cached
+        polychora = self.polychora_of.pop(node, None)
+        if polychora is None:
+            polychora = self.graph.polychora(node)
+        self.covered.discard(node)
+        fresh = [p for p in polychora if p not in pushed]
+        missing = [p for p in fresh if p not in cached]
+        if missing:
+            self._evaluate(missing, open_list[:self._window(position) - 1])
+        pushed.update(fresh)
+        return [cached.pop(p) for p in fresh]
+
+    def _window(self, position: int) -> int:
+        if self.lookahead is not None:
+            return self.lookahead
+        return LOOKAHEAD_LONG if position >= LONG_SEARCH else LOOKAHEAD
+
+    def _evaluate(self, missing: list[int], ahead_entries: list) -> None:
+        """Evaluate ``missing`` and the unevaluated polychora of the look-ahead entries."""
+        ahead: set[int] = set()
+        covered, polychora_of = self.covered, self.polychora_of  # locals: a hot loop
+        for entry in ahead_entries:
+            key = entry[2]
+            if key in covered:
+                continue
+            polys = polychora_of.get(key)
+            if polys is None:
+                polys = polychora_of[key] = self.graph.polychora(key)
+            ahead.update(polys)
+            covered.add(key)
+        ahead -= self.evaluated
+        batch = missing + sorted(ahead.difference(missing))
+        self.cached.update(zip(batch, self.graph.polychoron_node_lists(batch)))
+        self.evaluated.update(batch)
