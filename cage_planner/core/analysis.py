@@ -23,7 +23,7 @@ neighbours are all at least as high (within eps), grouping adjacent
 equal-valued nodes into one plateau and keeping one representative per
 plateau (the first popped), which contains every Definition-11 minimum.
 
-The tolerance is ``eps = tol.plateau * scale`` (a length).
+The tolerance is ``eps = poly.plateau_eps`` (``tol.plateau * scale``, a length).
 
 The caging set bounded by puncture k is the component of v0 in
 ``{d < sigma_k}``: in Prim's order exactly the nodes popped before the
@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .caging_graph import CagingGraph
+from .graph_protocol import SearchGraph
 from .search import SearchTrace
 
 
@@ -85,9 +85,9 @@ class ClosedListAnalysis:
         return self.minima_positions[self.minima_positions < position]
 
 
-def analyse_closed_list(graph: CagingGraph, trace: SearchTrace) -> ClosedListAnalysis:
+def analyse_closed_list(graph: SearchGraph, trace: SearchTrace) -> ClosedListAnalysis:
     """Punctures and minima of a search trace (module doc for the rules)."""
-    eps = graph.poly.tol.plateau * graph.poly.scale
+    eps = graph.poly.plateau_eps
     return ClosedListAnalysis(
         punctures=_punctures(trace, eps),
         minima_positions=_minima(graph, trace, eps),
@@ -122,7 +122,7 @@ def _saddle_on_tree_path(trace: SearchTrace, event: int, floor: float) -> int:
     raise AssertionError('search tree path to a new basin must cross its saddle')
 
 
-def _minima(graph: CagingGraph, trace: SearchTrace, eps: float) -> np.ndarray:
+def _minima(graph: SearchGraph, trace: SearchTrace, eps: float) -> np.ndarray:
     d = trace.d
     is_candidate = trace.min_neighbour_d >= d - eps
     is_candidate[0] = True  # v0 is an immobilizing grasp by construction

@@ -30,7 +30,7 @@ false immobilizing grasp (Theorem 1, Section IX.C,
 plain contact-space answer.
 
 Each grasp then gets its caging sets by the same search as a request
-(:func:`planner.plan_cage_at_node`, with tunnel curves) and the list is
+(:func:`caging_sets.plan_cage_at_node`, with tunnel curves) and the list is
 ranked by robustness ``sigma_max - sigma_0``, largest first.
 
 *Filter.* A cage shallower than ``min_depth`` (default
@@ -58,13 +58,12 @@ import time
 import numpy as np
 
 from .caging_graph import CagingGraph
+from .caging_sets import CagingResult, Grasp, plan_cage_at_node
 from .classification import classify_node
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
-from .planner import CagingResult, Grasp, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .squeeze import plateau_exit
-from .tunnels import tunnels_at
 
 
 #: Elements (candidate pairs x extreme directions x corners) per vectorised
@@ -163,7 +162,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
-    eps = poly.tol.plateau * poly.scale
+    eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
                            'duplicates'), 0)
     ranked: list[RankedCage] = []
@@ -269,32 +268,6 @@ def dedupe(ranked: list[RankedCage], eps: float) -> list[RankedCage]:
             copies.append([])
     return [replace(cage, duplicates=cage.duplicates + tuple(more))
             for cage, more in zip(kept, copies)]
-
-
-def add_all_tunnels(graph: CagingGraph, chunk: int = 1_000_000) -> list:
-    """
-    Find every false immobilizing grasp of the object and add its tunnel edges.
-
-    With the tunnels known from both ends, a search that reaches a tunnel's
-    lower end can climb it before it meets the false minimum through contact
-    space (Section IX.E adds every tunnel to G). Cost: the O(n^2) screen of
-    :func:`screen_minima`.
-
-    Returns
-    -------
-    list of tunnels.Tunnel
-
-    """
-    poly = graph.poly
-    eps = poly.tol.plateau * poly.scale
-    keys, openings = screen_minima(poly, graph, chunk)
-    added = []
-    for key, level in zip(keys.tolist(), openings.tolist()):
-        if plateau_exit(graph, key, level, eps)[0] is None:
-            for tunnel in tunnels_at(graph, key):
-                graph.add_edge(key, tunnel.end)
-                added.append(tunnel)
-    return added
 
 
 def screen_minima(poly: Polyhedron, graph: CagingGraph | None = None,
