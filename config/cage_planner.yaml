@@ -7,7 +7,7 @@ cage_planner:
   ros__parameters:
     surface_tolerance: 1.0e-6   # finger points count as on the surface within this fraction of the object's bounding-box diagonal
     cache_size: 16              # objects (validated meshes) kept by id, least recently used evicted (read-only)
-    time_limit: 30.0            # seconds allowed for one query's search; 0 disables the limit
+    time_limit: 30.0            # seconds for one request from its arrival (queue wait included), enforced by the node; 0 disables the limit
     marker_scale: 0.01          # metres (absolute): finger sphere diameter on caging_markers; lines are a quarter of it wide
     qos_depth: 10               # history depth of the objects subscription and of caging_results (read-only)
     default_frame: "world"      # frame_id of results and markers when an ObjectMesh header has none

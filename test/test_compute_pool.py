@@ -8,9 +8,13 @@ its validated arrays, so every number must be identical, not just close).
 """
 
 import os
+import signal
+import time
 
-from cage_planner.app.compute_pool import ComputePool, polyhedron_job, WorkerCrashedError
-from cage_planner.core import find_immobilizing_grasps, GraspRequestError
+from cage_planner.app import compute_pool
+from cage_planner.app.compute_pool import ComputePool, DeadlineExceededError, mesh_job
+from cage_planner.app.compute_pool import polyhedron_job, WorkerCrashedError
+from cage_planner.core import find_immobilizing_grasps, GraspRequestError, MeshValidationError
 from cage_planner.core import plan_cage, Polyhedron, SearchLimitError, Tolerances
 from cage_planner.objects import bundled as bundled_meshes
 import numpy as np
@@ -85,7 +89,7 @@ def test_domain_errors_keep_their_type_and_message(pool):
 def test_a_dead_worker_fails_its_query_and_the_next_query_runs():
     pool = ComputePool(1)
     try:
-        with pytest.raises(WorkerCrashedError, match='worker process died'):
+        with pytest.raises(WorkerCrashedError, match='worker process died.*exit code 3'):
             pool.submit(os._exit, 3).result(timeout=TIMEOUT)
         poly = bundled('crossed_grooves')
         p1, p2 = bundled_meshes.BUNDLED['crossed_grooves'].demo_grasp
@@ -111,25 +115,210 @@ def test_negative_process_count_is_refused():
 
 def test_the_job_digest_names_the_mesh_and_its_tolerances():
     a, b = bundled('crossed_grooves'), bundled('crossed_grooves')
-    assert polyhedron_job(a)[0] == polyhedron_job(b)[0]
+    assert polyhedron_job(a).key == polyhedron_job(b).key
     other = Polyhedron.from_arrays(a.vertices, a.faces, tol=Tolerances(surface=1e-3))
-    assert polyhedron_job(other)[0] != polyhedron_job(a)[0]
-    assert polyhedron_job(perturbed_pocket_block(1))[0] != \
-        polyhedron_job(perturbed_pocket_block(2))[0]
+    assert polyhedron_job(other).key != polyhedron_job(a).key
+    assert polyhedron_job(perturbed_pocket_block(1)).key != \
+        polyhedron_job(perturbed_pocket_block(2)).key
+    raw = mesh_job(a.vertices, a.faces, a.tol)  # raw arrays: validated by the worker
+    assert raw.key != polyhedron_job(a).key and not raw.validated
 
 
 def test_the_worker_cache_is_bounded_by_count_and_faces(monkeypatch):
     # the worker-side cache, run in this process: the newest polyhedron is
     # always kept, older ones go when the count or the total faces is exceeded
-    import cage_planner.app.compute_pool as compute_pool
     monkeypatch.setattr(compute_pool, '_worker_polyhedra', type(compute_pool._worker_polyhedra)())
     monkeypatch.setattr(compute_pool, 'WORKER_CACHE_SIZE', 2)
     polys = [perturbed_pocket_block(seed) for seed in range(3)]
     jobs = [polyhedron_job(p) for p in polys]
     rebuilt = [compute_pool._worker_polyhedron(job) for job in jobs]
-    assert list(compute_pool._worker_polyhedra) == [jobs[1][0], jobs[2][0]]
+    assert list(compute_pool._worker_polyhedra) == [jobs[1].key, jobs[2].key]
     assert compute_pool._worker_polyhedron(jobs[2]) is rebuilt[2]  # a hit: no rebuild
     assert np.array_equal(rebuilt[0].faces, polys[0].faces)
     monkeypatch.setattr(compute_pool, 'WORKER_CACHE_FACES', polys[0].n_faces)
     compute_pool._worker_polyhedron(jobs[0])
-    assert list(compute_pool._worker_polyhedra) == [jobs[0][0]]
+    assert list(compute_pool._worker_polyhedra) == [jobs[0].key]
+
+
+# ------------------------------------------------- deadlines, fault isolation
+BIG = bundled_meshes.load('pocket_block').subdivide().subdivide().subdivide()  # 2048 faces
+
+
+def big_job():
+    """Return a search of over ten seconds (the 2048-face pocket block), as raw arrays."""
+    return mesh_job(np.array(BIG.vertices), np.array(BIG.faces), Tolerances())
+
+
+def wait_for(predicate, timeout=TIMEOUT):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, 'timed out'
+        time.sleep(0.02)
+
+
+@pytest.fixture
+def pool2():
+    pool = ComputePool(2)
+    pool.warm_up()
+    wait_for(lambda: len(pool.worker_pids()) == 2)
+    yield pool
+    pool.shutdown(terminate=True)
+
+
+def _sleep(seconds, deadline=None):
+    """Ignore the deadline (as a core entry point that checks its clock too rarely)."""
+    time.sleep(seconds)
+    return seconds
+
+
+def test_a_query_past_its_deadline_fails_on_time_and_its_worker_is_replaced(pool2):
+    before = set(pool2.worker_pids())
+    started = time.monotonic()
+    future = pool2.submit(_sleep, 30.0, deadline=started + 0.5)
+    with pytest.raises(DeadlineExceededError, match='ran past its deadline.*terminated'):
+        future.result(timeout=TIMEOUT)
+    assert time.monotonic() - started < 0.6  # on time, though the job takes 30 s
+    assert pool2.terminated == 1
+    wait_for(lambda: len(pool2.worker_pids()) == 2)
+    assert len(before - set(pool2.worker_pids())) == 1  # one worker killed, one replaced
+    poly = bundled('crossed_grooves')
+    q1, q2 = bundled_meshes.BUNDLED['crossed_grooves'].demo_grasp
+    assert pool2.plan(poly, q1, q2).result(timeout=TIMEOUT).maximal.sigma == \
+        pytest.approx(0.030)
+
+
+def test_the_deadline_counts_the_wait_for_a_worker(pool2):
+    p1, p2 = bundled_meshes.BUNDLED['pocket_block'].demo_grasp
+    started = time.monotonic()
+    busy = [pool2.submit(_sleep, 3.0, deadline=started + 3.0) for _ in range(2)]
+    queued = pool2.plan(bundled('crossed_grooves'), p1, p2, deadline=started + 0.4)
+    with pytest.raises(DeadlineExceededError, match='waiting for a free worker'):
+        queued.result(timeout=TIMEOUT)
+    assert 0.35 < time.monotonic() - started < 0.5
+    assert not any(f.done() for f in busy)
+
+
+def test_the_core_gets_the_time_left_as_its_time_limit(monkeypatch):
+    seen = {}
+    monkeypatch.setattr(compute_pool, 'plan_cage',
+                        lambda poly, p1, p2, **options: seen.update(options))
+    compute_pool.run_plan(polyhedron_job(bundled('crossed_grooves')), None, None,
+                          {'all_tunnels': True}, deadline=time.monotonic() + 5.0)
+    assert seen['all_tunnels'] and 4.0 < seen['time_limit'] <= 5.0
+    with pytest.raises(DeadlineExceededError, match='before the query started'):
+        compute_pool.run_plan(polyhedron_job(bundled('crossed_grooves')), None, None, {},
+                              deadline=time.monotonic() - 1.0)
+
+
+def test_killing_one_worker_fails_only_its_query(pool2):
+    p1, p2 = bundled_meshes.BUNDLED['pocket_block'].demo_grasp
+    doomed = pool2.plan(big_job(), p1, p2, deadline=time.monotonic() + 60.0)
+    wait_for(lambda: pool2.busy_pids())
+    pid, = pool2.busy_pids()
+    poly = bundled('crossed_grooves')
+    q1, q2 = bundled_meshes.BUNDLED['crossed_grooves'].demo_grasp
+    running = pool2.plan(bundled('dimpled_dumbbell'),
+                         *bundled_meshes.BUNDLED['dimpled_dumbbell'].demo_grasp)
+    queued = [pool2.plan(poly, q1, q2) for _ in range(3)]
+    os.kill(pid, signal.SIGKILL)
+    with pytest.raises(WorkerCrashedError, match='exit code -9'):
+        doomed.result(timeout=TIMEOUT)
+    assert running.result(timeout=TIMEOUT).caged
+    assert [f.result(timeout=TIMEOUT).maximal.sigma for f in queued] == \
+        [pytest.approx(0.030)] * 3
+    assert pool2.crashes == 1
+    wait_for(lambda: len(pool2.worker_pids()) == 2)
+    assert pid not in pool2.worker_pids()
+
+
+class KillsTheReceiver:
+    """Unpickled in a worker (before it acknowledges the job): exits it the first time."""
+
+    def __init__(self, marker):
+        self.marker = str(marker)
+
+    def __reduce__(self):
+        return (_exit_first_time, (self.marker,))
+
+
+def _exit_first_time(marker):
+    if not os.path.exists(marker):
+        open(marker, 'w').close()
+        os._exit(7)
+    return marker
+
+
+def _identity(value):
+    return value
+
+
+def test_a_job_its_worker_died_on_before_starting_is_retried_once(pool2, tmp_path):
+    marker = tmp_path / 'died_once'
+    # the first worker dies receiving the job (before acknowledging it): retried once
+    assert pool2.submit(_identity, KillsTheReceiver(marker)).result(timeout=TIMEOUT) == \
+        str(marker)
+    assert pool2.crashes == 1
+
+
+class KillsEveryReceiver:
+    """Unpickled in a worker: exits it, every time."""
+
+    def __reduce__(self):
+        return (os._exit, (8,))
+
+
+def test_a_job_that_kills_every_receiver_is_tried_twice_then_fails(pool2):
+    with pytest.raises(WorkerCrashedError, match='exit code 8'):
+        pool2.submit(_identity, KillsEveryReceiver()).result(timeout=TIMEOUT)
+    assert pool2.crashes == compute_pool.MAX_ATTEMPTS == 2
+
+
+def test_validation_runs_in_the_worker_and_its_error_comes_back(pool):
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    open_box = mesh_job(np.array(box.vertices), np.array(box.faces[:-1]), Tolerances())
+    with pytest.raises(MeshValidationError, match='not a closed 2-manifold'):
+        pool.validate(open_box).result(timeout=TIMEOUT)
+    poly = bundled('crossed_grooves')
+    raw = mesh_job(np.array(poly.vertices), np.array(poly.faces), poly.tol)
+    assert pool.validate(raw).result(timeout=TIMEOUT) == (poly.n_vertices, poly.n_faces)
+    p1, p2 = bundled_meshes.BUNDLED['crossed_grooves'].demo_grasp
+    assert summary(pool.plan(raw, p1, p2).result(timeout=TIMEOUT)) == \
+        summary(plan_cage(poly, p1, p2))
+
+
+def test_a_worker_holding_the_polyhedron_gets_the_job_without_arrays():
+    pool = ComputePool(1)
+    try:
+        poly = bundled('crossed_grooves')
+        raw = mesh_job(np.array(poly.vertices), np.array(poly.faces), poly.tol)
+        pool.validate(raw).result(timeout=TIMEOUT)
+        # the worker reported its cache: a job without arrays finds the polyhedron there
+        assert pool.submit(_has_arrays, raw).result(timeout=TIMEOUT) is False
+        other = mesh_job(np.array(BIG.vertices), np.array(BIG.faces), Tolerances())
+        assert pool.submit(_has_arrays, other).result(timeout=TIMEOUT) is True
+    finally:
+        pool.shutdown(terminate=True)
+
+
+def _has_arrays(job):
+    return job.vertices is not None
+
+
+def test_a_cancelled_queued_query_never_runs(pool2):
+    busy = [pool2.submit(_sleep, 0.5) for _ in range(2)]
+    queued = pool2.submit(os._exit, 5)
+    assert queued.cancel()
+    assert [future.result(timeout=TIMEOUT) for future in busy] == [0.5, 0.5]
+    time.sleep(0.3)
+    assert pool2.crashes == 0  # the os._exit job was dropped from the queue
+
+
+def test_threads_mode_answers_at_the_deadline():
+    pool = ComputePool(0)
+    try:
+        started = time.monotonic()
+        with pytest.raises(DeadlineExceededError, match='runs on in a thread'):
+            pool.submit(_sleep, 2.0, deadline=started + 0.3).result(timeout=TIMEOUT)
+        assert time.monotonic() - started < 0.5
+    finally:
+        pool.shutdown(wait=False)

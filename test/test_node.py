@@ -18,11 +18,13 @@ import sys
 import threading
 import time
 
-from cage_planner.core import find_immobilizing_grasps, plan_cage, Polyhedron
+from cage_planner.core import find_immobilizing_grasps, MeshValidationError, plan_cage
+from cage_planner.core import Polyhedron
 from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.objects.test_solids import pit_bracket
 from cage_planner.ros import conversions
-from cage_planner.ros.node import CagePlannerNode, executor_threads, MeshCache, StoredObject
+from cage_planner.ros.node import build_object, CagePlannerNode, check_max_results, DropMonitor
+from cage_planner.ros.node import executor_threads, MeshCache, RequestRangeError
 from cage_planner.ros.node import UnknownObjectError
 from cage_planner.ros.parameters import config_path, load_defaults, NodeConfig
 from cage_planner_interfaces.msg import CagingResult, ObjectMesh
@@ -183,13 +185,18 @@ def medium_pockets():
 
 
 # --------------------------------------------------- plain units (no rclpy)
+def stored_object(object_id, name='crossed_grooves'):
+    return build_object(mesh_msg(name, object_id))
+
+
 def test_mesh_cache_is_lru_and_remembers_rejections():
-    poly = Polyhedron.from_trimesh(bundled_meshes.load('crossed_grooves'))
     cache = MeshCache(2)
-    assert cache.put(StoredObject('a', 'world', poly)) is None
-    assert cache.put(StoredObject('b', 'world', poly)) is None
-    cache.get('a')  # a is now the most recently used
-    assert cache.put(StoredObject('c', 'world', poly)) == 'b'
+    a, b, c = (stored_object(i) for i in 'abc')
+    assert cache.put(a) == (None, None)
+    assert cache.put(b) == (None, None)
+    cache.get('a')  # a is now the most recently used (and used)
+    replaced, evicted = cache.put(c)
+    assert replaced is None and evicted.stored is b and not evicted.used
     assert cache.ids() == ['a', 'c']
     with pytest.raises(UnknownObjectError, match="unknown object_id 'b'.*known ids: a, c"):
         cache.get('b')
@@ -197,8 +204,69 @@ def test_mesh_cache_is_lru_and_remembers_rejections():
     assert 'a' not in cache
     with pytest.raises(UnknownObjectError, match='was rejected: mesh is not closed'):
         cache.get('a')
-    cache.put(StoredObject('a', 'world', poly))  # a good mesh replaces the rejection
-    assert cache.get('a').poly is poly
+    newer = stored_object('a')
+    cache.put(newer)  # a good mesh replaces the rejection
+    assert cache.get('a') is newer
+
+
+def test_mesh_cache_validation_verdicts_apply_to_the_current_mesh_only():
+    cache = MeshCache(4)
+    old, new = stored_object('x'), stored_object('x', 'pocket_block')
+    cache.put(old)
+    replaced, _ = cache.put(new)
+    assert replaced.stored is old and not replaced.used  # replaced before use
+    assert not cache.mark_valid(old) and not cache.is_valid('x')
+    assert not cache.reject('x', 'late verdict on the old mesh', old)
+    assert cache.mark_valid(new) and cache.is_valid('x')
+    assert cache.reject('x', 'open', new) and 'x' not in cache
+
+
+def test_build_object_checks_cheap_things_and_digests():
+    msg = mesh_msg('crossed_grooves', 'part')
+    stored = build_object(msg)
+    assert stored.digest == build_object(mesh_msg('crossed_grooves', 'other')).digest
+    assert stored.digest != build_object(mesh_msg('pocket_block', 'part')).digest
+    msg.mesh.triangles[3].vertex_indices[1] = len(msg.mesh.vertices)
+    with pytest.raises(MeshValidationError, match='triangle 3 indexes a vertex outside'):
+        build_object(msg)
+    with pytest.raises(MeshValidationError, match='the mesh is empty'):
+        build_object(ObjectMesh())
+
+
+@pytest.mark.parametrize('value', [-1, 2**32, 1.5, True, None])
+def test_max_results_out_of_range_is_refused(value):
+    with pytest.raises(RequestRangeError, match=r'max_results must be an integer in 0\.\.'):
+        check_max_results(value)
+
+
+def test_max_results_in_range_goes_to_the_core():
+    assert check_max_results(0) is None  # 0: all
+    assert check_max_results(2**32 - 1) == 2**32 - 1
+    assert check_max_results(3) == 3
+
+
+def test_drop_monitor_counts_sequence_gaps_and_throttles():
+    now = [0.0]
+    monitor = DropMonitor(clock=lambda: now[0], period=1.0)
+    monitor.received({'publication_sequence_number': 1})  # no publisher matched yet: ignored
+    monitor.matched(1)
+    for seq in (40, 41, 44, 45):  # 42 and 43 missed (40: the first seen, a baseline)
+        monitor.received({'publication_sequence_number': seq})
+    monitor.received({'publication_sequence_number': 3})  # a new publisher: a new baseline
+    monitor.received({'publication_sequence_number': 4})
+    monitor.matched(2)  # two publishers: their numbers interleave, gaps are not counted
+    for seq in (5, 90, 6, 91):
+        monitor.received({'publication_sequence_number': seq})
+    monitor.received({'publication_sequence_number': None})  # middleware without numbers
+    monitor.count('evicted unused', 3)
+    line = monitor.report()
+    assert '2 missed in the sequence' in line and '3 evicted unused' in line
+    monitor.count('evicted unused')
+    assert monitor.report() is None  # throttled: within the period
+    now[0] = 1.5
+    assert '1 evicted unused' in monitor.report()
+    assert monitor.report() is None  # nothing new
+    assert monitor.totals() == {'missed in the sequence': 2, 'evicted unused': 4}
 
 
 # -------------------------------------------------------------- the services
@@ -555,7 +623,7 @@ def test_a_worker_that_dies_fails_its_request_and_the_pool_restarts(shared, monk
     monkeypatch.setattr(pool, 'plan', lambda *args, **kwargs: pool.submit(os._exit, 3))
     response = shared.call(shared.compute, compute_request('crossed_grooves'))
     assert response.success is False
-    assert 'worker process died' in response.message and 'restarted' in response.message
+    assert 'worker process died' in response.message and 'replaces it' in response.message
     monkeypatch.undo()
     response = shared.call(shared.compute, compute_request('crossed_grooves'))
     assert response.success, response.message

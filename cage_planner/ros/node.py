@@ -4,8 +4,10 @@ The cage_planner ROS 2 node: caging sets and immobilizing grasps as services.
 Interfaces (docs/ros.md has the details):
 
 * subscribes ``objects`` (cage_planner_interfaces/ObjectMesh; reliable,
-  transient-local, depth ``qos_depth``): validated meshes are kept by id in
-  a bounded LRU cache (``cache_size``);
+  transient-local, depth ``qos_depth``): meshes are kept by id in a bounded
+  LRU cache (``cache_size``) as raw arrays with a content digest, and
+  validated in a worker process (a rejected one is dropped); objects that
+  arrive faster than stored are counted and logged once a second;
 * serves ``compute_caging_sets`` (ComputeCagingSets) and
   ``find_immobilizing_grasps`` (FindImmobilizingGrasps);
 * publishes every result on ``caging_results`` (CagingResult) and its
@@ -18,17 +20,21 @@ The service callbacks are coroutines in a ReentrantCallbackGroup: each
 submits its query and awaits it without holding an executor thread, so
 any number of requests may wait while the subscription (its own
 MutuallyExclusiveCallbackGroup) and new clients are served at once. Queries
-beyond ``worker_processes`` queue in the pool. The cache is guarded by a
-lock.
+beyond ``worker_processes`` queue in the pool. Each request carries a
+deadline (``time_limit`` from its arrival) to the pool, which answers at the
+deadline and replaces a worker still computing; a dead worker fails only
+its own request. The cache is guarded by a lock.
 
 Callbacks only convert (:mod:`cage_planner.ros.conversions`), call the core and
 convert back; domain errors become ``success = False`` with the reason.
 """
 
 from collections import OrderedDict
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+import functools
 import os
 import threading
+import time
 import traceback
 
 from cage_planner_interfaces.msg import CagingResult, ObjectMesh
@@ -36,6 +42,7 @@ from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasp
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -47,24 +54,39 @@ from . import conversions
 from . import markers as marker_builder
 from .parameters import (config_from_values, declare_parameters, load_defaults, NODE_NAME,
                          SPECS, validate_parameter)
-from ..app.compute_pool import ComputePool, WorkerCrashedError
-from ..core import CagePlannerError, GraspRequestError, MeshValidationError, Polyhedron
+from ..app.compute_pool import ComputePool, mesh_digest, mesh_job, WorkerCrashedError
+from ..core import CagePlannerError, GraspRequestError, MeshValidationError
 from ..core import SearchLimitError, Tolerances
+from ..core.polyhedron import MAX_FACES
 
 #: Threads of the executor :func:`main` spins. Callbacks only convert and
 #: dispatch (queries run in worker processes and are awaited without a
 #: thread), so a few suffice for the subscription and new requests at once.
 MIN_EXECUTOR_THREADS = 4
 
+#: Range of the uint32 fields of the requests (max_results, vertex indices).
+UINT32_MAX = 2**32 - 1
+
+#: Seconds between two log lines about objects that arrive faster than stored.
+DROP_LOG_PERIOD = 1.0
+
 
 class UnknownObjectError(CagePlannerError):
     """A request names an object id the node does not hold."""
 
 
+class RequestRangeError(CagePlannerError):
+    """An integer field of a request is outside the range the node accepts."""
+
+
 @dataclass(frozen=True)
 class StoredObject:
     """
-    A validated object mesh, as the node keeps it.
+    An object mesh as the node keeps it: raw arrays and their digest, not validated here.
+
+    Validation (``Polyhedron.from_arrays``) is the workers' job
+    (:mod:`cage_planner.app.compute_pool`): the node only checks what is
+    cheap (an empty mesh, the face count, vertex indices in range).
 
     Attributes
     ----------
@@ -72,29 +94,51 @@ class StoredObject:
     frame_id : str
         As received ("" when the ObjectMesh had none: ``default_frame``
         applies when a result is published).
-    poly : cage_planner.core.Polyhedron
+    vertices : (n, 3) float
+    faces : (m, 3) int
+    digest : str
+        :func:`~cage_planner.app.compute_pool.mesh_digest` of the arrays.
 
     """
 
     object_id: str
     frame_id: str
-    poly: Polyhedron
+    vertices: object
+    faces: object
+    digest: str
 
-    def with_surface_tolerance(self, surface):
-        """Return this object with ``poly.tol.surface = surface`` (self when equal)."""
-        if self.poly.tol.surface == surface:
-            return self
-        poly = replace(self.poly, tol=replace(self.poly.tol, surface=surface))
-        return replace(self, poly=poly)
+    def job(self, surface_tolerance):
+        """Return the worker's description of this mesh with the given surface tolerance."""
+        return mesh_job(self.vertices, self.faces, Tolerances(surface=surface_tolerance),
+                        digest=self.digest)
+
+
+class _Entry:
+    """A cache slot: the object, whether a worker validated it, whether a request used it."""
+
+    __slots__ = ('stored', 'valid', 'used', 'validation')
+
+    def __init__(self, stored):
+        self.stored = stored
+        self.valid = False
+        self.used = False
+        self.validation = None
+
+
+def _rejected_message(object_id, reason):
+    return (f'object_id {object_id!r} is not available: the last ObjectMesh received '
+            f'with that id was rejected: {reason}')
 
 
 class MeshCache:
     """
     Thread-safe LRU cache of StoredObjects by id.
 
-    A rejected mesh is not stored: it drops the object's earlier mesh (it
-    no longer describes the object) and its reason is remembered (bounded
-    like the cache) so that a request for that id can say why it fails.
+    An object is held from its arrival; a worker's validation marks it valid
+    (:meth:`mark_valid`) or rejects it (:meth:`reject`). A rejected mesh is
+    not kept: it drops the object's entry (that mesh no longer describes the
+    object) and its reason is remembered (bounded like the cache) so that a
+    request for that id can say why it fails.
     """
 
     def __init__(self, size):
@@ -106,24 +150,57 @@ class MeshCache:
         self._lock = threading.Lock()
 
     def put(self, stored):
-        """Store (or replace) an object; return the id evicted, or None."""
+        """
+        Store (or replace) an object.
+
+        Returns
+        -------
+        replaced, evicted : _Entry or None
+            The entry this one replaced (same id), the entry evicted (LRU).
+
+        """
         with self._lock:
             self._rejected.pop(stored.object_id, None)
-            self._objects[stored.object_id] = stored
-            self._objects.move_to_end(stored.object_id)
+            replaced = self._objects.pop(stored.object_id, None)
+            self._objects[stored.object_id] = _Entry(stored)
+            evicted = None
             if len(self._objects) > self._size:
-                evicted, _ = self._objects.popitem(last=False)
-                return evicted
-            return None
+                _, evicted = self._objects.popitem(last=False)
+            return replaced, evicted
 
-    def reject(self, object_id, reason):
-        """Record that the last mesh for ``object_id`` was invalid."""
+    def set_validation(self, stored, future):
+        """Remember the validation future of ``stored`` (cancelled if it leaves the cache)."""
         with self._lock:
+            entry = self._objects.get(stored.object_id)
+            if entry is not None and entry.stored is stored:
+                entry.validation = future
+
+    def mark_valid(self, stored):
+        """Mark ``stored`` validated; False when it is no longer the id's entry."""
+        with self._lock:
+            entry = self._objects.get(stored.object_id)
+            if entry is None or entry.stored is not stored:
+                return False
+            entry.valid = True
+            return True
+
+    def reject(self, object_id, reason, stored=None):
+        """
+        Record that the last mesh for ``object_id`` was invalid.
+
+        With ``stored``, only when that object is still the id's entry (a
+        newer mesh may have replaced it meanwhile); returns whether recorded.
+        """
+        with self._lock:
+            entry = self._objects.get(object_id)
+            if stored is not None and (entry is None or entry.stored is not stored):
+                return False
             self._objects.pop(object_id, None)
             self._rejected[object_id] = reason
             self._rejected.move_to_end(object_id)
             while len(self._rejected) > self._size:
                 self._rejected.popitem(last=False)
+            return True
 
     def get(self, object_id):
         """
@@ -132,32 +209,31 @@ class MeshCache:
         Raises
         ------
         UnknownObjectError
-            No valid mesh with that id is held; the message says why.
+            No mesh with that id is held; the message says why.
 
         """
         with self._lock:
-            stored = self._objects.get(object_id)
-            if stored is not None:
+            entry = self._objects.get(object_id)
+            if entry is not None:
                 self._objects.move_to_end(object_id)
-                return stored
+                entry.used = True
+                return entry.stored
             reason = self._rejected.get(object_id)
             known = list(self._objects)
         if reason is not None:
-            raise UnknownObjectError(
-                f'object_id {object_id!r} is not available: the last ObjectMesh received '
-                f'with that id was rejected: {reason}')
+            raise UnknownObjectError(_rejected_message(object_id, reason))
         raise UnknownObjectError(
             f'unknown object_id {object_id!r}: no valid ObjectMesh with that id was received '
             f"on 'objects' (or it was evicted); known ids: {', '.join(known) or 'none'}")
 
-    def update(self, stored):
-        """Replace an object's entry if still present, without reordering."""
+    def is_valid(self, object_id):
+        """Tell whether ``object_id`` is held and a worker validated it."""
         with self._lock:
-            if stored.object_id in self._objects:
-                self._objects[stored.object_id] = stored
+            entry = self._objects.get(object_id)
+            return entry is not None and entry.valid
 
     def ids(self):
-        """Return the ids held, least recently used first."""
+        """Return the ids held (validated or not yet), least recently used first."""
         with self._lock:
             return list(self._objects)
 
@@ -170,22 +246,122 @@ class MeshCache:
             return len(self._objects)
 
 
-def build_object(msg, surface_tolerance):
+class DropMonitor:
     """
-    Validate an ObjectMesh into a StoredObject.
+    Count objects that arrive faster than the node stores them, for a throttled log line.
+
+    Three signs: a gap in the publisher's ``publication_sequence_number``
+    (from the subscription's message info: samples the DDS reader dropped,
+    its KEEP_LAST history being full, or that the writer overwrote before
+    delivery), the middleware's ``message_lost`` event, and cache entries
+    that left unused (evicted by newer objects, or replaced by a newer mesh
+    with the same id before any request used them).
+
+    The message info names no publisher, so sequence gaps are counted only
+    while exactly one publisher is matched (:meth:`matched`); with several,
+    their numbers interleave and the other two signs remain.
+    """
+
+    def __init__(self, clock=time.monotonic, period=DROP_LOG_PERIOD):
+        self._clock = clock
+        self._period = period
+        self._lock = threading.Lock()
+        self._publishers = None
+        self._last_seq = None
+        self._counts = {}
+        self._totals = {}
+        self._last_log = None
+
+    def matched(self, publishers):
+        """Note the number of publishers matched to the subscription now."""
+        with self._lock:
+            if publishers != self._publishers:
+                self._publishers, self._last_seq = publishers, None
+
+    def received(self, info):
+        """Note one message's info dict (``publication_sequence_number``)."""
+        seq = (info or {}).get('publication_sequence_number')
+        with self._lock:
+            if not seq or self._publishers != 1:
+                self._last_seq = None
+                return
+            last, self._last_seq = self._last_seq, seq
+        # a number at or below the last: the publisher was replaced; a new baseline
+        if last is not None and seq > last + 1:
+            self.count('missed in the sequence', seq - last - 1)
+
+    def count(self, kind, n=1):
+        """Count ``n`` drops of one kind."""
+        with self._lock:
+            self._counts[kind] = self._counts.get(kind, 0) + n
+            self._totals[kind] = self._totals.get(kind, 0) + n
+
+    def totals(self):
+        """Return ``{kind: count}`` since the start."""
+        with self._lock:
+            return dict(self._totals)
+
+    def report(self):
+        """Return the line to log now (and reset the counts), or None: throttled, once a period."""
+        now = self._clock()
+        with self._lock:
+            if not self._counts or (
+                    self._last_log is not None and now - self._last_log < self._period):
+                return None
+            counts, self._counts = self._counts, {}
+            self._last_log = now
+        parts = ', '.join(f'{n} {kind}' for kind, n in sorted(counts.items()))
+        return (f'objects arrive faster than the node stores them: {parts} (since the last '
+                'report; raise qos_depth and cache_size, or publish slower; docs/ros.md, QoS '
+                'for bursts)')
+
+
+def check_max_results(value):
+    """
+    Return ``max_results`` for the core (None for 0: all) after a range check.
+
+    The message field is a uint32, but a client that skips the Python
+    setters' checks (``python -O``) sends values that wrapped; the core takes
+    any positive int, so the message type's range 0..2**32-1 is the bound.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= UINT32_MAX:
+        raise RequestRangeError(
+            f'invalid request: max_results must be an integer in 0..{UINT32_MAX} '
+            f'(0 = all), got {value!r}')
+    return value or None
+
+
+def build_object(msg):
+    """
+    Convert an ObjectMesh into a StoredObject with the node's cheap checks.
+
+    The full validation (closed, manifold, outward, no degenerate faces)
+    runs in a worker; here: not empty, at most ``MAX_FACES`` triangles, and
+    every vertex index (a uint32) below the vertex count.
 
     Raises
     ------
     MeshValidationError
-        Empty or invalid mesh; the message names the problem.
+        The mesh fails one of these checks; the message names it.
 
     """
     vertices, faces = conversions.mesh_msg_to_arrays(msg)
     if len(vertices) == 0 or len(faces) == 0:
         raise MeshValidationError(
             f'the mesh is empty ({len(vertices)} vertices, {len(faces)} triangles)')
-    poly = Polyhedron.from_arrays(vertices, faces, tol=Tolerances(surface=surface_tolerance))
-    return StoredObject(msg.id, msg.header.frame_id, poly)
+    if len(faces) > MAX_FACES:
+        raise MeshValidationError(
+            f'the mesh has {len(faces)} triangles, more than the limit of {MAX_FACES}')
+    out = (faces < 0) | (faces >= len(vertices))
+    if out.any():
+        row = int(out.any(axis=1).argmax())
+        raise MeshValidationError(
+            f'triangle {row} indexes a vertex outside 0..{len(vertices) - 1}: '
+            f'{faces[row].tolist()}')
+    vertices.setflags(write=False)
+    faces.setflags(write=False)
+    return StoredObject(msg.id, msg.header.frame_id, vertices, faces,
+                        mesh_digest(vertices, faces))
 
 
 class CagePlannerNode(Node):
@@ -207,6 +383,7 @@ class CagePlannerNode(Node):
         self._config = declare_parameters(self, load_defaults() if defaults is None else defaults)
         config = self._config
         self._cache = MeshCache(config.cache_size)
+        self._drops = DropMonitor()
         self._marker_lock = threading.Lock()
         self._marker_keys = set()
         self._pool = ComputePool(config.worker_processes)
@@ -226,8 +403,12 @@ class CagePlannerNode(Node):
             history=HistoryPolicy.KEEP_LAST, depth=config.qos_depth,
             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+        lost = SubscriptionEventCallbacks(
+            message_lost=lambda info: self._drops.count('lost', info.total_count_change),
+            matched=lambda info: self._drops.matched(info.current_count))
         self.create_subscription(ObjectMesh, 'objects', self._on_object, objects_qos,
-                                 callback_group=objects)
+                                 callback_group=objects, event_callbacks=lost)
+        self.create_timer(DROP_LOG_PERIOD, self._report_drops, callback_group=objects)
         self._marker_pub = self.create_publisher(MarkerArray, 'caging_markers', markers_qos)
         self._result_pub = self.create_publisher(CagingResult, 'caging_results', results_qos)
         self.create_service(ComputeCagingSets, 'compute_caging_sets', self._on_compute,
@@ -240,7 +421,7 @@ class CagePlannerNode(Node):
             f'ready: cache_size {config.cache_size}, time_limit {config.time_limit:g} s, '
             f'surface_tolerance {config.surface_tolerance:g}, marker_scale '
             f'{config.marker_scale:g} m, default_frame {config.default_frame!r}, '
-            f'worker_processes {config.worker_processes}')
+            f'worker_processes {config.worker_processes} (pid {os.getpid()})')
 
     # ------------------------------------------------------------ accessors
     @property
@@ -248,35 +429,81 @@ class CagePlannerNode(Node):
         """Return the current NodeConfig (replaced, never mutated, on a change)."""
         return self._config
 
+    @property
+    def pool(self):
+        """Return the ComputePool running the queries (its ``worker_pids``, ``busy_pids``)."""
+        return self._pool
+
+    @property
+    def drops(self):
+        """Return the DropMonitor counting objects that arrived faster than stored."""
+        return self._drops
+
     def object_ids(self):
         """Return the ids of the objects held, least recently used first."""
         return self._cache.ids()
 
     def has_object(self, object_id):
-        """Tell whether a valid mesh is held under ``object_id``."""
-        return object_id in self._cache
+        """Tell whether a mesh is held under ``object_id`` and a worker validated it."""
+        return self._cache.is_valid(object_id)
 
     # ------------------------------------------------------------ callbacks
-    def _on_object(self, msg):
+    def _on_object(self, msg, info):
+        self._drops.received(info)
         if not msg.id:
             self.get_logger().warning('ignored an ObjectMesh with an empty id')
             return
         try:
-            stored = build_object(msg, self._config.surface_tolerance)
+            stored = build_object(msg)
+            self._store(stored)
         except CagePlannerError as exc:
             self._cache.reject(msg.id, str(exc))
             self.get_logger().warning(f'rejected ObjectMesh {msg.id!r}: {exc}')
-            return
         except Exception as exc:  # a bug: log it and keep subscribing
             self._cache.reject(msg.id, f'internal error: {type(exc).__name__}: {exc}')
             self.get_logger().error(
                 f'ObjectMesh {msg.id!r}: internal error\n{traceback.format_exc()}')
+
+    def _store(self, stored):
+        """Cache a received object and have a worker validate it (the callback returns)."""
+        replaced, evicted = self._cache.put(stored)
+        for entry, kind in ((replaced, 'replaced by a newer mesh before use'),
+                            (evicted, 'evicted unused')):
+            if entry is None:
+                continue
+            if entry.validation is not None:
+                entry.validation.cancel()  # still queued: it never takes a worker
+            if not entry.used:
+                self._drops.count(kind)
+        if evicted is not None:
+            self.get_logger().info(f'evicted object {evicted.stored.object_id!r} '
+                                   f'(cache_size {self._config.cache_size})')
+        validation = self._pool.validate(stored.job(self._config.surface_tolerance))
+        self._cache.set_validation(stored, validation)
+        validation.add_done_callback(functools.partial(self._on_validated, stored))
+
+    def _on_validated(self, stored, validation):
+        """Record a worker's verdict on a received object (runs in the pool's thread)."""
+        if validation.cancelled():
             return
-        evicted = self._cache.put(stored)
-        self.get_logger().info(
-            f'stored object {msg.id!r}: {stored.poly.n_vertices} vertices, '
-            f'{stored.poly.n_faces} faces, frame {msg.header.frame_id!r}'
-            + (f'; evicted {evicted!r}' if evicted is not None else ''))
+        exc = validation.exception()
+        logger = self.get_logger()
+        if exc is None:
+            n_vertices, n_faces = validation.result()
+            if self._cache.mark_valid(stored):
+                logger.info(f'stored object {stored.object_id!r}: {n_vertices} vertices, '
+                            f'{n_faces} faces, frame {stored.frame_id!r}')
+        elif isinstance(exc, MeshValidationError):
+            if self._cache.reject(stored.object_id, str(exc), stored):
+                logger.warning(f'rejected ObjectMesh {stored.object_id!r}: {exc}')
+        else:  # a dead worker or a shut-down pool: the first request validates it
+            logger.warning(f'ObjectMesh {stored.object_id!r} not validated on arrival '
+                           f'({type(exc).__name__}: {exc}); a request will validate it')
+
+    def _report_drops(self):
+        line = self._drops.report()
+        if line is not None:
+            self.get_logger().warning(line)
 
     async def _on_compute(self, request, response):
         return await self._answer('compute_caging_sets', self._compute, request, response)
@@ -284,36 +511,33 @@ class CagePlannerNode(Node):
     async def _on_find(self, request, response):
         return await self._answer('find_immobilizing_grasps', self._find, request, response)
 
-    async def _compute(self, request, response, config):
-        stored = self._resolve(request.object_id, request.object, config)
+    async def _compute(self, request, response, config, deadline):
+        stored, job = self._resolve(request.object_id, request.object, config)
         p1 = conversions.point_to_array(request.finger1)
         p2 = conversions.point_to_array(request.finger2)
-        result = await self._run(self._pool.plan(
-            stored.poly, p1, p2, time_limit=config.time_limit_or_none,
-            all_tunnels=config.all_tunnels))
+        result = await self._query(request.object_id, stored, self._pool.plan(
+            job, p1, p2, deadline=deadline, all_tunnels=config.all_tunnels))
         header = self._header(stored, config)
-        response.result = conversions.result_to_msg(result, header, stored.object_id, stored.poly)
+        response.result = conversions.result_to_msg(result, header, stored.object_id)
         response.success = True
         response.message = _summary(result)
-        poly = stored.poly
         self._publish([response.result], header, marker_builder.result_markers(
-            result, header, poly.vertices, poly.faces, config.marker_scale))
+            result, header, stored.vertices, stored.faces, config.marker_scale))
         return stored.object_id
 
-    async def _find(self, request, response, config):
-        stored = self._resolve(request.object_id, request.object, config)
-        ranked = await self._run(self._pool.find(
-            stored.poly, request.max_results or None, time_limit=config.time_limit_or_none))
-        response.grasps, response.max_openings = conversions.ranked_cages_to_msgs(
-            ranked, stored.poly)
+    async def _find(self, request, response, config, deadline):
+        max_results = check_max_results(request.max_results)
+        stored, job = self._resolve(request.object_id, request.object, config)
+        ranked = await self._query(request.object_id, stored, self._pool.find(
+            job, max_results, deadline=deadline))
+        response.grasps, response.max_openings = conversions.ranked_cages_to_msgs(ranked)
         response.success = True
         response.message = _find_summary(ranked)
         header = self._header(stored, config)
-        results = [conversions.result_to_msg(r.result, header, stored.object_id, stored.poly)
+        results = [conversions.result_to_msg(r.result, header, stored.object_id)
                    for r in ranked]
-        poly = stored.poly
         self._publish(results, header, marker_builder.caging_markers(
-            header, poly.vertices, poly.faces,
+            header, stored.vertices, stored.faces,
             {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale))
         return stored.object_id
 
@@ -321,15 +545,19 @@ class CagePlannerNode(Node):
         """
         Run the coroutine ``compute`` for a service call; errors become a failed response.
 
-        Domain errors (bad mesh, bad points, unknown id, time limit) and a
-        dead worker process become ``success = False`` with the reason;
-        anything else is a bug, logged with its traceback and reported as an
-        internal error, so that the executor never unwinds and the node
-        keeps serving.
+        The request's deadline (``time_limit`` from now: the wait for a
+        worker counts) goes with its query to the pool, which answers at
+        the deadline whatever the worker is doing. Domain errors (bad mesh,
+        bad points, unknown id, time limit, out-of-range fields) and a dead
+        worker process become ``success = False`` with the reason; anything
+        else is a bug, logged with its traceback and reported as an internal
+        error, so that the executor never unwinds and the node keeps serving.
         """
         config = self._config  # one snapshot for the whole request
+        limit = config.time_limit_or_none
+        deadline = None if limit is None else time.monotonic() + limit
         try:
-            object_id = await compute(request, response, config)
+            object_id = await compute(request, response, config, deadline)
         except (CagePlannerError, WorkerCrashedError) as exc:
             response.success = False
             response.message = _failure_message(exc, config)
@@ -384,18 +612,27 @@ class CagePlannerNode(Node):
         await done
         return query.result()
 
+    async def _query(self, object_id, stored, query):
+        """Await a query; a worker's verdict that the mesh is invalid names the object."""
+        try:
+            return await self._run(query)
+        except MeshValidationError as exc:
+            if not object_id:
+                raise MeshValidationError(f'inline object (object_id is empty): {exc}') from exc
+            if self._cache.reject(object_id, str(exc), stored):
+                self.get_logger().warning(f'rejected ObjectMesh {object_id!r}: {exc}')
+            raise UnknownObjectError(_rejected_message(object_id, exc)) from exc
+
     def _resolve(self, object_id, inline, config):
-        """Return the object a request names, with the current surface tolerance."""
+        """Return the object a request names and its job (current surface tolerance)."""
         if object_id:
             stored = self._cache.get(object_id)
-            tuned = stored.with_surface_tolerance(config.surface_tolerance)
-            if tuned is not stored:
-                self._cache.update(tuned)
-            return tuned
-        try:
-            return build_object(inline, config.surface_tolerance)
-        except MeshValidationError as exc:
-            raise MeshValidationError(f'inline object (object_id is empty): {exc}') from exc
+        else:
+            try:
+                stored = build_object(inline)
+            except MeshValidationError as exc:
+                raise MeshValidationError(f'inline object (object_id is empty): {exc}') from exc
+        return stored, stored.job(config.surface_tolerance)
 
     def _header(self, stored, config):
         return Header(frame_id=stored.frame_id or config.default_frame,
@@ -419,7 +656,7 @@ def _failure_message(exc, config):
         return f'invalid finger points: {exc}'
     if isinstance(exc, MeshValidationError):
         return f'invalid object mesh: {exc}'
-    return str(exc)
+    return str(exc)  # unknown id, rejected mesh, out-of-range field, dead worker
 
 
 def _find_summary(ranked):

@@ -42,7 +42,8 @@ class NodeConfig:
     cache_size : int
         Objects kept by id (least recently used evicted beyond).
     time_limit : float
-        Seconds allowed for one query's search; 0 disables the limit.
+        Seconds allowed for one request from its arrival (queue wait,
+        validation and search); 0 disables the limit.
     marker_scale : float
         Metres: sphere diameter of the finger markers (lines are a quarter
         of it wide), absolute, not relative to the object.
@@ -119,8 +120,9 @@ PARAMETERS = (
         read_only=True, low=1, high=4096),
     ParameterSpec(
         'time_limit', _DOUBLE,
-        "Seconds allowed for one query's search (plan_cage time_limit); 0 disables the "
-        'limit. A query exceeding it fails with a message saying so.',
+        'Seconds allowed for one request from its arrival (the wait for a worker, the '
+        "mesh's validation and the search included); 0 disables the limit. The node answers "
+        '"time limit exceeded" at the limit and replaces a worker still computing.',
         low=0.0, high=86400.0),
     ParameterSpec(
         'marker_scale', _DOUBLE,
