@@ -476,8 +476,8 @@ class CagePlannerNode(Node):
             if not entry.used:
                 self._drops.count(kind)
         if evicted is not None:
-            self.get_logger().info(f'evicted object {evicted.stored.object_id!r} '
-                                   f'(cache_size {self._config.cache_size})')
+            self.get_logger().debug(f'evicted object {evicted.stored.object_id!r} '
+                                    f'(cache_size {self._config.cache_size})')
         validation = self._pool.validate(stored.job(self._config.surface_tolerance))
         self._cache.set_validation(stored, validation)
         validation.add_done_callback(functools.partial(self._on_validated, stored))
@@ -703,3 +703,7 @@ def main(args=None):
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
