@@ -24,7 +24,7 @@ AMENT_STYLE = [
     'cage_planner/core',
     'cage_planner/ros/node.py', 'cage_planner/ros/conversions.py', 'cage_planner/ros/markers.py',
     'cage_planner/ros/parameters.py', 'cage_planner/ros/demo.py',
-    'cage_planner/app/compute_pool.py',
+    'cage_planner/app/compute_pool.py', 'cage_planner/app/batch.py', 'test/test_batch.py',
     'docs/examples/client_example.py', 'bench/bench_node_latency.py',
     'test/test_node.py', 'test/test_compute_pool.py', 'test/test_conversions.py',
     'test/test_markers.py',

@@ -77,6 +77,12 @@ def _parser() -> argparse.ArgumentParser:
     grasps.add_argument('--time-limit', type=float, default=None, help='seconds in all')
     grasps.set_defaults(func=_grasps)
 
+    batch = sub.add_parser('batch', help='immobilizing grasps of many objects on a dask '
+                           'cluster, one JSON line each (resumable)')
+    from . import batch as batch_command  # dask itself is imported only when batch runs
+    batch_command.add_arguments(batch)
+    batch.set_defaults(func=batch_command.main)
+
     meshes = sub.add_parser('meshes', help='list the bundled meshes')
     meshes.set_defaults(func=_meshes)
 
