@@ -241,3 +241,24 @@ def test_workers_and_scheduler_exclude_each_other(folder, tmp_path):
     with pytest.raises(CagePlannerError, match='--workers'):
         batch.run_batch([str(folder)], tmp_path / 'r.jsonl', scheduler='tcp://127.0.0.1:1',
                         workers=1)
+
+
+def test_the_time_limit_reaches_the_enumeration(folder):
+    # in-process: a limit of 0 s stops the enumeration at its first check
+    record = batch.solve_object(str(folder / URDF_MESH), time_limit=0.0)
+    assert record['report'] is not None and not record['caged']
+    assert record['bodies'][0]['error']['type'] == 'SearchLimitError'
+    assert batch.outcome(record) == 'grasps: SearchLimitError'
+
+
+class Partial(list):
+    partial = True
+
+
+def test_a_partial_enumeration_is_flagged(folder, monkeypatch):
+    # the core may return what it found by its time limit, flagged, instead of raising
+    found = find_immobilizing_grasps(prepare_mesh_file(folder / URDF_MESH).bodies[0], TOP)
+    monkeypatch.setattr(batch, 'find_immobilizing_grasps',
+                        lambda body, top, time_limit: Partial(found[:1]))
+    entry = batch.solve_object(str(folder / URDF_MESH), time_limit=1.0)['bodies'][0]
+    assert entry['partial'] and len(entry['grasps']) == 1

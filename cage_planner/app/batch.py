@@ -306,6 +306,7 @@ def plot_summary(records, path) -> Path:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
     records = list(records)
     depths = [1e3 * max(g['robustness'] for b in r['bodies'] for g in b['grasps'])
               for r in records if r['caged']]
@@ -319,6 +320,8 @@ def plot_summary(records, path) -> Path:
     right.set_xlabel('time per object (s)')
     right.set_ylabel('objects')
     right.set_title(f'{len(times)} object(s)')
+    for axes in (left, right):
+        axes.yaxis.set_major_locator(MaxNLocator(integer=True))
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=100)
