@@ -21,7 +21,8 @@ One JSON line per object is appended to the output as its task finishes
 
 with ``ERROR = {"type": class name, "message": str, "step": step}``: the
 pipeline step that refused the object (``load``, ``urdf``, ``holes``, ...),
-``grasps`` for the enumeration, ``worker`` for a task whose worker died.
+``grasps`` for the enumeration, ``worker`` for a task whose worker died,
+``task`` for a task that failed otherwise outside the object's code.
 
 Resume: objects already in the output (matched by absolute path) are
 skipped; a line that does not parse (a run killed mid-write) is dropped
@@ -214,9 +215,15 @@ def error_dict(exc: BaseException, step: str) -> dict:
 
 
 def crash_record(path, exc: BaseException) -> dict:
-    """Return the line of an object whose task failed outside :func:`solve_object`."""
+    """
+    Return the line of an object whose task failed outside :func:`solve_object`.
+
+    The step is ``worker`` when the worker process died running it (dask's
+    ``KilledWorker``), ``task`` otherwise (e.g. a worker without cage_planner).
+    """
+    step = 'worker' if type(exc).__name__ == 'KilledWorker' else 'task'
     return {'file': str(path), 'caged': False, 'report': None, 'bodies': [],
-            'error': error_dict(exc, 'worker'), 'seconds': None, 'worker': None}
+            'error': error_dict(exc, step), 'seconds': None, 'worker': None}
 
 
 def _step_of(exc: BaseException) -> str:
@@ -412,7 +419,11 @@ def _compute(pending, out, scheduler, workers, progress, log, task, options) -> 
         cluster = local_cluster(workers)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler)
+        except OSError as exc:  # refused, unreachable, timed out
+            raise CagePlannerError(f'batch: cannot reach the scheduler {scheduler}: {exc}') \
+                from exc
     records = {}
     try:
         futures = {client.submit(task, str(path), pure=False, **options): path
