@@ -9,7 +9,9 @@ few resolutions, about 20 in all), then for each worker count runs
 prints objects per second and per hour. The cluster is started, and each
 worker has imported the core, before the clock starts (that start is
 printed apart): the figures are the steady rate of a long run. The load
-average is printed too: the machine may be shared.
+average is printed too: the machine may be shared, and then the task CPU
+seconds (thread time in the workers) tell how many cores the run really
+had.
 
 Usage::
 
@@ -67,7 +69,8 @@ def run(folder: Path, workers: int, out: Path) -> dict:
         summary = batch.run_batch([str(folder)], out, scheduler=cluster.scheduler_address,
                                   progress=False)
     objects = summary['computed']
-    return {'workers': workers, 'objects': objects, 'cluster_start': started,
+    cpu = sum(r['cpu_seconds'] for r in summary['records'])
+    return {'cpu': cpu, 'workers': workers, 'objects': objects, 'cluster_start': started,
             'wall': summary['wall'], 'per_second': objects / summary['wall'],
             'per_hour': 3600 * objects / summary['wall'], 'summary': summary}
 
@@ -92,7 +95,9 @@ def main(argv=None) -> int:
                       f"= {row['per_second']:.2f} objects/s = {row['per_hour']:.0f} objects/h "
                       f"(cluster start {row['cluster_start']:.1f} s apart; per object p50 "
                       f"{s['p50']:.2f} s, p90 {s['p90']:.2f} s, max {s['max']:.2f} s; "
-                      f"caged {row['summary']['caged']}; load {os.getloadavg()[0]:.2f})")
+                      f"caged {row['summary']['caged']}; load {os.getloadavg()[0]:.2f}); "
+                      f"task CPU {row['cpu']:.2f} s = {row['cpu'] / row['wall']:.2f} busy cores, "
+                      f"{3600 * row['objects'] / row['cpu']:.0f} objects per CPU-hour")
         best = {w: max(r['per_second'] for r in rows if r['workers'] == w) for w in args.workers}
         if 1 in best:
             for w in args.workers:

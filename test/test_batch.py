@@ -188,7 +188,7 @@ def test_a_truncated_last_line_is_redone(folder, first_run, cluster, tmp_path):
     assert len(redone) == len(OBJECTS)
     assert [json.loads(line) for line in kept] == redone[:-1]
     again, before = redone[-1], json.loads(last)
-    for key in ('seconds', 'worker'):
+    for key in ('seconds', 'cpu_seconds', 'worker'):  # the measurements differ per run
         again.pop(key), before.pop(key)
     assert again == before
 

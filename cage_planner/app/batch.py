@@ -17,7 +17,8 @@ One JSON line per object is appended to the output as its task finishes
                  "grasps": [{"grasp", "sigma_0", "sigma_max", "robustness",
                              "relative_robustness"}, ...],
                  "error": ERROR | null}, ...],
-     "error": ERROR | null, "seconds": s, "worker": ADDRESS | null}
+     "error": ERROR | null, "seconds": s, "cpu_seconds": s,
+     "worker": ADDRESS | null}
 
 with ``ERROR = {"type": class name, "message": str, "step": step}``: the
 pipeline step that refused the object (``load``, ``urdf``, ``holes``, ...),
@@ -175,9 +176,10 @@ def solve_object(path, *, units=None, scale=1.0, time_limit=None, top=None) -> d
     doc); ``time_limit`` (seconds) bounds the enumeration of all bodies
     together.
     """
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.thread_time()
     record = {'file': str(path), 'caged': False, 'report': None, 'bodies': [],
-              'error': None, 'seconds': None, 'worker': _worker_address()}
+              'error': None, 'seconds': None, 'cpu_seconds': None,
+              'worker': _worker_address()}
     try:
         prepared = prepare_mesh_file(path, units=units, scale=scale)
     except Exception as exc:  # a bad object is an answer, not the end of the run
@@ -199,6 +201,7 @@ def solve_object(path, *, units=None, scale=1.0, time_limit=None, top=None) -> d
             record['bodies'].append(entry)
         record['caged'] = any(entry['grasps'] for entry in record['bodies'])
     record['seconds'] = time.perf_counter() - t0
+    record['cpu_seconds'] = time.thread_time() - cpu0  # this task's thread: load-independent
     return record
 
 
@@ -223,7 +226,8 @@ def crash_record(path, exc: BaseException) -> dict:
     """
     step = 'worker' if type(exc).__name__ == 'KilledWorker' else 'task'
     return {'file': str(path), 'caged': False, 'report': None, 'bodies': [],
-            'error': error_dict(exc, step), 'seconds': None, 'worker': None}
+            'error': error_dict(exc, step), 'seconds': None, 'cpu_seconds': None,
+            'worker': None}
 
 
 def _step_of(exc: BaseException) -> str:
