@@ -244,11 +244,13 @@ def test_workers_and_scheduler_exclude_each_other(folder, tmp_path):
 
 
 def test_the_time_limit_reaches_the_enumeration(folder):
-    # in-process: a limit of 0 s stops the enumeration at its first check
+    # in-process: a limit of 0 s stops the enumeration at its first check; the core
+    # returns what it found by then (nothing), flagged partial, instead of raising
     record = batch.solve_object(str(folder / URDF_MESH), time_limit=0.0)
     assert record['report'] is not None and not record['caged']
-    assert record['bodies'][0]['error']['type'] == 'SearchLimitError'
-    assert batch.outcome(record) == 'grasps: SearchLimitError'
+    body = record['bodies'][0]
+    assert body['error'] is None and body['partial'] is True and body['grasps'] == []
+    assert batch.outcome(record) == 'no cage found by the time limit (partial)'
 
 
 class Partial(list):

@@ -246,7 +246,7 @@ def _worker_address():
 # ----------------------------------------------------------------- summary
 def outcome(record: dict) -> str:
     """
-    Return ``'caged'``, ``'no cage'`` or the refusal reason of one line.
+    Return ``'caged'``, ``'no cage'``, the partial note or the refusal reason of one line.
 
     A reason is ``'step: ErrorType'``: of the object's error, or of its
     first body's when every body failed.
@@ -259,6 +259,8 @@ def outcome(record: dict) -> str:
         errors = [bodies[0]['error']]
     if errors:
         return f"{errors[0]['step']}: {errors[0]['type']}"
+    if any(b.get('partial') for b in bodies):
+        return 'no cage found by the time limit (partial)'
     return 'no cage'
 
 
