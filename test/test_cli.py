@@ -116,12 +116,21 @@ def test_file_needs_a_grasp(capsys, tmp_path):
     assert code == 2 and "--grasp" in err
 
 
-def test_bad_mesh_file_is_a_clear_error(capsys, tmp_path):
+def test_a_missing_face_is_filled_and_said(capsys, tmp_path):
+    # one triangle of a box missing: a planar hole, filled by the object pipeline
     box = trimesh.creation.box((1, 1, 1))
     path = tmp_path / "open.ply"
     trimesh.Trimesh(box.vertices, box.faces[:-1], process=False).export(path)
+    code, out, err = run(capsys, "solve", str(path), "--grasp", "0", "0", "0.5", "0", "0", "-0.5")
+    assert code == 0, err
+    assert "pipeline: holes: filled a planar hole in shell 0: boundary of 3 edges" in out
+
+
+def test_unreadable_mesh_file_is_a_clear_error(capsys, tmp_path):
+    path = tmp_path / "garbage.stl"
+    path.write_bytes(b"solid nothing\nthis is not an stl\n")
     code, _, err = run(capsys, "solve", str(path), "--grasp", "0", "0", "0.5", "0", "0", "-0.5")
-    assert code == 2 and "not a closed 2-manifold" in err
+    assert code == 2 and "cage-planner: error:" in err and str(path) in err
 
 
 def _grasp(d, features=("vertex 0", "vertex 1")):

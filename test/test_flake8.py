@@ -27,7 +27,8 @@ AMENT_STYLE = [
     'cage_planner/app/compute_pool.py', 'cage_planner/app/batch.py', 'test/test_batch.py',
     'docs/examples/client_example.py', 'bench/bench_node_latency.py',
     'test/test_node.py', 'test/test_compute_pool.py', 'test/test_conversions.py',
-    'test/test_markers.py', 'test/test_node_faults.py', 'bench/node_faults.py',
+    'test/test_markers.py', 'test/test_cli_objects.py', 'cage_planner/app/loading.py',
+    'test/test_node_faults.py', 'bench/node_faults.py',
     'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
 ]
 

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 import re
 import sys
 
 import numpy as np
 
 from . import report
+from .loading import add_object_options, body_of_grasp, load_object
 from ..core import (CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage,
                     Polyhedron, TOL)
 from ..core.planner import cage_depth
@@ -43,7 +43,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', required=True)
 
     solve = sub.add_parser('solve', help='caging sets for a requested two-finger grasp')
-    solve.add_argument('mesh', help='mesh file (STL, OBJ, PLY, OFF, GLB) or a bundled mesh name')
+    add_object_options(solve)
     solve.add_argument('--grasp', nargs=6, type=float,
                        metavar=('X1', 'Y1', 'Z1', 'X2', 'Y2', 'Z2'),
                        help="finger points on the surface (default: the bundled mesh's "
@@ -70,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
 
     grasps = sub.add_parser('grasps', help='enumerate the immobilizing grasps, ranked by '
                             'cage robustness (sigma_max - sigma_0)')
-    grasps.add_argument('mesh', help='mesh file or bundled mesh name')
+    add_object_options(grasps)
     grasps.add_argument('--top', type=int, default=None, metavar='N', help='best N only')
     grasps.add_argument('--json', action='store_true', help='print one JSON object')
     grasps.add_argument('--contact-space', action='store_true',
@@ -91,6 +91,14 @@ def _parser() -> argparse.ArgumentParser:
     batch_command.add_arguments(batch)
     batch.set_defaults(func=batch_command.main)
 
+    prepare = sub.add_parser('prepare', help='write the solid(s) the planner uses for a mesh '
+                             '(weld, union of pieces, holes, units) and report each step')
+    add_object_options(prepare, save=False)
+    prepare.add_argument('-o', '--output', required=True, metavar='OUT',
+                         help='output mesh file (format from the suffix: .ply, .obj, .off, .stl)')
+    prepare.add_argument('--json', action='store_true', help='print the report as JSON')
+    prepare.set_defaults(func=_prepare)
+
     meshes = sub.add_parser('meshes', help='list the bundled meshes')
     meshes.set_defaults(func=_meshes)
 
@@ -104,68 +112,98 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def load_mesh(name_or_path: str) -> tuple[Polyhedron, str]:
-    """Return a Polyhedron from a file path or a bundled mesh name, and its display name."""
-    path = Path(name_or_path)
-    if path.is_file():
-        return Polyhedron.load(path), str(path)
-    if name_or_path in bundled_meshes.names():
-        return Polyhedron.from_trimesh(bundled_meshes.load(name_or_path)), name_or_path
-    raise CagePlannerError(
-        f'{name_or_path!r} is neither a mesh file nor a bundled mesh '
-        f"(bundled: {', '.join(bundled_meshes.names())})")
+    """Return the one body of a file or bundled mesh (via the object pipeline), and its name."""
+    loaded = load_object(argparse.Namespace(mesh=name_or_path, units=None, scale=1.0))
+    if len(loaded.bodies) != 1:
+        raise CagePlannerError(f'{name_or_path} has {len(loaded.bodies)} separate bodies')
+    return loaded.bodies[0], name_or_path
 
 
 def _solve(args) -> int:
-    poly, name = load_mesh(args.mesh)
-    if args.grasp is not None:
-        p1, p2 = np.array(args.grasp[:3]), np.array(args.grasp[3:])
-    elif args.mesh in bundled_meshes.names():
-        p1, p2 = map(np.array, bundled_meshes.BUNDLED[args.mesh].demo_grasp)
+    loaded = load_object(args)
+    if args.grasp is not None:  # in the file's units, like the mesh: to metres
+        factor = loaded.prepared.factor
+        p1, p2 = np.array(args.grasp[:3]) * factor, np.array(args.grasp[3:]) * factor
+    elif args.mesh in bundled_meshes.names() + bundled_meshes.piece_names():
+        p1, p2 = map(np.array, bundled_meshes.entry(args.mesh).demo_grasp)
     else:
         raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
+    body = body_of_grasp(loaded, p1, p2)
+    poly = loaded.bodies[body]
     result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=args.count,
                        all_tunnels=args.all_tunnels)
     depth = cage_depth(result, poly, _min_depth(args, poly))
     if args.plot:
         from .plotting import plot_closed_list
-        plot_closed_list(result, args.plot, title=name)
-    data = {**result.to_dict(), **depth}
+        plot_closed_list(result, args.plot, title=args.mesh)
+    data = {**result.to_dict(), **depth, 'body': body, 'object': loaded.to_dict()}
     if args.json:
         print(json.dumps(data))
     else:
-        print(report.format_result(
-            data, f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)'))
+        print(report.format_result(data, _title(loaded, body)))
         if args.plot:
             print(f'plot: {args.plot}')
     return 0
 
 
+def _title(loaded, body=None) -> str:
+    """Object line of the text output, and the pipeline's repairs when it made any."""
+    lines = [loaded.describe()]
+    if body is not None and len(loaded.bodies) > 1:
+        lines.append(f'the grasp is on body {body}')
+    if not loaded.prepared.report.step('validate').counts.get('valid_as_given', 0):
+        lines += [f'  pipeline: {line}' for line in loaded.prepared.report.lines()]
+    return '\n'.join(lines)
+
+
 def _grasps(args) -> int:
-    poly, name = load_mesh(args.mesh)
+    loaded = load_object(args)
     if args.top is not None and args.top < 1:
         raise CagePlannerError('--top must be at least 1')
-    ranked = find_immobilizing_grasps(poly, args.top, time_limit=args.time_limit,
-                                      tunnels=not args.contact_space,
-                                      min_depth=_min_depth(args, poly))
+    found, partial = [], False
+    for body, poly in enumerate(loaded.bodies):  # separate bodies: plan on each
+        remaining = args.time_limit
+        ranked = find_immobilizing_grasps(poly, args.top, time_limit=remaining,
+                                          tunnels=not args.contact_space,
+                                          min_depth=_min_depth(args, poly))
+        partial |= ranked.partial
+        found += [(body, r) for r in ranked]
+    found.sort(key=lambda item: (-item[1].robustness, item[1].grasp.distance))
+    found = found if args.top is None else found[:args.top]
     if args.json:
-        print(json.dumps({'object': name, 'partial': ranked.partial, 'grasps': [
-            {'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
+        print(json.dumps({'object': loaded.to_dict(), 'partial': partial, 'grasps': [
+            {'body': body, 'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
              'sigma_max': r.result.maximal.sigma, 'robustness': r.robustness,
              'relative_robustness': r.relative_robustness, 'duplicates': len(r.duplicates),
              'initial': r.result.initial.to_dict(),
              'intermediate': [s.to_dict() for s in r.result.intermediate],
-             'maximal': r.result.maximal.to_dict()} for r in ranked]}))
+             'maximal': r.result.maximal.to_dict()} for body, r in found]}))
         return 0
-    print(f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces): '
-          f'{len(ranked)} immobilizing grasp(s)')
-    if ranked.partial:
+    print(_title(loaded))
+    print(f'{len(found)} immobilizing grasp(s), lengths in m')
+    if partial:
         print(f'partial: the time limit of {args.time_limit:g} s ran out; these are the cages '
               'found so far')
-    for k, r in enumerate(ranked, 1):
+    for k, (body, r) in enumerate(found, 1):
         copies = f'  (+{len(r.duplicates)} duplicate(s))' if r.duplicates else ''
-        print(f'{k:3d}. sigma_0 {r.grasp.distance:.6g}  sigma_max {r.result.maximal.sigma:.6g}  '
+        where = f'body {body}: ' if len(loaded.bodies) > 1 else ''
+        print(f'{k:3d}. {where}sigma_0 {r.grasp.distance:.6g}  '
+              f'sigma_max {r.result.maximal.sigma:.6g}  '
               f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.3g}% of the size)  '
               f'{report.format_grasp(r.grasp.to_dict())}{copies}')
+    return 0
+
+
+def _prepare(args) -> int:
+    loaded = load_object(args)
+    path = loaded.prepared.write(args.output)
+    if args.json:
+        print(json.dumps({'object': loaded.to_dict(), 'output': str(path)}))
+    else:
+        print(loaded.describe())
+        for line in loaded.prepared.report.lines():
+            print(f'  {line}')
+        print(f'wrote {path}')
     return 0
 
 
@@ -178,8 +216,8 @@ def _min_depth(args, poly: Polyhedron) -> float:
 
 
 def _meshes(args) -> int:
-    for name in bundled_meshes.names():
-        entry = bundled_meshes.BUNDLED[name]
+    for name in bundled_meshes.names() + bundled_meshes.piece_names():
+        entry = bundled_meshes.entry(name)
         mesh = bundled_meshes.load(name)
         print(f'{name:20s} {len(mesh.vertices):6d} vertices {len(mesh.faces):6d} faces  '
               f'{entry.description}')
@@ -191,7 +229,8 @@ def _demo(args) -> int:
         name = bundled_meshes.default_name()
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
                                          no_count=False, count=False, time_limit=None,
-                                         all_tunnels=False, min_depth=None))
+                                         all_tunnels=False, min_depth=None, units=None,
+                                         scale=1.0, save_mesh=None))
     from ..ros.demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
 

@@ -41,7 +41,7 @@ class LoadedObject:
 
     @property
     def bodies(self) -> list[Polyhedron]:
-        """Return the bodies (metres), largest first."""
+        """Return the prepared solids, largest first; vertices in metres."""
         return self.prepared.bodies
 
     def describe(self) -> str:
@@ -62,17 +62,19 @@ class LoadedObject:
                 'pipeline': self.prepared.report.to_dict()}
 
 
-def add_object_options(parser: argparse.ArgumentParser) -> None:
-    """Add MESH and the options every command shares: --units, --scale, --save-mesh."""
+def add_object_options(parser: argparse.ArgumentParser, save: bool = True) -> None:
+    """Add MESH and the options every command shares: --units, --scale (and --save-mesh)."""
     parser.add_argument('mesh', help='mesh file (STL, OBJ, PLY, OFF, GLB, ...), a URDF (its '
                                      'first link), or a bundled mesh name')
     parser.add_argument('--units', choices=sorted(UNITS), default=None,
-                        help="unit of the file's coordinates (default m; results are in m)")
+                        help="unit of the file's coordinates and of --grasp (default m); "
+                             'results are in metres')
     parser.add_argument('--scale', type=float, default=1.0, metavar='S',
-                        help='extra factor on the coordinates (default 1)')
-    parser.add_argument('--save-mesh', metavar='OUT', default=None,
-                        help='write the prepared solid(s) the planner uses (format from the '
-                             'suffix: .ply, .obj, .off, .stl)')
+                        help='extra factor on the coordinates and on --grasp (default 1)')
+    if save:
+        parser.add_argument('--save-mesh', metavar='OUT', default=None,
+                            help='also write the prepared solid(s) the planner uses (format '
+                                 'from the suffix: .ply, .obj, .off, .stl)')
 
 
 def load_object(args: argparse.Namespace) -> LoadedObject:
@@ -91,14 +93,14 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     path = Path(name)
     if path.is_file():
         prepared = prepare_mesh_file(path, units=args.units, scale=args.scale)
-    elif name in bundled.names():
+    elif name in bundled.names() + bundled.piece_names():
         mesh = bundled.load(name)
         prepared = prepare_object(np.array(mesh.vertices), np.array(mesh.faces),
                                   units=args.units or 'm', scale=args.scale)
     else:
+        known = ', '.join(bundled.names() + bundled.piece_names())
         raise CagePlannerError(
-            f'{name!r} is neither a mesh file nor a bundled mesh '
-            f"(bundled: {', '.join(bundled.names())})")
+            f'{name!r} is neither a mesh file nor a bundled mesh (bundled: {known})')
     loaded = LoadedObject(name, prepared)
     if getattr(args, 'save_mesh', None):
         prepared.write(args.save_mesh)
