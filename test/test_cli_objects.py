@@ -11,6 +11,7 @@ import json
 
 from cage_planner.app import cli
 from cage_planner.objects import bundled
+from cage_planner.objects.test_solids import ragged_cup
 import numpy as np
 import pytest
 import trimesh
@@ -132,14 +133,7 @@ def test_save_mesh_while_solving(tmp_path, capsys):
 
 
 def test_a_refused_object_names_the_step(tmp_path, capsys):
-    # an open cup whose rim zigzags 1 cm up and down: no planar filling exists
-    cup = trimesh.creation.cylinder(radius=0.04, height=0.1, sections=24)
-    cup.update_faces(cup.triangles_center[:, 2] < 0.049)  # drop the top cap
-    cup.remove_unreferenced_vertices()
-    vertices = cup.vertices.copy()
-    top = np.flatnonzero(vertices[:, 2] > 0.049)
-    vertices[top, 2] += 0.01 * (np.arange(len(top)) % 2)
     path = tmp_path / 'cup.ply'
-    trimesh.Trimesh(vertices, cup.faces, process=False).export(path)
+    trimesh.Trimesh(*ragged_cup(), process=False).export(path)
     code, _, err = run(capsys, 'solve', path, '--grasp', 0.04, 0, 0, -0.04, 0, 0)
     assert code == 2 and 'holes:' in err

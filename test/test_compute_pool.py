@@ -17,6 +17,7 @@ from cage_planner.app.compute_pool import polyhedron_job, WorkerCrashedError
 from cage_planner.core import find_immobilizing_grasps, GraspRequestError, MeshValidationError
 from cage_planner.core import plan_cage, Polyhedron, SearchLimitError, Tolerances
 from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.test_solids import ragged_cup
 import numpy as np
 import pytest
 import trimesh
@@ -131,12 +132,12 @@ def test_the_worker_cache_is_bounded_by_count_and_faces(monkeypatch):
     monkeypatch.setattr(compute_pool, 'WORKER_CACHE_SIZE', 2)
     polys = [perturbed_pocket_block(seed) for seed in range(3)]
     jobs = [polyhedron_job(p) for p in polys]
-    rebuilt = [compute_pool._worker_polyhedron(job) for job in jobs]
+    rebuilt = [compute_pool._worker_bodies(job) for job in jobs]
     assert list(compute_pool._worker_polyhedra) == [jobs[1].key, jobs[2].key]
-    assert compute_pool._worker_polyhedron(jobs[2]) is rebuilt[2]  # a hit: no rebuild
-    assert np.array_equal(rebuilt[0].faces, polys[0].faces)
+    assert compute_pool._worker_bodies(jobs[2]) is rebuilt[2]  # a hit: no rebuild
+    assert np.array_equal(rebuilt[0][0].faces, polys[0].faces)
     monkeypatch.setattr(compute_pool, 'WORKER_CACHE_FACES', polys[0].n_faces)
-    compute_pool._worker_polyhedron(jobs[0])
+    compute_pool._worker_bodies(jobs[0])
     assert list(compute_pool._worker_polyhedra) == [jobs[0].key]
 
 
@@ -274,10 +275,13 @@ def test_a_job_that_kills_every_receiver_is_tried_twice_then_fails(pool2):
 
 
 def test_validation_runs_in_the_worker_and_its_error_comes_back(pool):
+    # the worker runs the object pipeline: a missing box face is filled, a ragged rim refused
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     open_box = mesh_job(np.array(box.vertices), np.array(box.faces[:-1]), Tolerances())
-    with pytest.raises(MeshValidationError, match='not a closed 2-manifold'):
-        pool.validate(open_box).result(timeout=TIMEOUT)
+    assert pool.validate(open_box).result(timeout=TIMEOUT) == (9, 14)  # + the hole's centroid
+    cup = mesh_job(*ragged_cup(), Tolerances())
+    with pytest.raises(MeshValidationError, match='holes:'):
+        pool.validate(cup).result(timeout=TIMEOUT)
     poly = bundled('crossed_grooves')
     raw = mesh_job(np.array(poly.vertices), np.array(poly.faces), poly.tol)
     assert pool.validate(raw).result(timeout=TIMEOUT) == (poly.n_vertices, poly.n_faces)

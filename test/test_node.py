@@ -21,7 +21,7 @@ import time
 from cage_planner.core import find_immobilizing_grasps, MeshValidationError, plan_cage
 from cage_planner.core import Polyhedron
 from cage_planner.objects import bundled as bundled_meshes
-from cage_planner.objects.test_solids import pit_bracket
+from cage_planner.objects.test_solids import pit_bracket, ragged_cup
 from cage_planner.ros import conversions
 from cage_planner.ros.node import build_object, CagePlannerNode, check_max_results, DropMonitor
 from cage_planner.ros.node import executor_threads, MeshCache, RequestRangeError
@@ -163,9 +163,9 @@ def core_result(name):
     return poly, plan_cage(poly, *bundled_meshes.BUNDLED[name].demo_grasp)
 
 
-def open_box():
-    box = trimesh.creation.box((0.1, 0.1, 0.1))
-    return trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
+def unrepairable():
+    """Return a mesh the object pipeline refuses at its holes step (test_solids.ragged_cup)."""
+    return trimesh.Trimesh(*ragged_cup(), process=False)
 
 
 LONG = 'pocket_block'  # deep pits: the caging set holds most pairs of pit features
@@ -300,6 +300,22 @@ def test_inline_mesh(shared):
     assert not shared.node.has_object('inline_pocket')  # inline objects are not cached
 
 
+def test_multi_piece_inline_mesh_is_unioned_by_the_pipeline(shared):
+    # four convex pieces whose union is the crossed-grooves block (objects.bundled): its
+    # hand-derived cage, sigma_0 = 0.022 m, sigma_max = 0.030 m (CROSSED_GROOVES)
+    shape = bundled_meshes.CROSSED_GROOVES
+    request = compute_request('crossed_grooves', object_id='',
+                              inline=mesh_msg('grooved_pieces', 'pieces', ''))
+    response = shared.call(shared.compute, request)
+    assert response.success, response.message
+    assert response.result.grasp.opening == pytest.approx(shape.sigma_0, abs=1e-12)
+    assert response.result.maximal.max_opening == pytest.approx(shape.sigma_max, abs=1e-12)
+    found = shared.call(shared.find, FindImmobilizingGrasps.Request(
+        object=mesh_msg('grooved_pieces', 'pieces', '')))
+    assert found.success, found.message
+    assert list(found.max_openings) == pytest.approx([shape.sigma_max], abs=1e-12)
+
+
 def test_not_caged_is_success_with_caged_false(shared):
     name = 'convex_generic'
     response = shared.call(shared.compute, compute_request(name, '', mesh_msg(name)))
@@ -352,10 +368,10 @@ def test_result_published_on_caging_results(shared):
                              grasp=((float('nan'), 0.0, 0.0), (0.0, 0.0, 0.0))),
      'NaN'),
     (lambda: compute_request('crossed_grooves', object_id='',
-                             inline=mesh_msg(open_box(), 'open_box'),
-                             grasp=((0.0, 0.0, 0.05), (0.0, 0.0, -0.05))),
-     'not a closed 2-manifold'),
-], ids=['unknown_id', 'empty_mesh', 'off_surface', 'nan', 'open_mesh'])
+                             inline=mesh_msg(unrepairable(), 'ragged_cup'),
+                             grasp=((0.04, 0.0, 0.0), (-0.04, 0.0, 0.0))),
+     'inline object (object_id is empty): holes: 1 of 1 open boundary loops'),
+], ids=['unknown_id', 'empty_mesh', 'off_surface', 'nan', 'unrepairable_mesh'])
 def test_invalid_requests_fail_with_a_reason(shared, make_request, expected):
     response = shared.call(shared.compute, make_request())
     assert response.success is False
@@ -370,12 +386,12 @@ def test_invalid_find_request_fails_with_a_reason(shared):
 
 
 def test_bad_mesh_on_topic_is_not_stored_and_a_good_one_replaces_it(shared):
-    shared.publish(mesh_msg(open_box(), 'part'))
+    shared.publish(mesh_msg(unrepairable(), 'part'))
     shared.publish_and_wait(mesh_msg('crossed_grooves', 'probe_after_bad'))  # in order
     assert not shared.node.has_object('part')
     response = shared.call(shared.compute, compute_request('crossed_grooves', 'part'))
     assert not response.success
-    assert 'was rejected' in response.message and 'not a closed 2-manifold' in response.message
+    assert 'was rejected' in response.message and 'holes:' in response.message
     shared.publish_and_wait(mesh_msg('crossed_grooves', 'part'))
     response = shared.call(shared.compute, compute_request('crossed_grooves', 'part'))
     assert response.success, response.message

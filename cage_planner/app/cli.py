@@ -17,9 +17,10 @@ import sys
 import numpy as np
 
 from . import report
-from .loading import add_object_options, body_of_grasp, load_object
-from ..core import (CagePlannerError, CagingResult, find_immobilizing_grasps, plan_cage,
-                    Polyhedron, TOL)
+from .loading import add_object_options, load_object
+from ..core import CagePlannerError, CagingResult, plan_cage, Polyhedron, TOL
+from ..core.immobilizing import find_grasps_on_bodies
+from ..core.object_pipeline import body_of_grasp
 from ..core.planner import cage_depth
 from ..objects import bundled as bundled_meshes
 
@@ -128,7 +129,7 @@ def _solve(args) -> int:
         p1, p2 = map(np.array, bundled_meshes.entry(args.mesh).demo_grasp)
     else:
         raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
-    body = body_of_grasp(loaded, p1, p2)
+    body = body_of_grasp(loaded.bodies, p1, p2)
     poly = loaded.bodies[body]
     result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=args.count,
                        all_tunnels=args.all_tunnels)
@@ -160,33 +161,27 @@ def _grasps(args) -> int:
     loaded = load_object(args)
     if args.top is not None and args.top < 1:
         raise CagePlannerError('--top must be at least 1')
-    found, partial = [], False
-    for body, poly in enumerate(loaded.bodies):  # separate bodies: plan on each
-        remaining = args.time_limit
-        ranked = find_immobilizing_grasps(poly, args.top, time_limit=remaining,
-                                          tunnels=not args.contact_space,
-                                          min_depth=_min_depth(args, poly))
-        partial |= ranked.partial
-        found += [(body, r) for r in ranked]
-    found.sort(key=lambda item: (-item[1].robustness, item[1].grasp.distance))
-    found = found if args.top is None else found[:args.top]
+    found = find_grasps_on_bodies(loaded.bodies, args.top, time_limit=args.time_limit,
+                                  tunnels=not args.contact_space,
+                                  min_depth=lambda poly: _min_depth(args, poly))
+    partial = found.partial
     if args.json:
         print(json.dumps({'object': loaded.to_dict(), 'partial': partial, 'grasps': [
-            {'body': body, 'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
+            {'body': r.body, 'grasp': r.grasp.to_dict(), 'sigma_0': r.grasp.distance,
              'sigma_max': r.result.maximal.sigma, 'robustness': r.robustness,
              'relative_robustness': r.relative_robustness, 'duplicates': len(r.duplicates),
              'initial': r.result.initial.to_dict(),
              'intermediate': [s.to_dict() for s in r.result.intermediate],
-             'maximal': r.result.maximal.to_dict()} for body, r in found]}))
+             'maximal': r.result.maximal.to_dict()} for r in found]}))
         return 0
     print(_title(loaded))
     print(f'{len(found)} immobilizing grasp(s), lengths in m')
     if partial:
         print(f'partial: the time limit of {args.time_limit:g} s ran out; these are the cages '
               'found so far')
-    for k, (body, r) in enumerate(found, 1):
+    for k, r in enumerate(found, 1):
         copies = f'  (+{len(r.duplicates)} duplicate(s))' if r.duplicates else ''
-        where = f'body {body}: ' if len(loaded.bodies) > 1 else ''
+        where = f'body {r.body}: ' if len(loaded.bodies) > 1 else ''
         print(f'{k:3d}. {where}sigma_0 {r.grasp.distance:.6g}  '
               f'sigma_max {r.result.maximal.sigma:.6g}  '
               f'robustness {r.robustness:.4g} ({100 * r.relative_robustness:.3g}% of the size)  '

@@ -61,8 +61,9 @@ import time
 
 import numpy as np
 
-from ..core import find_immobilizing_grasps, plan_cage, Polyhedron, SearchLimitError
-from ..core import Tolerances
+from ..core import plan_cage, Polyhedron, prepare_object, SearchLimitError, Tolerances
+from ..core.immobilizing import find_grasps_on_bodies
+from ..core.object_pipeline import body_of_grasp
 
 #: Modules the forkserver imports once, before it forks any worker.
 PRELOAD = ['cage_planner.core', 'cage_planner.app.compute_pool']
@@ -149,30 +150,39 @@ _worker_polyhedra = OrderedDict()
 _worker_lock = threading.Lock()  # the threads mode shares the cache between threads
 
 
-def _worker_polyhedron(job):
-    """Validate (or fetch by key) a job's Polyhedron inside the worker."""
+def _worker_bodies(job):
+    """
+    Prepare (or fetch by key) a job's bodies inside the worker.
+
+    Raw arrays go through the object pipeline (``prepare_object``: weld,
+    union of pieces, holes, orientation, validation), so a mesh from the
+    ``objects`` topic or an inline one is planned on as the solid it
+    describes; a refusal is a MeshValidationError naming its step.
+    Returns the list of Polyhedron, largest first.
+    """
     with _worker_lock:
-        poly = _worker_polyhedra.get(job.key)
-        if poly is not None:
+        bodies = _worker_polyhedra.get(job.key)
+        if bodies is not None:
             _worker_polyhedra.move_to_end(job.key)
-            return poly
+            return bodies
     if job.vertices is None:
         raise RuntimeError(f'worker has no polyhedron {job.key} and the job carries no arrays')
     if job.validated:
         vertices, faces = job.vertices, job.faces
         vertices.setflags(write=False)
         faces.setflags(write=False)
-        poly = Polyhedron(vertices, faces, job.tol)
+        bodies = [Polyhedron(vertices, faces, job.tol)]
     else:
-        poly = Polyhedron.from_arrays(job.vertices, job.faces, tol=job.tol)
+        bodies = prepare_object(job.vertices, job.faces, tol=job.tol).bodies
     with _worker_lock:
-        _worker_polyhedra[job.key] = poly
+        _worker_polyhedra[job.key] = bodies
         _worker_polyhedra.move_to_end(job.key)
         while len(_worker_polyhedra) > 1 and (
                 len(_worker_polyhedra) > WORKER_CACHE_SIZE
-                or sum(p.n_faces for p in _worker_polyhedra.values()) > WORKER_CACHE_FACES):
+                or sum(b.n_faces for held in _worker_polyhedra.values() for b in held)
+                > WORKER_CACHE_FACES):
             _worker_polyhedra.popitem(last=False)
-    return poly
+    return bodies
 
 
 def _worker_keys():
@@ -196,8 +206,9 @@ def _ready():
 
 
 def run_plan(job, p1, p2, options, deadline=None):
-    """Worker side of :meth:`ComputePool.plan`: ``plan_cage`` on the job's polyhedron."""
-    poly = _worker_polyhedron(job)
+    """Worker side of :meth:`ComputePool.plan`: ``plan_cage`` on the body of the grasp."""
+    bodies = _worker_bodies(job)
+    poly = bodies[body_of_grasp(bodies, p1, p2)]
     options = dict(options)
     left = _time_left(deadline)
     if left is not None:
@@ -207,20 +218,20 @@ def run_plan(job, p1, p2, options, deadline=None):
 
 
 def run_find(job, max_results, options, deadline=None):
-    """Worker side of :meth:`ComputePool.find`: ``find_immobilizing_grasps``."""
-    poly = _worker_polyhedron(job)
+    """Worker side of :meth:`ComputePool.find`: the grasps of every body, ranked together."""
+    bodies = _worker_bodies(job)
     options = dict(options)
     left = _time_left(deadline)
     if left is not None:
         given = options.get('time_limit')
         options['time_limit'] = left if given is None else min(given, left)
-    return find_immobilizing_grasps(poly, max_results, **options)
+    return find_grasps_on_bodies(bodies, max_results, **options)
 
 
 def run_validate(job, deadline=None):
     """Worker side of :meth:`ComputePool.validate`: (vertices, faces) counts once valid."""
-    poly = _worker_polyhedron(job)
-    return poly.n_vertices, poly.n_faces
+    bodies = _worker_bodies(job)
+    return sum(b.n_vertices for b in bodies), sum(b.n_faces for b in bodies)
 
 
 def _worker_main(conn):

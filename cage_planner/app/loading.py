@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import CagePlannerError, GraspRequestError, Polyhedron
+from ..core import CagePlannerError, Polyhedron
 from ..core.object_pipeline import prepare_mesh_file, prepare_object, PreparedObject, UNITS
 from ..objects import bundled
 
@@ -105,37 +105,3 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     if getattr(args, 'save_mesh', None):
         prepared.write(args.save_mesh)
     return loaded
-
-
-def body_of_grasp(loaded: LoadedObject, p1, p2) -> int:
-    """
-    Return the index of the body both finger points lie on.
-
-    With one body that is body 0 (the on-surface check is the planner's).
-    With several, each point belongs to the body whose surface is nearest;
-    a grasp across two bodies is refused: the paper's fingers cage one solid.
-
-    Raises
-    ------
-    GraspRequestError
-        The two points are nearest to different bodies.
-
-    """
-    if len(loaded.bodies) == 1:
-        return 0
-    owners = [_nearest_body(loaded.bodies, np.asarray(p, dtype=float)) for p in (p1, p2)]
-    if owners[0] != owners[1]:
-        raise GraspRequestError(
-            f'the finger points lie on different bodies ({owners[0]} and {owners[1]}) of '
-            f'{loaded.name}; the object has {len(loaded.bodies)} separate bodies (pieces '
-            'farther apart than the weld tolerance): grasp one of them')
-    return owners[0]
-
-
-def _nearest_body(bodies, point) -> int:
-    """Index of the body whose surface is nearest to ``point`` (3,)."""
-    distances = []
-    for body in bodies:
-        _, distance, _ = body.trimesh.nearest.on_surface(point[None, :])
-        distances.append(float(distance[0]))
-    return int(np.argmin(distances))

@@ -101,6 +101,9 @@ class RankedCage:
     duplicates : tuple of Grasp
         Near-duplicates dropped in favour of this grasp (the same cage by
         symmetry or through adjacent features: see :func:`dedupe`).
+    body : int
+        Index of the body the grasp holds, for an object of several separate
+        bodies (:func:`find_grasps_on_bodies`); 0 for one polyhedron.
 
     """
 
@@ -109,6 +112,7 @@ class RankedCage:
     robustness: float
     relative_robustness: float
     duplicates: tuple[Grasp, ...] = ()
+    body: int = 0
 
 
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
@@ -486,3 +490,50 @@ def _check_deadline(deadline, time_limit):
         raise SearchLimitError(
             'enumerating immobilizing grasps exceeded the time limit'
             + (f' of {time_limit:g} s' if time_limit is not None else ''))
+
+
+def find_grasps_on_bodies(bodies, max_results: int | None = None, *,
+                          time_limit: float | None = None, min_depth=None,
+                          **options) -> RankedCages:
+    """
+    Immobilizing grasps of an object of separate bodies, ranked together.
+
+    A user's object may be several solids farther apart than the weld
+    tolerance (:mod:`object_pipeline`): each is planned on alone
+    (:func:`find_immobilizing_grasps`), and the cages are ranked together,
+    each naming its body (:attr:`RankedCage.body`).
+
+    Parameters
+    ----------
+    bodies : sequence of Polyhedron
+        The bodies, e.g. ``PreparedObject.bodies``.
+    max_results : int, optional
+        Keep the best this many over all bodies.
+    time_limit : float, optional
+        Seconds for all bodies together; past it the result is partial.
+    min_depth : float or callable, optional
+        A length, or ``min_depth(poly)`` giving each body's (default: each
+        body's ``Tolerances.min_depth`` of its size).
+    **options
+        Passed to :func:`find_immobilizing_grasps` (``tunnels``, ...).
+
+    Returns
+    -------
+    RankedCages
+        Partial when any body's enumeration was; ``stats`` summed.
+
+    """
+    t0 = time.perf_counter()
+    found, partial, stats = [], False, {}
+    for index, poly in enumerate(bodies):
+        left = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
+        depth = min_depth(poly) if callable(min_depth) else min_depth
+        ranked = find_immobilizing_grasps(poly, max_results, time_limit=left, min_depth=depth,
+                                          **options)
+        partial |= ranked.partial
+        for key, value in ranked.stats.items():
+            stats[key] = stats.get(key, 0) + value
+        found += [replace(cage, body=index) for cage in ranked]
+    found.sort(key=lambda r: (-r.robustness, r.grasp.distance))
+    stats['seconds'] = time.perf_counter() - t0
+    return RankedCages(found if max_results is None else found[:max_results], partial, stats)

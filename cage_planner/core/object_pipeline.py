@@ -58,7 +58,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 import trimesh
 
-from .exceptions import MeshValidationError
+from .exceptions import GraspRequestError, MeshValidationError
 from .polyhedron import Polyhedron
 from .tolerances import TOL, Tolerances
 
@@ -930,3 +930,42 @@ def _components(mesh: _Mesh) -> list:
         return []
     shells, _ = split_pieces(mesh)
     return shells
+
+
+def body_of_grasp(bodies, p1, p2) -> int:
+    """
+    Return the index of the body both finger points lie on.
+
+    With one body that is body 0 (the on-surface check is the planner's).
+    With several, each point belongs to the body whose surface is nearest;
+    a grasp across two bodies is refused: the paper's two fingers cage one
+    solid.
+
+    Parameters
+    ----------
+    bodies : sequence of Polyhedron
+        The separate bodies of one object (``PreparedObject.bodies``).
+    p1, p2 : (3,) float
+        The finger points (metres).
+
+    Raises
+    ------
+    GraspRequestError
+        The two points are nearest to different bodies.
+
+    """
+    if len(bodies) == 1:
+        return 0
+    owners = [_nearest_body(bodies, np.asarray(p, dtype=float).reshape(3)) for p in (p1, p2)]
+    if owners[0] != owners[1]:
+        raise GraspRequestError(
+            f'the finger points lie on different bodies ({owners[0]} and {owners[1]}): the '
+            f'object has {len(bodies)} separate bodies (pieces farther apart than the weld '
+            'tolerance); grasp one of them')
+    return owners[0]
+
+
+def _nearest_body(bodies, point) -> int:
+    """Index of the body whose surface is nearest to ``point`` (3,)."""
+    distances = [float(body.trimesh.nearest.on_surface(point[None, :])[1][0]) for body in bodies]
+    return int(np.argmin(distances))

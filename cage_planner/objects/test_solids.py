@@ -125,3 +125,21 @@ def pit_bracket(a=0.03, c=0.02, t=0.006, b=0.008, hb=0.005, hp=0.003):
     pyramid(mesh, _square(b, -c), (0, 0, -c + hb), (0, 0, 1))
     pyramid(mesh, _square(b, c + t), (0, 0, c + t - hp), (0, 0, 1), bump=False)
     return mesh.arrays()
+
+
+def ragged_cup(radius=0.04, height=0.1, sections=24, zigzag=0.01):
+    """An open cup whose rim zigzags up and down: a hole with no planar filling.
+
+    A cylinder (trimesh.creation.cylinder) without its top cap, every other
+    rim vertex raised by ``zigzag``: the object pipeline cannot fill the
+    hole unambiguously and refuses the mesh at its ``holes`` step.
+    Returns (vertices, faces) arrays.
+    """
+    import trimesh  # only this builder needs it
+    cup = trimesh.creation.cylinder(radius=radius, height=height, sections=sections)
+    cup.update_faces(cup.triangles_center[:, 2] < height / 2 - 1e-9)  # drop the top cap
+    cup.remove_unreferenced_vertices()
+    vertices = cup.vertices.copy()
+    top = np.flatnonzero(vertices[:, 2] > height / 2 - 1e-9)
+    vertices[top, 2] += zigzag * (np.arange(len(top)) % 2)
+    return vertices, np.array(cup.faces)
