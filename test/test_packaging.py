@@ -43,15 +43,20 @@ def test_core_import_does_not_load_rclpy():
     assert loaded == '[]', f'import cage_planner.core loaded ROS modules: {loaded}'
 
 
-def test_every_core_module_is_ros_free():
+def test_every_module_below_the_ros_layer_is_ros_free():
     # DESIGN.md section 7: no ROS import anywhere in the core, not only in
-    # its __init__.  Import every submodule and look again.
+    # its __init__; docs/architecture.md: nor in the objects and application
+    # layers (the CLI's demo imports the ROS layer inside its command only).
+    # Import every submodule and look again.
     proc = _run_python(f"""
         import importlib
         import pkgutil
         import sys
+        import cage_planner.app as app
         import cage_planner.core as core
-        names = [m.name for m in pkgutil.walk_packages(core.__path__, 'cage_planner.core.')]
+        import cage_planner.objects as objects
+        names = [m.name for package in (core, objects, app)
+                 for m in pkgutil.walk_packages(package.__path__, package.__name__ + '.')]
         for name in names:
             importlib.import_module(name)
         ros = sorted(m for m in sys.modules
@@ -61,7 +66,7 @@ def test_every_core_module_is_ros_free():
     assert proc.returncode == 0, proc.stderr
     count, loaded = proc.stdout.strip().splitlines()[-1].split(' ', 1)
     assert loaded == '[]', (
-        f'importing the {count} modules of cage_planner.core loaded ROS modules: {loaded}')
+        f'importing {count} modules of core, objects and app loaded ROS modules: {loaded}')
 
 
 # --- (c) package.xml parses with catkin_pkg and lists the dependencies ----
