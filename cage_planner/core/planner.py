@@ -8,7 +8,7 @@ It returns a :class:`CagingResult`, plain data with a JSON form
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import time
 
 import numpy as np
@@ -16,9 +16,10 @@ import numpy as np
 from .analysis import analyse_closed_list, ClosedListAnalysis
 from .caging_graph import CagingGraph
 from .critical_points import count_nodes
+from .exceptions import GraspRequestError
 from .polyhedron import KIND_NAMES, Polyhedron
 from .search import best_first_search, SearchTrace
-from .squeeze import locate_on_surface, squeeze, SqueezeResult
+from .squeeze import finger_point, locate_on_surface, squeeze, SqueezeResult
 from .tunnels import Tunnel, tunnels_at
 
 INITIAL, INTERMEDIATE, MAXIMAL = 'initial', 'intermediate', 'maximal'
@@ -189,6 +190,10 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         A limit was exceeded.
 
     """
+    if poly.working is not poly:   # an extreme size or a far frame (polyhedron module doc)
+        return _in_working_frame(poly, p1, p2, time_limit=time_limit, max_steps=max_steps,
+                                 count_total=count_total, tunnels=tunnels,
+                                 all_tunnels=all_tunnels)
     t0 = time.perf_counter()
     s1 = locate_on_surface(poly, p1)
     s2 = locate_on_surface(poly, p2)
@@ -211,6 +216,45 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     seconds = time.perf_counter() - t0  # planning time; the optional count is extra
     nodes_total = count_nodes(poly)['total'] if count_total else None
     return _assemble(graph, squeezed, trace, requested, nodes_total, seconds, found)
+
+
+def _in_working_frame(poly: Polyhedron, p1, p2, **options) -> CagingResult:
+    """Plan on ``poly.working`` and map every point and length back to the user's frame."""
+    frame = poly.frame
+    request = []
+    for point in (p1, p2):
+        mapped = frame.to_working(finger_point(point))
+        if not np.isfinite(mapped).all():
+            raise GraspRequestError(
+                f'finger point {np.asarray(point).tolist()} is off the surface: farther from '
+                'the object than float64 can express in object sizes')
+        request.append(mapped)
+    result = plan_cage(poly.working, *request, **options)
+    length = frame.length_to_user
+
+    def grasp(g):
+        return None if g is None else replace(
+            g, p1=frame.to_user(g.p1), p2=frame.to_user(g.p2), distance=float(length(g.distance)))
+
+    def caging_set(s):
+        return None if s is None else replace(
+            s, sigma_0=float(length(s.sigma_0)), sigma=float(length(s.sigma)),
+            puncture=grasp(s.puncture), immobilizing=[grasp(g) for g in s.immobilizing])
+
+    def grasp_dict(d):
+        return dict(d, p1=frame.to_user(d['p1']).tolist(), p2=frame.to_user(d['p2']).tolist(),
+                    distance=float(length(d['distance'])))
+
+    tunnels = [dict(t, start=grasp_dict(t['start']), end=grasp_dict(t['end']),
+                    hit=None if t['hit'] is None else frame.to_user(t['hit']).tolist())
+               for t in result.tunnels]
+    return replace(
+        result, requested=grasp_dict(result.requested), immobilizing=grasp(result.immobilizing),
+        initial=caging_set(result.initial),
+        intermediate=[caging_set(s) for s in result.intermediate],
+        maximal=caging_set(result.maximal), escape=grasp(result.escape),
+        closed_list_openings=length(result.closed_list_openings),
+        squeeze_path=[grasp(g) for g in result.squeeze_path], tunnels=tunnels)
 
 
 def _tunnel_hook(graph: CagingGraph, found: list):

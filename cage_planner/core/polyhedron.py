@@ -11,6 +11,29 @@ ints (see :mod:`cage_planner.core.critical_points`):
 * vertex ``i``  -> id ``i``                         for ``0 <= i < n_vertices``
 * edge   ``j``  -> id ``n_vertices + j``            for ``0 <= j < n_edges``
 * face   ``k``  -> id ``n_vertices + n_edges + k``  for ``0 <= k < n_faces``
+
+Magnitude and frame (issue 9). :meth:`Polyhedron.from_arrays` is the core's
+one input boundary: it refuses what is not a real mesh (complex, bool,
+object or string arrays, ragged lists, NaN, an extent float64 cannot hold)
+and validates on a *unit copy*: centred on the bounding-box centre and
+scaled by a power of two to a half-extent in [0.5, 1). Areas, volumes and
+the merge grid therefore never overflow, underflow or cancel, and the
+answer of every check is the same in every frame and at every scale a
+float64 holds.
+
+Planning runs in the *working frame* (:attr:`Polyhedron.frame`,
+:attr:`Polyhedron.working`): the user's own coordinates while the
+magnitude allows (size within ``2**+-WORKING_BAND`` and the centre within
+``WORKING_OFFSET`` half-extents of the origin), else the unit copy;
+:func:`~cage_planner.core.planner.plan_cage` maps points and lengths back.
+Why not always the unit copy: near-unit, near-origin meshes (every bundled
+and bench case) then keep bit-identical answers. Within the band the
+closed forms are safe (their largest products are ``size**4``) and the
+rounding of absolute coordinates costs at most ``WORKING_OFFSET`` ulps of
+the size, far below every tolerance; scaling by a power of two is exact, so
+outside the band only the centring rounds (half an ulp of the user's own
+coordinates). Frame independence is tested (test/test_fuzz_core.py,
+test/test_robust_input.py).
 """
 
 from __future__ import annotations
@@ -30,6 +53,12 @@ from .tolerances import TOL, Tolerances
 #: Largest mesh accepted by default (faces); bigger meshes are refused with
 #: a clear error instead of exhausting memory. Callers may raise it.
 MAX_FACES = 2_000_000
+
+#: The working frame is the user's own while the size lies within
+#: ``2**-WORKING_BAND .. 2**WORKING_BAND`` (module doc).
+WORKING_BAND = 30
+#: ... and the bounding-box centre within this many half-extents of the origin.
+WORKING_OFFSET = 16
 
 VERTEX, EDGE, FACE = 0, 1, 2
 KIND_NAMES = ('vertex', 'edge', 'face')
@@ -85,9 +114,10 @@ class Polyhedron:
         """
         vertices, faces = _as_arrays(vertices, faces, max_faces)
         vertices, faces = _merge_and_compact(vertices, faces, tol)
-        _validate_faces(vertices, faces, tol)
+        unit = Frame.unit(vertices).to_working(vertices)   # module doc
+        _validate_faces(unit, faces, tol)
         _validate_closed_manifold(faces, len(vertices))
-        _validate_volume(vertices, faces)
+        _validate_volume(unit, faces)
         vertices.setflags(write=False)
         faces.setflags(write=False)
         return cls(vertices, faces, tol)
@@ -136,7 +166,26 @@ class Polyhedron:
     @cached_property
     def scale(self) -> float:
         """Length of the bounding-box diagonal (the unit of every tolerance)."""
-        return float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
+        extent = np.ptp(self.vertices, axis=0)
+        with np.errstate(over='ignore', under='ignore'):
+            scale = float(np.linalg.norm(extent))
+        if not 1e-150 < scale < 1e150:   # the sum of squares may over- or underflow
+            scale = _diagonal(extent)
+        return scale
+
+    @cached_property
+    def frame(self) -> 'Frame':
+        """Return the working frame, the identity when the magnitude allows (module doc)."""
+        return Frame.working(self.vertices)
+
+    @cached_property
+    def working(self) -> 'Polyhedron':
+        """Return this polyhedron in its working frame (``self`` when that is the identity)."""
+        if self.frame.is_identity:
+            return self
+        vertices = self.frame.to_working(self.vertices)
+        vertices.setflags(write=False)
+        return Polyhedron(vertices, self.faces, self.tol)
 
     def feature_kind(self, ids) -> np.ndarray:
         """Kind (VERTEX, EDGE, FACE) of global feature ids, shape of ``ids``."""
@@ -265,6 +314,56 @@ class Polyhedron:
 
 
 @dataclass(frozen=True)
+class Frame:
+    """
+    A similarity to the working frame: ``working = (user - offset) * 2**exponent``.
+
+    Attributes
+    ----------
+    offset : (3,) float
+        The user-frame point that maps to the origin.
+    exponent : int
+        Power of two applied after the shift (exact in floating point).
+
+    """
+
+    offset: np.ndarray
+    exponent: int
+
+    @classmethod
+    def unit(cls, vertices) -> 'Frame':
+        """Centre on the bounding box and scale its half-extent into [0.5, 1)."""
+        low, high = vertices.min(axis=0), vertices.max(axis=0)
+        half = float((0.5 * high - 0.5 * low).max())   # halves: never overflows
+        return cls(0.5 * low + 0.5 * high, -int(np.frexp(half)[1]))
+
+    @classmethod
+    def working(cls, vertices) -> 'Frame':
+        """Identity when the magnitude allows, else :meth:`unit` (module doc)."""
+        unit = cls.unit(vertices)
+        if (abs(unit.exponent) <= WORKING_BAND
+                and np.abs(unit.offset).max() <= np.ldexp(WORKING_OFFSET, -unit.exponent)):
+            return cls(np.zeros(3), 0)
+        return unit
+
+    @property
+    def is_identity(self) -> bool:
+        return self.exponent == 0 and not self.offset.any()
+
+    def to_working(self, points) -> np.ndarray:
+        """Map user-frame points (..., 3) to the working frame."""
+        return np.ldexp(np.asarray(points, dtype=np.float64) - self.offset, self.exponent)
+
+    def to_user(self, points) -> np.ndarray:
+        """Map working-frame points (..., 3) back to the user's frame."""
+        return np.ldexp(np.asarray(points, dtype=np.float64), -self.exponent) + self.offset
+
+    def length_to_user(self, length):
+        """Map working-frame lengths (openings, sigmas) back (exact)."""
+        return np.ldexp(length, -self.exponent)
+
+
+@dataclass(frozen=True)
 class GeometryTables:
     """
     Constants the closed forms of :mod:`critical_points` reuse.
@@ -312,23 +411,23 @@ class GeometryTables:
 
 # ---------------------------------------------------------------- validation
 def _as_arrays(vertices, faces, max_faces):
-    try:
-        vertices = np.array(vertices, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise MeshValidationError(f'vertices are not numeric: {exc}') from exc
+    vertices = _numeric_array(vertices, 'vertices', 'fiu')
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise MeshValidationError(f'vertices must be (n, 3), got shape {vertices.shape}')
+    vertices = vertices.astype(np.float64)
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         raise MeshValidationError(
             f'{int(bad.sum())} vertices have NaN or infinite coordinates '
             f'(first: vertex {int(np.flatnonzero(bad)[0])})')
-    faces_in = np.asarray(faces)
+    faces_in = _numeric_array(faces, 'faces', 'fiu')
     if faces_in.ndim != 2 or faces_in.shape[1] != 3:
         raise MeshValidationError(f'faces must be (m, 3) triangles, got shape {faces_in.shape}')
     if faces_in.size and not np.issubdtype(faces_in.dtype, np.integer):
         if not np.all(np.isfinite(faces_in)) or np.any(faces_in != np.round(faces_in)):
             raise MeshValidationError('face indices must be integers')
+        if np.abs(faces_in).max() >= 2.0 ** 62:
+            raise MeshValidationError('face indices are too large for int64')
     faces = faces_in.astype(np.int64)
     if len(faces) < 4:
         raise MeshValidationError(f'a closed polyhedron needs at least 4 faces, got {len(faces)}')
@@ -344,12 +443,50 @@ def _as_arrays(vertices, faces, max_faces):
     return vertices, faces
 
 
+def _numeric_array(values, name, kinds):
+    """
+    Return ``values`` as an array of a real numeric dtype kind in ``kinds``.
+
+    Refuses ragged nesting, and complex, bool, object (e.g. Fraction, None),
+    string and other dtypes, with a :class:`MeshValidationError` naming the
+    dtype: a silent cast would drop imaginary parts or turn True into 1.
+    """
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError) as exc:   # ragged nesting, unconvertible objects
+        raise MeshValidationError(f'{name} are not a regular numeric array: {exc}') from exc
+    if array.dtype.kind not in kinds:
+        raise MeshValidationError(
+            f'{name} must be real numbers (float or int), got dtype {array.dtype} '
+            f'(kind {array.dtype.kind!r})')
+    return array
+
+
+def _diagonal(extent) -> float:
+    """Euclidean norm of a (3,) extent without overflow or underflow."""
+    largest = float(np.max(extent))
+    if not largest > 0 or not np.isfinite(largest):
+        return largest
+    return largest * float(np.linalg.norm(np.asarray(extent) / largest))
+
+
 def _merge_and_compact(vertices, faces, tol):
-    """Merge coincident vertices and drop unreferenced ones (STL-style input)."""
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    if not scale > 0:
+    """
+    Drop unreferenced vertices and merge coincident ones (STL-style input).
+
+    Unreferenced vertices go first, so a stray vertex far away changes
+    neither the size ``scale`` nor the merge grid; the grid is laid on the
+    unit copy (module doc), so far from the origin it cannot overflow.
+    """
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.ravel()] = True
+    remap = np.cumsum(used) - 1
+    vertices, faces = vertices[used], remap[faces]
+    if not (vertices.max(axis=0) > vertices.min(axis=0)).any():
         raise MeshValidationError('all vertices coincide: the mesh has no extent')
-    key = np.round(vertices / (tol.merge * scale)).astype(np.int64)
+    unit = Frame.unit(vertices).to_working(vertices)
+    scale = _diagonal(np.ptp(unit, axis=0))
+    key = np.round(unit / (tol.merge * scale)).astype(np.int64)
     _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
     # number merged vertices in order of first occurrence, so a mesh without
     # duplicates keeps its own vertex numbering
@@ -357,11 +494,7 @@ def _merge_and_compact(vertices, faces, tol):
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     faces = rank[inverse.ravel()][faces]
-    vertices = vertices[first[order]]
-    used = np.zeros(len(vertices), dtype=bool)
-    used[faces.ravel()] = True
-    remap = np.cumsum(used) - 1
-    return vertices[used].copy(), remap[faces]
+    return vertices[first[order]].copy(), faces
 
 
 def _validate_faces(vertices, faces, tol):
@@ -378,7 +511,8 @@ def _validate_faces(vertices, faces, tol):
     if thin.any():
         raise MeshValidationError(
             f'{int(thin.sum())} faces have (near-)zero area '
-            f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0]:.3g})')
+            f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0] / scale ** 2:.3g} '
+            'of the size squared)')
     _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
                                  return_counts=True)
     if (counts > 1).any():
@@ -448,5 +582,5 @@ def _validate_volume(vertices, faces):
     scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if volume[0] <= 1e-12 * scale ** 3:
         raise MeshValidationError(
-            f'mesh has non-positive volume {volume[0]:.3g}: its faces are wound '
-            'inward (an inside-out mesh); flip the winding')
+            f'mesh has non-positive volume ({volume[0] / scale ** 3:.3g} of the size cubed): '
+            'its faces are wound inward (an inside-out mesh); flip the winding')

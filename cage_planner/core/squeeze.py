@@ -82,12 +82,7 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
         the surface.
 
     """
-    try:
-        p = np.asarray(point, dtype=np.float64).reshape(3)
-    except (TypeError, ValueError) as exc:
-        raise GraspRequestError(f'a finger point must be 3 numbers, got {point!r}') from exc
-    if not np.isfinite(p).all():
-        raise GraspRequestError(f'finger point has NaN or infinite coordinates: {p.tolist()}')
+    p = finger_point(point)
     triangles = poly.vertices[poly.faces]
     nearest = closest_point(triangles, np.broadcast_to(p, (len(triangles), 3)))
     distance = np.linalg.norm(nearest - p, axis=1)
@@ -98,6 +93,28 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
             f'finger point {p.tolist()} is {distance[face]:.6g} from the surface '
             f'(nearest face {face}); the limit is {limit:.3g}')
     return SurfacePoint(nearest[face], face, float(distance[face]))
+
+
+def finger_point(point) -> np.ndarray:
+    """
+    Return a requested finger point as a finite (3,) float array.
+
+    Raises
+    ------
+    GraspRequestError
+        Not 3 real numbers (complex and bool are refused), or NaN / infinite.
+
+    """
+    try:
+        array = np.asarray(point)
+        if array.dtype.kind not in 'fiu':
+            raise TypeError(f'dtype {array.dtype} is not real')
+        p = array.astype(np.float64).reshape(3)
+    except (TypeError, ValueError) as exc:
+        raise GraspRequestError(f'a finger point must be 3 numbers (real), got {point!r}') from exc
+    if not np.isfinite(p).all():
+        raise GraspRequestError(f'finger point has NaN or infinite coordinates: {p.tolist()}')
+    return p
 
 
 def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> SqueezeResult:
