@@ -352,10 +352,14 @@ class Frame:
 
     def to_working(self, points) -> np.ndarray:
         """Map user-frame points (..., 3) to the working frame."""
+        if self.is_identity:
+            return np.asarray(points, dtype=np.float64)
         return np.ldexp(np.asarray(points, dtype=np.float64) - self.offset, self.exponent)
 
     def to_user(self, points) -> np.ndarray:
         """Map working-frame points (..., 3) back to the user's frame."""
+        if self.is_identity:
+            return np.asarray(points, dtype=np.float64)
         return np.ldexp(np.asarray(points, dtype=np.float64), -self.exponent) + self.offset
 
     def length_to_user(self, length):

@@ -75,6 +75,17 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
     """
     Closest surface point and face of a requested finger point.
 
+    Computed relative to the object: a point farther than the limit from
+    the bounding box is refused before any closest-point arithmetic (which
+    cancels, even to NaN, far away), and the search runs in the working
+    frame (:attr:`Polyhedron.working`). A non-finite distance counts as off
+    the surface.
+
+    Ties are broken the same way in every frame: a point at (within
+    ``tol.plateau * scale`` of) a vertex or an edge is equally near all its
+    faces, and the lowest-indexed face among those within that tolerance of
+    the nearest distance is taken, never a floating-point race.
+
     Raises
     ------
     GraspRequestError
@@ -83,16 +94,30 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
 
     """
     p = finger_point(point)
-    triangles = poly.vertices[poly.faces]
-    nearest = closest_point(triangles, np.broadcast_to(p, (len(triangles), 3)))
-    distance = np.linalg.norm(nearest - p, axis=1)
-    face = int(np.argmin(distance))
     limit = poly.tol.surface * poly.scale
-    if distance[face] > limit:
+    below = np.maximum(poly.vertices.min(axis=0) - p, 0.0)
+    above = np.maximum(p - poly.vertices.max(axis=0), 0.0)
+    gap = float(np.max(below + above))   # a lower bound of the distance; cannot overflow
+    if not gap <= limit:
         raise GraspRequestError(
-            f'finger point {p.tolist()} is {distance[face]:.6g} from the surface '
+            f'finger point {p.tolist()} is off the surface: at least {gap:.6g} from the '
+            f"surface (outside the object's bounding box); the limit is {limit:.3g}")
+    work, frame = poly.working, poly.frame
+    p_work = frame.to_working(p)
+    triangles = work.vertices[work.faces]
+    with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+        nearest = closest_point(triangles, np.broadcast_to(p_work, (len(triangles), 3)))
+        distance = np.linalg.norm(nearest - p_work, axis=1)
+    distance[~np.isfinite(distance)] = np.inf
+    closest = float(distance.min())
+    tie = work.tol.plateau * work.scale
+    face = int(np.flatnonzero(distance <= closest + tie)[0]) if np.isfinite(closest) else 0
+    offset = float(frame.length_to_user(distance[face]))
+    if not offset <= limit:
+        raise GraspRequestError(
+            f'finger point {p.tolist()} is off the surface: {offset:.6g} from the surface '
             f'(nearest face {face}); the limit is {limit:.3g}')
-    return SurfacePoint(nearest[face], face, float(distance[face]))
+    return SurfacePoint(frame.to_user(nearest[face]), face, offset)
 
 
 def finger_point(point) -> np.ndarray:
@@ -140,7 +165,7 @@ def squeeze(graph: CagingGraph, f1: int, f2: int, p1=None, at_minimum=None) -> S
     closure1 = poly.face_closure[f1]
     closure2 = poly.face_closure[f2]
     keys, d = graph.nodes_among(closure1, closure2)
-    lowest = int(np.argmin(d))
+    lowest = _first_lowest(keys, d, eps)
     current, level = int(keys[lowest]), float(d[lowest])
     swapped = _orientation(graph, current, closure1, closure2, p1)
     path = [current]
@@ -185,6 +210,18 @@ def plateau_exit(graph: CagingGraph, key: int, level: float,
                 plateau.add(nb)
                 stack.append(nb)
     return None, plateau
+
+
+def _first_lowest(keys: np.ndarray, d: np.ndarray, eps: float) -> int:
+    """
+    Index of the lowest opening, ties within eps going to the smallest node key.
+
+    Node keys name feature pairs, so the choice is the same in every frame;
+    ``argmin`` alone would let rounding pick among equal openings
+    (symmetric objects, vertex requests) and a rotation change the answer.
+    """
+    tied = np.flatnonzero(d <= d.min() + eps)
+    return int(tied[np.argmin(keys[tied])])
 
 
 def _orientation(graph: CagingGraph, key: int, side1, side2, p1) -> bool:
