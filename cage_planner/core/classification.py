@@ -146,7 +146,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exceptions import CagePlannerError
+from .exceptions import CagePlannerError, DegenerateMeshError
 from .polyhedron import EDGE, Polyhedron, VERTEX
 
 __all__ = ['LinkLoop', 'NodeClass', 'Topology', 'classify', 'classify_node', 'local_link',
@@ -305,8 +305,15 @@ def classify(poly: Polyhedron, x: int, y: int, p1, p2) -> NodeClass:
     loop1 = local_link(poly, x, p1)
     loop2 = local_link(poly, y, p2)
     # M_i (Definition 18) and M_i' (Section IX.B), each on its side's hemisphere
-    m1, s1 = _hemisphere_counts(loop1.directions, z1, tau)
-    m2, s2 = _hemisphere_counts(loop2.directions, -z1, tau)
+    try:
+        m1, s1 = _hemisphere_counts(loop1.directions, z1, tau)
+        m2, s2 = _hemisphere_counts(loop2.directions, -z1, tau)
+    except DegenerateMeshError as exc:
+        raise DegenerateMeshError(
+            f'{exc}, at the grasp of finger 1 on {poly.feature_label(x)} {p1.tolist()} and '
+            f'finger 2 on {poly.feature_label(y)} {p2.tolist()}: the mesh is numerically '
+            'degenerate there (a sliver face or an edge near the merge tolerance); '
+            'remesh it') from exc
     regular = _is_regular(poly, x, z1, tau) and _is_regular(poly, y, -z1, tau)  # Def. 20
     # Theorem 1's case 2 (isolated point) assumes no parallel features (item 11)
     plateau = _common_translation(loop1.directions, loop2.directions, z1, tau)
@@ -522,13 +529,13 @@ def _hemisphere_counts(u: np.ndarray, z: np.ndarray, tau: float) -> tuple[int, i
         j = first
         while not seen[j]:
             if free_flag[j] != flag:
-                raise RuntimeError('inconsistent chord diagram: the link loop is not '
-                                   'simple within tolerance')
+                raise DegenerateMeshError('inconsistent chord diagram: the link loop is '
+                                          'not simple within tolerance')
             seen[j] = True
             j = step[j]
     if regions != k + 1:
-        raise RuntimeError(f'{k} chords gave {regions} regions, not {k + 1}: the link '
-                           'loop is not simple within tolerance')
+        raise DegenerateMeshError(f'{k} chords gave {regions} regions, not {k + 1}: the '
+                                  'link loop is not simple within tolerance')
     return free, k
 
 

@@ -15,6 +15,10 @@ class MeshValidationError(CagePlannerError):
     """The mesh is not a valid closed, consistently wound polyhedron."""
 
 
+class DegenerateMeshError(MeshValidationError):
+    """The mesh validated but is numerically degenerate where the planner looked."""
+
+
 class GraspRequestError(CagePlannerError):
     """A requested grasp is malformed (NaN, off the surface, wrong shape)."""
 

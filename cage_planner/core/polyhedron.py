@@ -43,6 +43,7 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+import rtree.index
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 import trimesh
@@ -114,9 +115,11 @@ class Polyhedron:
         """
         vertices, faces = _as_arrays(vertices, faces, max_faces)
         vertices, faces = _merge_and_compact(vertices, faces, tol)
-        unit = Frame.unit(vertices).to_working(vertices)   # module doc
+        unit_frame = Frame.unit(vertices)
+        unit = unit_frame.to_working(vertices)   # module doc
         _validate_faces(unit, faces, tol)
         _validate_closed_manifold(faces, len(vertices))
+        _validate_no_self_intersection(unit, faces, tol, unit_frame)
         _validate_volume(unit, faces)
         vertices.setflags(write=False)
         faces.setflags(write=False)
@@ -588,3 +591,123 @@ def _validate_volume(vertices, faces):
         raise MeshValidationError(
             f'mesh has non-positive volume ({volume[0] / scale ** 3:.3g} of the size cubed): '
             'its faces are wound inward (an inside-out mesh); flip the winding')
+
+
+#: Face pairs tested per block by the self-intersection test (bounds its memory).
+_PAIR_BLOCK = 200_000
+
+
+def _validate_no_self_intersection(vertices, faces, tol, frame):
+    """
+    Refuse a mesh two of whose faces cross (a self-intersecting surface).
+
+    Broad phase: an R-tree of the faces' bounding boxes. Narrow phase, for
+    pairs sharing no edge: the interval test of Moller (1997), "A fast
+    triangle-triangle intersection test": each face's chord on the line
+    where the two planes meet; the faces cross when the chords overlap by
+    more than ``tol.intersect * scale``. Vertices that close to the other
+    plane are on it, so faces that share a vertex or merely touch pass.
+    Coplanar pairs are not tested (duplicate faces are refused earlier; an
+    overlap of coplanar faces that share no edge goes undetected).
+    """
+    eps = tol.intersect * _diagonal(np.ptp(vertices, axis=0))
+    tri = vertices[faces]
+    low, high = tri.min(axis=1), tri.max(axis=1)
+    properties = rtree.index.Property()
+    properties.dimension = 3
+    tree = rtree.index.Index((np.arange(len(tri), dtype=np.int64), low, high),
+                             properties=properties, interleaved=True)   # bulk load
+    hits, counts = tree.intersection_v(low, high)
+    hits = hits.astype(np.int64)
+    first = np.repeat(np.arange(len(tri)), counts.astype(np.int64))
+    keep = first < hits
+    first, second = first[keep], hits[keep]
+    shared = (faces[first][:, :, None] == faces[second][:, None, :]).sum(axis=(1, 2))
+    first, second = first[shared < 2], second[shared < 2]
+    for start in range(0, len(first), _PAIR_BLOCK):
+        i = first[start:start + _PAIR_BLOCK]
+        j = second[start:start + _PAIR_BLOCK]
+        crossing, where = _faces_cross(tri[i], tri[j], eps)
+        if crossing.any():
+            k = int(np.flatnonzero(crossing)[0])
+            total = int(crossing.sum())
+            point = frame.to_user(where[k])
+            raise MeshValidationError(
+                f'mesh intersects itself: {total}{"+" if start else ""} pairs of faces cross '
+                f'(first: faces {int(i[k])} and {int(j[k])}, near {point.tolist()}); the '
+                'caging model needs a surface without self-intersections')
+
+
+def _faces_cross(a, b, eps):
+    """
+    Whether triangles ``a[k]`` and ``b[k]`` cross, and a point of the crossing.
+
+    Parameters
+    ----------
+    a, b : (m, 3, 3) float
+        The two triangles of each pair.
+    eps : float
+        Distance to a plane below which a vertex is on it; chord overlap
+        needed to cross.
+
+    Returns
+    -------
+    crossing : (m,) bool
+    where : (m, 3) float
+        Midpoint of the chords' overlap (meaningful where ``crossing``).
+
+    """
+    def unit_normal(t):
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    def heights(t, origin, normal):
+        h = np.einsum('mvk,mk->mv', t - origin[:, None], normal)
+        h[np.abs(h) <= eps] = 0.0
+        return h
+
+    na, nb = unit_normal(a), unit_normal(b)
+    origin = a[:, 0]
+    hb = heights(b, origin, na)         # b's vertices over a's plane
+    ha = heights(a, b[:, 0], nb)        # a's vertices over b's plane
+    line = np.cross(na, nb)
+    length = np.linalg.norm(line, axis=1)
+    apart = ((hb > 0).all(axis=1) | (hb < 0).all(axis=1)
+             | (ha > 0).all(axis=1) | (ha < 0).all(axis=1))
+    coplanar = (hb == 0).all(axis=1) | (ha == 0).all(axis=1) | ~(length > eps)
+    candidate = ~apart & ~coplanar
+    line = line / np.where(length > 0, length, 1.0)[:, None]
+
+    def chord(t, h):
+        s = np.einsum('mvk,mk->mv', t - origin[:, None], line)   # along the line
+        lo = np.where(h == 0, s, np.inf).min(axis=1)
+        hi = np.where(h == 0, s, -np.inf).max(axis=1)
+        for u, v in ((0, 1), (1, 2), (2, 0)):
+            across = h[:, u] * h[:, v] < 0
+            with np.errstate(invalid='ignore', divide='ignore'):
+                cut = s[:, u] + (s[:, v] - s[:, u]) * h[:, u] / (h[:, u] - h[:, v])
+            lo = np.where(across, np.minimum(lo, cut), lo)
+            hi = np.where(across, np.maximum(hi, cut), hi)
+        return lo, hi
+
+    lo_a, hi_a = chord(a, ha)
+    lo_b, hi_b = chord(b, hb)
+    lo, hi = np.maximum(lo_a, lo_b), np.minimum(hi_a, hi_b)
+    crossing = candidate & (hi - lo > eps)
+    # a point of both planes on the line: origin + offset within a's plane
+    with np.errstate(invalid='ignore'):
+        middle = 0.5 * (lo + hi)
+    base = _plane_line_point(origin, na, b[:, 0], nb, line)
+    where = base + np.where(crossing, middle, 0.0)[:, None] * line
+    return crossing, where
+
+
+def _plane_line_point(pa, na, pb, nb, line):
+    """Return a point of the line where planes (pa, na) and (pb, nb) meet, nearest ``pa``."""
+    # solve for x = pa + alpha na' where na' in a's plane, perpendicular to the line
+    across = np.cross(line, na)               # in a's plane, perpendicular to the line
+    with np.errstate(invalid='ignore', divide='ignore'):
+        alpha = np.einsum('mk,mk->m', pb - pa, nb) / np.einsum('mk,mk->m', across, nb)
+    base = pa + np.nan_to_num(alpha)[:, None] * across
+    # project so the line parameter is measured from pa, as in _faces_cross
+    return base - np.einsum('mk,mk->m', base - pa, line)[:, None] * line

@@ -46,6 +46,11 @@ class Tolerances:
         Object pipeline: an open boundary loop is filled only when all its
         vertices lie within ``hole_plane * scale`` of its best-fit plane
         (and it is star-shaped about its centroid in that plane).
+    intersect : float
+        Self-intersection test of validation: a vertex within
+        ``intersect * scale`` of another face's plane is on it, and two faces
+        cross only when their chords on the common line overlap by more than
+        that (touching is not crossing).
 
     """
 
@@ -58,6 +63,7 @@ class Tolerances:
     plateau: float = 1e-9
     weld: float = 1e-4
     hole_plane: float = 1e-4
+    intersect: float = 1e-9
 
 
 TOL = Tolerances()
