@@ -46,6 +46,7 @@ import numpy as np
 import rtree.index
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 import trimesh
 
 from .exceptions import MeshValidationError
@@ -477,13 +478,25 @@ def _diagonal(extent) -> float:
     return largest * float(np.linalg.norm(np.asarray(extent) / largest))
 
 
+def _size(unit) -> float:
+    """
+    Size of a unit copy for the validation tolerances: twice the largest centroid distance.
+
+    Unlike the bounding-box diagonal (:attr:`Polyhedron.scale`, up to sqrt(3)
+    larger in some rotations) it does not change under rotation, so a mesh
+    is accepted or refused the same way in every frame.
+    """
+    return 2.0 * float(np.linalg.norm(unit - unit.mean(axis=0), axis=1).max())
+
+
 def _merge_and_compact(vertices, faces, tol):
     """
     Drop unreferenced vertices and merge coincident ones (STL-style input).
 
     Unreferenced vertices go first, so a stray vertex far away changes
-    neither the size ``scale`` nor the merge grid; the grid is laid on the
-    unit copy (module doc), so far from the origin it cannot overflow.
+    neither the size nor the merges. Vertices closer than ``tol.merge`` of
+    the size (:func:`_size`, rotation-invariant; on the unit copy, module
+    doc) are merged, chains of such pairs into one vertex.
     """
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.ravel()] = True
@@ -492,9 +505,16 @@ def _merge_and_compact(vertices, faces, tol):
     if not (vertices.max(axis=0) > vertices.min(axis=0)).any():
         raise MeshValidationError('all vertices coincide: the mesh has no extent')
     unit = Frame.unit(vertices).to_working(vertices)
-    scale = _diagonal(np.ptp(unit, axis=0))
-    key = np.round(unit / (tol.merge * scale)).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    scale = _size(unit)
+    # pairs within the merge distance, joined transitively; a distance test
+    # (unlike a rounding grid) gives the same merges in every frame
+    pairs = cKDTree(unit).query_pairs(tol.merge * scale, output_type='ndarray')
+    if not len(pairs):
+        return vertices, faces
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(unit), len(unit)))
+    label = connected_components(graph, directed=False)[1]
+    _, first, inverse = np.unique(label, return_index=True, return_inverse=True)
     # number merged vertices in order of first occurrence, so a mesh without
     # duplicates keeps its own vertex numbering
     order = np.argsort(first)
@@ -513,7 +533,7 @@ def _validate_faces(vertices, faces, tol):
             f'(first: face {int(np.flatnonzero(repeated)[0])})')
     tri = vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    scale = _size(vertices)
     thin = area <= tol.area * scale ** 2
     if thin.any():
         raise MeshValidationError(
@@ -586,7 +606,7 @@ def _validate_volume(vertices, faces):
     tri = vertices[faces]
     signed = np.einsum('ij,ij->i', tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
     volume = np.bincount(label, weights=signed, minlength=n_parts)
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    scale = _size(vertices)
     if volume[0] <= 1e-12 * scale ** 3:
         raise MeshValidationError(
             f'mesh has non-positive volume ({volume[0] / scale ** 3:.3g} of the size cubed): '
@@ -605,12 +625,13 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
     pairs sharing no edge: the interval test of Moller (1997), "A fast
     triangle-triangle intersection test": each face's chord on the line
     where the two planes meet; the faces cross when the chords overlap by
-    more than ``tol.intersect * scale``. Vertices that close to the other
-    plane are on it, so faces that share a vertex or merely touch pass.
-    Coplanar pairs are not tested (duplicate faces are refused earlier; an
-    overlap of coplanar faces that share no edge goes undetected).
+    more than ``tol.intersect * scale`` and each has vertices strictly on
+    both sides of the other's plane. Vertices that close to the other plane
+    are on it, so faces that share a vertex or merely touch pass. Coplanar
+    pairs are not tested (duplicate faces are refused earlier; an overlap of
+    coplanar faces that share no edge goes undetected).
     """
-    eps = tol.intersect * _diagonal(np.ptp(vertices, axis=0))
+    eps = tol.intersect * _size(vertices)
     tri = vertices[faces]
     low, high = tri.min(axis=1), tri.max(axis=1)
     properties = rtree.index.Property()
@@ -672,10 +693,12 @@ def _faces_cross(a, b, eps):
     ha = heights(a, b[:, 0], nb)        # a's vertices over b's plane
     line = np.cross(na, nb)
     length = np.linalg.norm(line, axis=1)
-    apart = ((hb > 0).all(axis=1) | (hb < 0).all(axis=1)
-             | (ha > 0).all(axis=1) | (ha < 0).all(axis=1))
-    coplanar = (hb == 0).all(axis=1) | (ha == 0).all(axis=1) | ~(length > eps)
-    candidate = ~apart & ~coplanar
+    # each face must have vertices strictly on both sides of the other's plane:
+    # a face resting on another along an edge or at a vertex touches it only
+    # (where a closed surface does pass through, a neighbouring pair straddles)
+    straddle = (((hb > 0).any(axis=1) & (hb < 0).any(axis=1))
+                & ((ha > 0).any(axis=1) & (ha < 0).any(axis=1)))
+    candidate = straddle & (length > eps)
     line = line / np.where(length > 0, length, 1.0)[:, None]
 
     def chord(t, h):
