@@ -121,7 +121,8 @@ def main(argv=None) -> int:
     print(f"accepted by the object pipeline (prepare_object): {after['accepted']} of {n}")
     for reason, count in refused.most_common():
         print(f'    refused at step {reason!r}: {count}')
-    print('    bodies per object: ' + ', '.join(f'{b}: {c}' for b, c in sorted(bodies_hist.items())))
+    per_object = ', '.join(f'{b}: {c}' for b, c in sorted(bodies_hist.items()))
+    print(f'    bodies per object: {per_object}')
     print(f'objects with a cage (find_grasps_on_bodies, {args.time_limit:g} s each): {caged} '
           f'({partial} stopped at the time limit)')
     print(f'prepare: median {1e3 * np.median(prepare_s):.1f} ms, max {1e3 * max(prepare_s):.0f} ms;'

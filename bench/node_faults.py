@@ -6,7 +6,7 @@ discovery, a private ``ROS_DOMAIN_ID`` and namespace) and, from clients in
 this process:
 
 1. sends bad requests of every field (NaN finger point, NaN vertex, empty
-   mesh, out-of-range vertex index, unknown id, open mesh, the largest
+   mesh, out-of-range vertex index, unknown id, unrepairable mesh, the largest
    ``max_results``) and checks each answer;
 2. runs ``rounds`` rounds of 8 concurrent clients, each answer checked
    against the in-process core's result (the whole JSON form but the time);
@@ -45,6 +45,7 @@ import time
 
 from cage_planner.core import find_immobilizing_grasps, plan_cage, Polyhedron
 from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects.test_solids import ragged_cup
 from cage_planner.ros import conversions
 from cage_planner_interfaces.msg import ObjectMesh
 from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
@@ -56,6 +57,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
+import trimesh
 
 TIMEOUT = 60.0
 CLIENTS = 8
@@ -336,8 +338,8 @@ def bad_requests(clients):
     nan_vertex.mesh.vertices[2] = Point(x=nan, y=0.0, z=0.0)
     bad_index = mesh_msg(cube, 'bad_index')
     bad_index.mesh.triangles[5].vertex_indices[0] = 2**32 - 1
-    open_mesh = mesh_msg(cube, 'open')
-    open_mesh.mesh.triangles = open_mesh.mesh.triangles[:-1]
+    # an open cup with a zigzag rim: the object pipeline cannot fill it (test_solids)
+    ragged = mesh_msg(trimesh.Trimesh(*ragged_cup(), process=False), 'ragged')
     nan_point = compute_request('crossed_grooves')
     nan_point.finger1 = Point(x=nan, y=0.0, z=0.0)
     compute = clients.compute[0]
@@ -347,7 +349,7 @@ def bad_requests(clients):
         (compute, ComputeCagingSets.Request(object=ObjectMesh()), 'the mesh is empty'),
         (compute, ComputeCagingSets.Request(object=bad_index), 'indexes a vertex outside'),
         (compute, ComputeCagingSets.Request(object_id='no_such_id'), 'unknown object_id'),
-        (clients.find, FindImmobilizingGrasps.Request(object=open_mesh), 'closed 2-manifold'),
+        (clients.find, FindImmobilizingGrasps.Request(object=ragged), 'holes:'),
         (clients.find, FindImmobilizingGrasps.Request(object_id='no_such_id'),
          'unknown object_id'),
     ]

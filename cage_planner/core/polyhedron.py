@@ -11,6 +11,29 @@ ints (see :mod:`cage_planner.core.critical_points`):
 * vertex ``i``  -> id ``i``                         for ``0 <= i < n_vertices``
 * edge   ``j``  -> id ``n_vertices + j``            for ``0 <= j < n_edges``
 * face   ``k``  -> id ``n_vertices + n_edges + k``  for ``0 <= k < n_faces``
+
+Magnitude and frame (issue 9). :meth:`Polyhedron.from_arrays` is the core's
+one input boundary: it refuses what is not a real mesh (complex, bool,
+object or string arrays, ragged lists, NaN, an extent float64 cannot hold)
+and validates on a *unit copy*: centred on the bounding-box centre and
+scaled by a power of two to a half-extent in [0.5, 1). Areas, volumes and
+the merge grid therefore never overflow, underflow or cancel, and the
+answer of every check is the same in every frame and at every scale a
+float64 holds.
+
+Planning runs in the *working frame* (:attr:`Polyhedron.frame`,
+:attr:`Polyhedron.working`): the user's own coordinates while the
+magnitude allows (size within ``2**+-WORKING_BAND`` and the centre within
+``WORKING_OFFSET`` half-extents of the origin), else the unit copy;
+:func:`~cage_planner.core.planner.plan_cage` maps points and lengths back.
+Why not always the unit copy: near-unit, near-origin meshes (every bundled
+and bench case) then keep bit-identical answers. Within the band the
+closed forms are safe (their largest products are ``size**4``) and the
+rounding of absolute coordinates costs at most ``WORKING_OFFSET`` ulps of
+the size, far below every tolerance; scaling by a power of two is exact, so
+outside the band only the centring rounds (half an ulp of the user's own
+coordinates). Frame independence is tested (test/test_fuzz_core.py,
+test/test_robust_input.py).
 """
 
 from __future__ import annotations
@@ -20,8 +43,10 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+import rtree.index
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 import trimesh
 
 from .exceptions import MeshValidationError
@@ -30,6 +55,12 @@ from .tolerances import TOL, Tolerances
 #: Largest mesh accepted by default (faces); bigger meshes are refused with
 #: a clear error instead of exhausting memory. Callers may raise it.
 MAX_FACES = 2_000_000
+
+#: The working frame is the user's own while the size lies within
+#: ``2**-WORKING_BAND .. 2**WORKING_BAND`` (module doc).
+WORKING_BAND = 30
+#: ... and the bounding-box centre within this many half-extents of the origin.
+WORKING_OFFSET = 16
 
 VERTEX, EDGE, FACE = 0, 1, 2
 KIND_NAMES = ('vertex', 'edge', 'face')
@@ -85,9 +116,12 @@ class Polyhedron:
         """
         vertices, faces = _as_arrays(vertices, faces, max_faces)
         vertices, faces = _merge_and_compact(vertices, faces, tol)
-        _validate_faces(vertices, faces, tol)
+        unit_frame = Frame.unit(vertices)
+        unit = unit_frame.to_working(vertices)   # module doc
+        _validate_faces(unit, faces, tol)
         _validate_closed_manifold(faces, len(vertices))
-        _validate_volume(vertices, faces, tol)
+        _validate_no_self_intersection(unit, faces, tol, unit_frame)
+        _validate_volume(unit, faces, tol)
         vertices.setflags(write=False)
         faces.setflags(write=False)
         return cls(vertices, faces, tol)
@@ -136,7 +170,26 @@ class Polyhedron:
     @cached_property
     def scale(self) -> float:
         """Length of the bounding-box diagonal (the unit of every tolerance)."""
-        return float(np.linalg.norm(np.ptp(self.vertices, axis=0)))
+        extent = np.ptp(self.vertices, axis=0)
+        with np.errstate(over='ignore', under='ignore'):
+            scale = float(np.linalg.norm(extent))
+        if not 1e-150 < scale < 1e150:   # the sum of squares may over- or underflow
+            scale = _diagonal(extent)
+        return scale
+
+    @cached_property
+    def frame(self) -> 'Frame':
+        """Return the working frame, the identity when the magnitude allows (module doc)."""
+        return Frame.working(self.vertices)
+
+    @cached_property
+    def working(self) -> 'Polyhedron':
+        """Return this polyhedron in its working frame (``self`` when that is the identity)."""
+        if self.frame.is_identity:
+            return self
+        vertices = self.frame.to_working(self.vertices)
+        vertices.setflags(write=False)
+        return Polyhedron(vertices, self.faces, self.tol)
 
     @cached_property
     def plateau_eps(self) -> float:
@@ -264,6 +317,60 @@ class Polyhedron:
 
 
 @dataclass(frozen=True)
+class Frame:
+    """
+    A similarity to the working frame: ``working = (user - offset) * 2**exponent``.
+
+    Attributes
+    ----------
+    offset : (3,) float
+        The user-frame point that maps to the origin.
+    exponent : int
+        Power of two applied after the shift (exact in floating point).
+
+    """
+
+    offset: np.ndarray
+    exponent: int
+
+    @classmethod
+    def unit(cls, vertices) -> 'Frame':
+        """Centre on the bounding box and scale its half-extent into [0.5, 1)."""
+        low, high = vertices.min(axis=0), vertices.max(axis=0)
+        half = float((0.5 * high - 0.5 * low).max())   # halves: never overflows
+        return cls(0.5 * low + 0.5 * high, -int(np.frexp(half)[1]))
+
+    @classmethod
+    def working(cls, vertices) -> 'Frame':
+        """Identity when the magnitude allows, else :meth:`unit` (module doc)."""
+        unit = cls.unit(vertices)
+        if (abs(unit.exponent) <= WORKING_BAND
+                and np.abs(unit.offset).max() <= np.ldexp(WORKING_OFFSET, -unit.exponent)):
+            return cls(np.zeros(3), 0)
+        return unit
+
+    @property
+    def is_identity(self) -> bool:
+        return self.exponent == 0 and not self.offset.any()
+
+    def to_working(self, points) -> np.ndarray:
+        """Map user-frame points (..., 3) to the working frame."""
+        if self.is_identity:
+            return np.asarray(points, dtype=np.float64)
+        return np.ldexp(np.asarray(points, dtype=np.float64) - self.offset, self.exponent)
+
+    def to_user(self, points) -> np.ndarray:
+        """Map working-frame points (..., 3) back to the user's frame."""
+        if self.is_identity:
+            return np.asarray(points, dtype=np.float64)
+        return np.ldexp(np.asarray(points, dtype=np.float64), -self.exponent) + self.offset
+
+    def length_to_user(self, length):
+        """Map working-frame lengths (openings, sigmas) back (exact)."""
+        return np.ldexp(length, -self.exponent)
+
+
+@dataclass(frozen=True)
 class GeometryTables:
     """
     Constants the closed forms of :mod:`critical_points` reuse.
@@ -311,23 +418,23 @@ class GeometryTables:
 
 # ---------------------------------------------------------------- validation
 def _as_arrays(vertices, faces, max_faces):
-    try:
-        vertices = np.array(vertices, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise MeshValidationError(f'vertices are not numeric: {exc}') from exc
+    vertices = _numeric_array(vertices, 'vertices', 'fiu')
     if vertices.ndim != 2 or vertices.shape[1] != 3:
         raise MeshValidationError(f'vertices must be (n, 3), got shape {vertices.shape}')
+    vertices = vertices.astype(np.float64)
     bad = ~np.isfinite(vertices).all(axis=1)
     if bad.any():
         raise MeshValidationError(
             f'{int(bad.sum())} vertices have NaN or infinite coordinates '
             f'(first: vertex {int(np.flatnonzero(bad)[0])})')
-    faces_in = np.asarray(faces)
+    faces_in = _numeric_array(faces, 'faces', 'fiu')
     if faces_in.ndim != 2 or faces_in.shape[1] != 3:
         raise MeshValidationError(f'faces must be (m, 3) triangles, got shape {faces_in.shape}')
     if faces_in.size and not np.issubdtype(faces_in.dtype, np.integer):
         if not np.all(np.isfinite(faces_in)) or np.any(faces_in != np.round(faces_in)):
             raise MeshValidationError('face indices must be integers')
+        if np.abs(faces_in).max() >= 2.0 ** 62:
+            raise MeshValidationError('face indices are too large for int64')
     faces = faces_in.astype(np.int64)
     if len(faces) < 4:
         raise MeshValidationError(f'a closed polyhedron needs at least 4 faces, got {len(faces)}')
@@ -343,24 +450,77 @@ def _as_arrays(vertices, faces, max_faces):
     return vertices, faces
 
 
+def _numeric_array(values, name, kinds):
+    """
+    Return ``values`` as an array of a real numeric dtype kind in ``kinds``.
+
+    Refuses ragged nesting, and complex, bool, object (e.g. Fraction, None),
+    string and other dtypes, with a :class:`MeshValidationError` naming the
+    dtype: a silent cast would drop imaginary parts or turn True into 1.
+    """
+    try:
+        array = np.asarray(values)
+    except (TypeError, ValueError) as exc:   # ragged nesting, unconvertible objects
+        raise MeshValidationError(f'{name} are not a regular numeric array: {exc}') from exc
+    if array.dtype.kind not in kinds:
+        raise MeshValidationError(
+            f'{name} must be real numbers (float or int), got dtype {array.dtype} '
+            f'(kind {array.dtype.kind!r})')
+    return array
+
+
+def _diagonal(extent) -> float:
+    """Euclidean norm of a (3,) extent without overflow or underflow."""
+    largest = float(np.max(extent))
+    if not largest > 0 or not np.isfinite(largest):
+        return largest
+    return largest * float(np.linalg.norm(np.asarray(extent) / largest))
+
+
+def _size(unit) -> float:
+    """
+    Size of a unit copy for the validation tolerances: twice the largest centroid distance.
+
+    Unlike the bounding-box diagonal (:attr:`Polyhedron.scale`, up to sqrt(3)
+    larger in some rotations) it does not change under rotation, so a mesh
+    is accepted or refused the same way in every frame.
+    """
+    return 2.0 * float(np.linalg.norm(unit - unit.mean(axis=0), axis=1).max())
+
+
 def _merge_and_compact(vertices, faces, tol):
-    """Merge coincident vertices and drop unreferenced ones (STL-style input)."""
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    if not scale > 0:
+    """
+    Drop unreferenced vertices and merge coincident ones (STL-style input).
+
+    Unreferenced vertices go first, so a stray vertex far away changes
+    neither the size nor the merges. Vertices closer than ``tol.merge`` of
+    the size (:func:`_size`, rotation-invariant; on the unit copy, module
+    doc) are merged, chains of such pairs into one vertex.
+    """
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces.ravel()] = True
+    remap = np.cumsum(used) - 1
+    vertices, faces = vertices[used], remap[faces]
+    if not (vertices.max(axis=0) > vertices.min(axis=0)).any():
         raise MeshValidationError('all vertices coincide: the mesh has no extent')
-    key = np.round(vertices / (tol.merge * scale)).astype(np.int64)
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    unit = Frame.unit(vertices).to_working(vertices)
+    scale = _size(unit)
+    # pairs within the merge distance, joined transitively; a distance test
+    # (unlike a rounding grid) gives the same merges in every frame
+    pairs = cKDTree(unit).query_pairs(tol.merge * scale, output_type='ndarray')
+    if not len(pairs):
+        return vertices, faces
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                       shape=(len(unit), len(unit)))
+    label = connected_components(graph, directed=False)[1]
+    _, first, inverse = np.unique(label, return_index=True, return_inverse=True)
     # number merged vertices in order of first occurrence, so a mesh without
     # duplicates keeps its own vertex numbering
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     faces = rank[inverse.ravel()][faces]
-    vertices = vertices[first[order]]
-    used = np.zeros(len(vertices), dtype=bool)
-    used[faces.ravel()] = True
-    remap = np.cumsum(used) - 1
-    return vertices[used].copy(), remap[faces]
+    return vertices[first[order]].copy(), faces
 
 
 def _validate_faces(vertices, faces, tol):
@@ -372,12 +532,13 @@ def _validate_faces(vertices, faces, tol):
             f'(first: face {int(np.flatnonzero(repeated)[0])})')
     tri = vertices[faces]
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    scale = _size(vertices)
     thin = area <= tol.area * scale ** 2
     if thin.any():
         raise MeshValidationError(
             f'{int(thin.sum())} faces have (near-)zero area '
-            f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0]:.3g})')
+            f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0] / scale ** 2:.3g} '
+            'of the size squared)')
     _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
                                  return_counts=True)
     if (counts > 1).any():
@@ -444,8 +605,131 @@ def _validate_volume(vertices, faces, tol):
     tri = vertices[faces]
     signed = np.einsum('ij,ij->i', tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
     volume = np.bincount(label, weights=signed, minlength=n_parts)
-    scale = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    scale = _size(vertices)
     if volume[0] <= tol.volume * scale ** 3:
         raise MeshValidationError(
-            f'mesh has non-positive volume {volume[0]:.3g}: its faces are wound '
-            'inward (an inside-out mesh); flip the winding')
+            f'mesh has non-positive volume ({volume[0] / scale ** 3:.3g} of the size cubed): '
+            'its faces are wound inward (an inside-out mesh); flip the winding')
+
+
+#: Face pairs tested per block by the self-intersection test (bounds its memory).
+_PAIR_BLOCK = 200_000
+
+
+def _validate_no_self_intersection(vertices, faces, tol, frame):
+    """
+    Refuse a mesh two of whose faces cross (a self-intersecting surface).
+
+    Broad phase: an R-tree of the faces' bounding boxes. Narrow phase, for
+    pairs sharing no edge: the interval test of Moller (1997), "A fast
+    triangle-triangle intersection test": each face's chord on the line
+    where the two planes meet; the faces cross when the chords overlap by
+    more than ``tol.intersect * scale`` and each has vertices strictly on
+    both sides of the other's plane. Vertices that close to the other plane
+    are on it, so faces that share a vertex or merely touch pass. Coplanar
+    pairs are not tested (duplicate faces are refused earlier; an overlap of
+    coplanar faces that share no edge goes undetected).
+    """
+    eps = tol.intersect * _size(vertices)
+    tri = vertices[faces]
+    low, high = tri.min(axis=1), tri.max(axis=1)
+    properties = rtree.index.Property()
+    properties.dimension = 3
+    tree = rtree.index.Index((np.arange(len(tri), dtype=np.int64), low, high),
+                             properties=properties, interleaved=True)   # bulk load
+    hits, counts = tree.intersection_v(low, high)
+    hits = hits.astype(np.int64)
+    first = np.repeat(np.arange(len(tri)), counts.astype(np.int64))
+    keep = first < hits
+    first, second = first[keep], hits[keep]
+    shared = (faces[first][:, :, None] == faces[second][:, None, :]).sum(axis=(1, 2))
+    first, second = first[shared < 2], second[shared < 2]
+    for start in range(0, len(first), _PAIR_BLOCK):
+        i = first[start:start + _PAIR_BLOCK]
+        j = second[start:start + _PAIR_BLOCK]
+        crossing, where = _faces_cross(tri[i], tri[j], eps)
+        if crossing.any():
+            k = int(np.flatnonzero(crossing)[0])
+            total = int(crossing.sum())
+            point = frame.to_user(where[k])
+            raise MeshValidationError(
+                f'mesh intersects itself: {total}{"+" if start else ""} pairs of faces cross '
+                f'(first: faces {int(i[k])} and {int(j[k])}, near {point.tolist()}); the '
+                'caging model needs a surface without self-intersections')
+
+
+def _faces_cross(a, b, eps):
+    """
+    Whether triangles ``a[k]`` and ``b[k]`` cross, and a point of the crossing.
+
+    Parameters
+    ----------
+    a, b : (m, 3, 3) float
+        The two triangles of each pair.
+    eps : float
+        Distance to a plane below which a vertex is on it; chord overlap
+        needed to cross.
+
+    Returns
+    -------
+    crossing : (m,) bool
+    where : (m, 3) float
+        Midpoint of the chords' overlap (meaningful where ``crossing``).
+
+    """
+    def unit_normal(t):
+        n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    def heights(t, origin, normal):
+        h = np.einsum('mvk,mk->mv', t - origin[:, None], normal)
+        h[np.abs(h) <= eps] = 0.0
+        return h
+
+    na, nb = unit_normal(a), unit_normal(b)
+    origin = a[:, 0]
+    hb = heights(b, origin, na)         # b's vertices over a's plane
+    ha = heights(a, b[:, 0], nb)        # a's vertices over b's plane
+    line = np.cross(na, nb)
+    length = np.linalg.norm(line, axis=1)
+    # each face must have vertices strictly on both sides of the other's plane:
+    # a face resting on another along an edge or at a vertex touches it only
+    # (where a closed surface does pass through, a neighbouring pair straddles)
+    straddle = (((hb > 0).any(axis=1) & (hb < 0).any(axis=1))
+                & ((ha > 0).any(axis=1) & (ha < 0).any(axis=1)))
+    candidate = straddle & (length > eps)
+    line = line / np.where(length > 0, length, 1.0)[:, None]
+
+    def chord(t, h):
+        s = np.einsum('mvk,mk->mv', t - origin[:, None], line)   # along the line
+        lo = np.where(h == 0, s, np.inf).min(axis=1)
+        hi = np.where(h == 0, s, -np.inf).max(axis=1)
+        for u, v in ((0, 1), (1, 2), (2, 0)):
+            across = h[:, u] * h[:, v] < 0
+            with np.errstate(invalid='ignore', divide='ignore'):
+                cut = s[:, u] + (s[:, v] - s[:, u]) * h[:, u] / (h[:, u] - h[:, v])
+            lo = np.where(across, np.minimum(lo, cut), lo)
+            hi = np.where(across, np.maximum(hi, cut), hi)
+        return lo, hi
+
+    lo_a, hi_a = chord(a, ha)
+    lo_b, hi_b = chord(b, hb)
+    lo, hi = np.maximum(lo_a, lo_b), np.minimum(hi_a, hi_b)
+    crossing = candidate & (hi - lo > eps)
+    # a point of both planes on the line: origin + offset within a's plane
+    with np.errstate(invalid='ignore'):
+        middle = 0.5 * (lo + hi)
+    base = _plane_line_point(origin, na, b[:, 0], nb, line)
+    where = base + np.where(crossing, middle, 0.0)[:, None] * line
+    return crossing, where
+
+
+def _plane_line_point(pa, na, pb, nb, line):
+    """Return a point of the line where planes (pa, na) and (pb, nb) meet, nearest ``pa``."""
+    # solve for x = pa + alpha na' where na' in a's plane, perpendicular to the line
+    across = np.cross(line, na)               # in a's plane, perpendicular to the line
+    with np.errstate(invalid='ignore', divide='ignore'):
+        alpha = np.einsum('mk,mk->m', pb - pa, nb) / np.einsum('mk,mk->m', across, nb)
+    base = pa + np.nan_to_num(alpha)[:, None] * across
+    # project so the line parameter is measured from pa, as in _faces_cross
+    return base - np.einsum('mk,mk->m', base - pa, line)[:, None] * line

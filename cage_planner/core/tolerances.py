@@ -62,6 +62,11 @@ class Tolerances:
         ``find_immobilizing_grasps`` drops them and ``solve`` flags them.
         1e-4 of the bounding-box diagonal is 10 um on a 10 cm part, far above
         float noise (``plateau``) and below any cage a gripper relies on.
+    intersect : float
+        Self-intersection test of validation: a vertex within
+        ``intersect * scale`` of another face's plane is on it, and two faces
+        cross only when their chords on the common line overlap by more than
+        that (touching is not crossing).
 
     """
 
@@ -77,6 +82,7 @@ class Tolerances:
     min_depth: float = 1e-4
     ray: float = 1e-9
     volume: float = 1e-12
+    intersect: float = 1e-9
 
 
 TOL = Tolerances()
