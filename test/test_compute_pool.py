@@ -322,3 +322,78 @@ def test_threads_mode_answers_at_the_deadline():
         assert time.monotonic() - started < 0.5
     finally:
         pool.shutdown(wait=False)
+
+
+# ------------------------------------------------------- progress and cancel
+#: Faces of a search that runs for seconds (families.worst_case: ~78,000 pops
+#: at 3,000 faces, 12 s alone on the 2-core machine).
+LONG_SEARCH_FACES = 3000
+
+
+@pytest.fixture(scope='module')
+def long_search():
+    from cage_planner.objects import families
+    mesh, grasp = families.worst_case(LONG_SEARCH_FACES)
+    return polyhedron_job(Polyhedron.from_trimesh(mesh)), grasp
+
+
+def _wait_for(predicate, timeout=30.0):
+    end = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < end, 'timed out'
+        time.sleep(0.01)
+
+
+def test_progress_is_forwarded_and_a_cancel_stops_the_search(pool, long_search):
+    job, (p1, p2) = long_search
+    infos = []
+    query = pool.plan(job, p1, p2, progress=infos.append)
+    _wait_for(lambda: len(infos) >= 3)
+    terminated = pool.terminated
+    asked = time.monotonic()
+    assert pool.cancel(query)
+    with pytest.raises(compute_pool.QueryCancelledError, match='while it ran'):
+        query.result(timeout=30.0)
+    # one poll period plus a pop and the pipe: well inside the kill's grace
+    assert time.monotonic() - asked < compute_pool.CANCEL_GRACE + 1.0
+    assert pool.terminated == terminated  # stopped by itself, not killed
+    steps = [i['steps'] for i in infos]
+    assert steps == sorted(steps)
+    assert set(infos[0]) == {'steps', 'nodes_evaluated', 'level', 'best_sigma', 'elapsed'}
+    assert not pool.cancel(query)  # not pending any more
+    small = bundled('crossed_grooves')
+    assert pool.plan(small, *bundled_meshes.BUNDLED['crossed_grooves'].demo_grasp).result(
+        timeout=30.0).caged
+
+
+def test_a_worker_that_does_not_stop_is_killed_after_the_grace():
+    pool = ComputePool(1)
+    try:
+        query = pool.submit(_sleep, 30.0)  # polls for no cancel; 30 s: far beyond the grace
+        _wait_for(lambda: pool.busy_pids())
+        asked = time.monotonic()
+        pool.cancel(query)
+        with pytest.raises(compute_pool.QueryCancelledError, match='was terminated'):
+            query.result(timeout=30.0)
+        assert time.monotonic() - asked >= compute_pool.CANCEL_GRACE
+        assert pool.terminated == 1
+        assert pool.submit(_sleep, 0.0).result(timeout=30.0) == 0.0  # a fresh worker serves
+    finally:
+        pool.shutdown(terminate=True)
+
+
+def test_a_queued_query_is_cancelled_at_once():
+    pool = ComputePool(1)
+    try:
+        running = pool.submit(_sleep, 30.0)
+        _wait_for(lambda: pool.busy_pids())
+        queued = pool.submit(_sleep, 0.0)
+        assert pool.stats()['queued'] == 1
+        assert pool.cancel(queued)
+        with pytest.raises(compute_pool.QueryCancelledError, match='waiting for a worker'):
+            queued.result(timeout=1.0)
+        assert pool.stats() == {'workers': 1, 'busy': 1, 'queued': 0, 'background': 0,
+                                'crashes': 0, 'terminated': 0, 'cancelled': 0}
+        pool.cancel(running)
+    finally:
+        pool.shutdown(terminate=True)

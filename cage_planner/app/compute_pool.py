@@ -28,6 +28,19 @@ and fails every pending future, and it cannot stop a running job):
   :class:`DeadlineExceededError` at once, and a fresh worker is started in
   its place. The worker also passes the time left to the core as its
   ``time_limit``, so a search that checks its clock stops by itself.
+* **Progress and cancel.** The one channel between the pool and a running
+  worker is its pipe. ``plan`` takes a ``progress`` callable: the core's
+  ``plan_cage(progress=)`` hook runs in the worker every
+  :data:`CANCEL_POLL` seconds of the search; each time it polls the pipe
+  for a cancel (a cooperative stop: the hook raises
+  :class:`QueryCancelledError`, the worker answers and is free again) and
+  at most every :data:`PROGRESS_PERIOD` seconds it sends the progress dict
+  up the pipe, which the supervisor hands to the callable (its thread,
+  outside the lock). :meth:`ComputePool.cancel` drops a queued query or
+  sends the cancel to its worker and arms the deadline mechanism
+  :data:`CANCEL_GRACE` seconds later: a worker that has not answered by
+  then (a long step outside the search) is killed and replaced, like one
+  past its deadline.
 * **Fault isolation.** A worker that dies (killed, out of memory) fails only
   the job it had acknowledged, with :class:`WorkerCrashedError`; a job it
   had been sent but not acknowledged is retried once on another worker.
@@ -61,7 +74,8 @@ import time
 
 import numpy as np
 
-from ..core import find_immobilizing_grasps, plan_cage, Polyhedron, SearchLimitError
+from ..core import CagePlannerError, find_immobilizing_grasps, plan_cage, Polyhedron
+from ..core import SearchLimitError
 from ..core import Tolerances
 
 #: Modules the forkserver imports once, before it forks any worker.
@@ -80,6 +94,16 @@ INPROCESS_THREADS = 4
 #: Attempts of a job whose worker died before acknowledging it.
 MAX_ATTEMPTS = 2
 
+#: Seconds between two polls of a running search for a cancel (the core's
+#: progress interval in the workers).
+CANCEL_POLL = 0.02
+
+#: Seconds between two progress messages of a running query, at least.
+PROGRESS_PERIOD = 0.1
+
+#: Seconds a cancelled worker has to stop by itself before it is killed.
+CANCEL_GRACE = 0.1
+
 
 class WorkerCrashedError(RuntimeError):
     """A worker process died while running a query (a fresh worker replaces it)."""
@@ -87,6 +111,10 @@ class WorkerCrashedError(RuntimeError):
 
 class DeadlineExceededError(SearchLimitError):
     """A query passed its deadline, queued or running (a running worker is replaced)."""
+
+
+class QueryCancelledError(CagePlannerError):
+    """A query was cancelled (:meth:`ComputePool.cancel`), queued or running."""
 
 
 @dataclass(frozen=True)
@@ -195,10 +223,52 @@ def _ready():
     return True
 
 
+class _Channel:
+    """
+    The running job's side of the progress and cancel channel: the core's progress hook.
+
+    ``poll()`` says whether a cancel came; ``send(info)`` forwards progress.
+    Called by ``plan_cage`` every :data:`CANCEL_POLL` seconds: raises
+    :class:`QueryCancelledError` on a cancel, forwards ``info`` at most every
+    :data:`PROGRESS_PERIOD` seconds when the caller asked for progress.
+    """
+
+    def __init__(self, poll, send, forward):
+        self.poll, self.send, self.forward = poll, send, forward
+        self.due = 0.0
+
+    def __call__(self, info):
+        if self.poll():
+            raise QueryCancelledError('the query was cancelled while it ran')
+        now = time.monotonic()
+        if self.forward and now >= self.due:
+            self.due = now + PROGRESS_PERIOD
+            self.send(info)
+
+
+def _pipe_channel(conn, job_id, forward):
+    """Return the channel of a job running in a worker process: its pipe."""
+    def poll():
+        # only cancels arrive while a job runs; one for an earlier job is stale
+        while conn.poll():
+            message = conn.recv()
+            if message is not None and message[0] == 'cancel' and message[1] == job_id:
+                return True
+        return False
+
+    return _Channel(poll, lambda info: conn.send(('progress', job_id, info)), forward)
+
+
+_running = threading.local()  # .channel: the _Channel of the job this thread runs
+
+
 def run_plan(job, p1, p2, options, deadline=None):
     """Worker side of :meth:`ComputePool.plan`: ``plan_cage`` on the job's polyhedron."""
     poly = _worker_polyhedron(job)
     options = dict(options)
+    channel = getattr(_running, 'channel', None)
+    if channel is not None:
+        options.update(progress=channel, progress_interval=CANCEL_POLL)
     left = _time_left(deadline)
     if left is not None:
         given = options.get('time_limit')
@@ -233,13 +303,18 @@ def _worker_main(conn):
             return
         if message is None:
             return
-        job_id, fn, args, deadline = message
+        if message[0] == 'cancel':
+            continue  # for a job that ended before the cancel came
+        job_id, fn, args, deadline, forward = message
         conn.send(('started', job_id))
+        _running.channel = _pipe_channel(conn, job_id, forward)
         try:
             outcome = (True, fn(*args, deadline=deadline) if deadline is not None
                        else fn(*args))
         except BaseException as exc:  # noqa: B902  everything goes back to the caller
             outcome = (False, exc)
+        finally:
+            _running.channel = None
         try:
             conn.send(('done', job_id, *outcome, _worker_keys()))
         except Exception as exc:  # an unpicklable result or exception
@@ -252,9 +327,9 @@ class _Job:
     """One submitted call: function, arguments, deadline, outer future, bookkeeping."""
 
     __slots__ = ('id', 'fn', 'args', 'mesh', 'deadline', 'future', 'background', 'submitted',
-                 'started', 'attempts')
+                 'started', 'attempts', 'progress', 'kill_at', 'stop')
 
-    def __init__(self, job_id, fn, args, deadline, future, background):
+    def __init__(self, job_id, fn, args, deadline, future, background, progress=None):
         self.id = job_id
         self.fn = fn
         self.args = args
@@ -265,6 +340,14 @@ class _Job:
         self.submitted = time.monotonic()
         self.started = None
         self.attempts = 0
+        self.progress = progress   # the caller's callable, or None
+        self.kill_at = None        # cancelled while running: kill the worker by then
+        self.stop = threading.Event()  # threads mode: the cancel flag
+
+    def limit(self):
+        """Return when the job's worker is to be killed: its deadline or its cancel's grace."""
+        times = [t for t in (self.deadline, self.kill_at) if t is not None]
+        return min(times) if times else None
 
 
 class _Worker:
@@ -314,13 +397,22 @@ class ComputePool:
         self._threads = None
         self._wake_r = self._wake_w = None
         self.crashes = 0               # workers that died on their own
-        self.terminated = 0            # workers killed at a deadline
+        self.terminated = 0            # workers killed at a deadline or a cancel's grace
+        self.cancelled = 0             # running queries asked to stop
+        self._threaded = {}            # threads mode: future -> running _Job
 
     # ------------------------------------------------------------ queries
-    def plan(self, mesh, p1, p2, deadline=None, **options):
-        """Submit ``plan_cage(mesh, p1, p2, **options)`` (a MeshJob or Polyhedron)."""
+    def plan(self, mesh, p1, p2, deadline=None, progress=None, **options):
+        """
+        Submit ``plan_cage(mesh, p1, p2, **options)`` (a MeshJob or Polyhedron).
+
+        ``progress``, when given, is called with the search's progress dicts
+        (``plan_cage(progress=)``), at most every :data:`PROGRESS_PERIOD`
+        seconds, in the pool's thread; it must return quickly.
+        """
         return self.submit(run_plan, _as_job(mesh), np.asarray(p1, float),
-                           np.asarray(p2, float), options, deadline=deadline)
+                           np.asarray(p2, float), options, deadline=deadline,
+                           progress=progress)
 
     def find(self, mesh, max_results=None, deadline=None, **options):
         """Submit ``find_immobilizing_grasps(mesh, max_results, **options)``."""
@@ -330,7 +422,7 @@ class ComputePool:
         """Validate a MeshJob in a worker (warming its cache); the Future gives the counts."""
         return self.submit(run_validate, _as_job(mesh), deadline=deadline, background=background)
 
-    def submit(self, fn, *args, deadline=None, background=False):
+    def submit(self, fn, *args, deadline=None, background=False, progress=None):
         """
         Run ``fn(*args)`` in a worker (``fn`` picklable: module-level).
 
@@ -344,7 +436,7 @@ class ComputePool:
         with self._lock:
             if self._closed:
                 raise RuntimeError('the compute pool is shut down')
-            job = _Job(next(self._ids), fn, args, deadline, future, background)
+            job = _Job(next(self._ids), fn, args, deadline, future, background, progress)
             if self.processes == 0:
                 self._submit_thread(job)
                 return future
@@ -352,6 +444,70 @@ class ComputePool:
             (self._background if background else self._queue).append(job)
         self._wake()
         return future
+
+    def cancel(self, future):
+        """
+        Cancel the query of ``future`` (from :meth:`plan`); False when it is not pending.
+
+        A queued query fails at once; a running one is asked to stop (its
+        search polls every :data:`CANCEL_POLL` s) and fails with
+        :class:`QueryCancelledError` when its worker answers; a worker that
+        does not within :data:`CANCEL_GRACE` s is killed and replaced.
+        """
+        with self._lock:
+            for queue in (self._queue, self._background):
+                job = next((j for j in queue if j.future is future), None)
+                if job is not None:
+                    queue.remove(job)
+                    break
+            else:
+                job = None
+                worker = next((w for w in self._workers
+                               if w.job is not None and w.job.future is future), None)
+                if worker is not None:
+                    self._cancel_running(worker)
+                    return True
+            if job is None and self.processes == 0:
+                job = self._threaded.get(future)
+                if job is not None:
+                    job.stop.set()
+                    return True
+        if job is None:
+            return False
+        _fail(job, QueryCancelledError('the query was cancelled while waiting for a worker'))
+        return True
+
+    def _cancel_running(self, worker):
+        """Ask a worker to stop its job, the kill armed as a fallback (lock held)."""
+        job = worker.job
+        if job.kill_at is not None:
+            return
+        job.kill_at = time.monotonic() + CANCEL_GRACE
+        self.cancelled += 1
+        try:
+            worker.conn.send(('cancel', job.id))
+        except (OSError, ValueError):
+            pass  # dead: its sentinel says so
+        self._wake()
+
+    def stats(self):
+        """
+        Return the pool's state now, for diagnostics.
+
+        ``{"workers", "busy", "queued", "background", "crashes", "terminated",
+        "cancelled"}``: live workers, those running a query, foreground and
+        background jobs waiting, and the counts since the start.
+        """
+        with self._lock:
+            if self.processes == 0:
+                busy = len(self._threaded)
+                workers = INPROCESS_THREADS
+            else:
+                busy = sum(w.job is not None for w in self._workers)
+                workers = len(self._workers)
+            return {'workers': workers, 'busy': busy, 'queued': len(self._queue),
+                    'background': len(self._background), 'crashes': self.crashes,
+                    'terminated': self.terminated, 'cancelled': self.cancelled}
 
     def warm_up(self):
         """
@@ -416,7 +572,9 @@ class ComputePool:
             self._threads = ThreadPoolExecutor(INPROCESS_THREADS,
                                                thread_name_prefix='cage_planner')
         kwargs = {} if job.deadline is None else {'deadline': job.deadline}
-        inner = self._threads.submit(job.fn, *job.args, **kwargs)
+        self._threaded[job.future] = job
+        inner = self._threads.submit(_run_in_thread, job, kwargs)
+        inner.add_done_callback(lambda _: self._threaded.pop(job.future, None))
         if job.deadline is not None:
             timer = threading.Timer(max(0.0, job.deadline - time.monotonic()), _fail,
                                     (job, DeadlineExceededError(
@@ -484,13 +642,13 @@ class ComputePool:
                 waitables = [self._wake_r]
                 for worker in self._workers:
                     waitables += [worker.conn, worker.process.sentinel]
-                deadlines = [j.deadline for j in self._pending() if j.deadline is not None]
+                deadlines = [j.limit() for j in self._pending() if j.limit() is not None]
             _settle(finished)
             timeout = None
             if deadlines:
                 timeout = max(0.0, min(deadlines) - time.monotonic())
             ready = connection.wait(waitables, timeout)
-            finished = []
+            finished, reports = [], []
             with self._lock:
                 if self._wake_r in ready:
                     try:
@@ -499,10 +657,11 @@ class ComputePool:
                         pass
                 for worker in list(self._workers):
                     if worker.conn in ready:
-                        self._receive(worker, finished)
+                        self._receive(worker, finished, reports)
                     if worker in self._workers and worker.process.sentinel in ready:
                         self._died(worker, finished)
                 self._expire(finished)
+            _report(reports)
             _settle(finished)
 
     def _pending(self):
@@ -528,7 +687,7 @@ class ComputePool:
             job.attempts += 1
             job.started = time.monotonic()
             try:
-                worker.conn.send((job.id, job.fn, args, job.deadline))
+                worker.conn.send((job.id, job.fn, args, job.deadline, job.progress is not None))
             except (OSError, ValueError):
                 pass  # the worker is dead: its sentinel says so next round
             except Exception as exc:  # noqa: B902  the arguments do not pickle
@@ -547,7 +706,7 @@ class ComputePool:
                 return job
         return None
 
-    def _receive(self, worker, finished):
+    def _receive(self, worker, finished, reports):
         try:
             message = worker.conn.recv()
         except (EOFError, OSError):
@@ -556,6 +715,10 @@ class ComputePool:
         job = worker.job
         if message[0] == 'started':
             worker.acknowledged = True
+            return
+        if message[0] == 'progress':
+            if job is not None and job.id == message[1] and job.progress is not None:
+                reports.append((job.progress, message[2]))
             return
         _, job_id, ok, value, keys = message
         worker.keys = keys
@@ -586,13 +749,18 @@ class ComputePool:
         now = time.monotonic()
         for worker in list(self._workers):
             job = worker.job
-            if job is None or job.deadline is None or now < job.deadline:
+            if job is None or job.limit() is None or now < job.limit():
                 continue
             self._workers.remove(worker)
             _kill(worker.process)
             worker.conn.close()
             self.terminated += 1
             ran = now - job.started
+            if job.kill_at is not None and now >= job.kill_at:
+                finished.append((job, False, QueryCancelledError(
+                    f'the query was cancelled; its worker did not stop within {CANCEL_GRACE:g} '
+                    's and was terminated (a fresh worker replaces it)')))
+                continue
             finished.append((job, False, DeadlineExceededError(
                 f'the query ran past its deadline ({now - job.submitted:.3f} s after it was '
                 f'submitted: {job.started - job.submitted:.3f} s queued, {ran:.3f} s in a '
@@ -606,10 +774,29 @@ class ComputePool:
             self._ensure_started()
 
 
+def _run_in_thread(job, kwargs):
+    """Run a job in a thread of this process (threads mode), its channel a flag."""
+    _running.channel = _Channel(job.stop.is_set, job.progress or (lambda info: None),
+                                job.progress is not None)
+    try:
+        return job.fn(*job.args, **kwargs)
+    finally:
+        _running.channel = None
+
+
 def _queued_too_long(job):
     return DeadlineExceededError(
         f'the query passed its deadline while waiting for a free worker '
         f'({time.monotonic() - job.submitted:.3f} s queued)')
+
+
+def _report(reports):
+    """Hand progress dicts to their callers outside the pool's lock (a bad callback is dropped)."""
+    for progress, info in reports:
+        try:
+            progress(info)
+        except Exception:  # noqa: B902  the supervisor must survive its callers
+            pass
 
 
 def _settle(finished):

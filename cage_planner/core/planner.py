@@ -14,6 +14,7 @@ caging_sets -> tunnels).
 from __future__ import annotations
 
 import time
+from typing import Callable
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from .search import best_first_search
 from .squeeze import locate_on_surface, squeeze
 from .tunnels import TunnelSet
 
+#: Default seconds between two calls of plan_cage's ``progress`` hook.
+PROGRESS_INTERVAL = 0.05
+
 # the result types are part of the planner's interface (re-exported)
 __all__ = ['CagingResult', 'CagingSet', 'Grasp', 'INITIAL', 'INTERMEDIATE', 'MAXIMAL',
            'plan_cage', 'plan_cage_at_node']
@@ -34,7 +38,9 @@ __all__ = ['CagingResult', 'CagingSet', 'Grasp', 'INITIAL', 'INTERMEDIATE', 'MAX
 
 def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
               max_steps: int | None = None, count_total: bool = False,
-              tunnels: bool = True, all_tunnels: bool = False) -> CagingResult:
+              tunnels: bool = True, all_tunnels: bool = False,
+              progress: Callable[[dict], None] | None = None,
+              progress_interval: float = PROGRESS_INTERVAL) -> CagingResult:
     """
     Caging sets for the grasp requested at finger points ``p1``, ``p2``.
 
@@ -64,6 +70,17 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         No object where that happens is known: constructions aimed at one
         (plates with bumps, pits, hooks, chambers, holes) all failed, since
         what traps a finger at the lower end also gave an escape no higher.
+    progress : callable, optional
+        Called as ``progress(info)`` after each phase (graph, squeeze) and
+        during the search at most once every ``progress_interval`` seconds,
+        with ``info = {"steps", "nodes_evaluated", "level", "best_sigma",
+        "elapsed"}``: pops so far, nodes evaluated, the opening of the last
+        pop (before the search: 0, then the squeeze's end), the largest
+        opening popped so far (a lower bound of sigma_max; 0 before)
+        and seconds since the call. What it raises ends the planning and
+        propagates (how a caller cancels).
+    progress_interval : float
+        Seconds (see ``progress``).
 
     Raises
     ------
@@ -74,6 +91,7 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
 
     """
     t0 = time.perf_counter()
+    hook = None if progress is None else _Progress(progress, progress_interval, t0)
     s1 = locate_on_surface(poly, p1)
     s2 = locate_on_surface(poly, p2)
     requested = {'p1': s1.point.tolist(), 'p2': s2.point.tolist(),
@@ -82,14 +100,18 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     curves = TunnelSet(graph) if tunnels else None
     if curves is not None and all_tunnels:
         curves.add_false_minima(*screen_minima(poly, graph))
+    if hook is not None:
+        hook.phase(0.0)
     squeezed = squeeze(graph, s1.face, s2.face, s1.point, at_minimum=curves)
     start = squeezed.node
+    if hook is not None:
+        hook.phase(squeezed.d)
     remaining = None if time_limit is None else max(0.0, time_limit - (time.perf_counter() - t0))
     if graph.is_escape(squeezed.d):
         trace = None
     else:
         trace = best_first_search(graph, start, squeezed.d, time_limit=remaining,
-                                  max_steps=max_steps, at_minimum=curves)
+                                  max_steps=max_steps, at_minimum=curves, progress=hook)
     seconds = time.perf_counter() - t0  # planning time; the optional count is extra
     nodes_total = count_nodes(poly)['total'] if count_total else None
     return assemble_result(graph, squeezed, trace, requested, nodes_total, seconds,
@@ -112,3 +134,38 @@ def cage_depth(result: CagingResult, poly: Polyhedron, min_depth: float | None =
         return {'depth': None, 'min_depth': min_depth, 'shallow': False}
     depth = result.maximal.sigma - result.immobilizing.distance
     return {'depth': depth, 'min_depth': min_depth, 'shallow': bool(depth < min_depth)}
+
+
+class _Progress:
+    """
+    The search's per-pop hook (``best_first_search(progress=)``) behind ``plan_cage(progress=)``.
+
+    Keeps the largest opening popped so far and calls ``report(info)`` at
+    most once every ``interval`` seconds (one clock read per pop).
+    """
+
+    __slots__ = ('report', 'interval', 't0', 'best', 'due', 'steps', 'nodes')
+
+    def __init__(self, report: Callable[[dict], None], interval: float, t0: float):
+        self.report, self.interval, self.t0 = report, interval, t0
+        self.best = 0.0
+        self.due = t0
+        self.steps = self.nodes = 0
+
+    def phase(self, level: float) -> None:
+        """Report between phases (``level``: the opening reached), throttled the same way."""
+        self._maybe(level)
+
+    def __call__(self, steps: int, nodes: int, level: float) -> None:
+        if level > self.best:
+            self.best = level
+        self.steps, self.nodes = steps, nodes
+        self._maybe(level)
+
+    def _maybe(self, level: float) -> None:
+        now = time.perf_counter()
+        if now >= self.due:
+            self.due = now + self.interval
+            self.report({'steps': self.steps, 'nodes_evaluated': self.nodes,
+                         'level': float(level),
+                         'best_sigma': float(self.best), 'elapsed': now - self.t0})

@@ -88,8 +88,8 @@ class SearchTrace:
 def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
                       time_limit: float | None = None, max_steps: int | None = None,
                       lookahead: int | None = None,
-                      at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None
-                      ) -> SearchTrace:
+                      at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None,
+                      progress: Callable[[int, int, float], None] | None = None) -> SearchTrace:
     """
     Search G from node ``start`` until the first escape.
 
@@ -114,6 +114,9 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         Called as ``at_minimum(key, d)`` for every popped node none of whose
         neighbours is lower (a contact-space local minimum); returns extra
         neighbours ``[(key, d), ...]`` (the tunnel curves of Section IX.E).
+    progress : callable, optional
+        Called as ``progress(pops, nodes seen, d)`` after every pop; what it
+        raises ends the search (a caller's cancel).
 
     Returns
     -------
@@ -167,6 +170,8 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchLimitError(
                 f'search exceeded the time limit of {time_limit:g} s after {len(x_nodes)} steps')
+        if progress is not None:
+            progress(len(x_nodes), len(seen), d)
     return SearchTrace(
         nodes=np.asarray(x_nodes, dtype=np.int64),
         d=np.asarray(x_d),
