@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+import re
 import sys
 
 import numpy as np
@@ -107,14 +108,23 @@ def record() -> dict:
     return out
 
 
-def _first_difference(a, b, path=''):
+def _first_difference(a, b, path='', added=None):
+    """
+    Return where ``b`` (new) first differs from ``a`` (the baseline), or None.
+
+    A dict key that only ``b`` has is a field added since the baseline: not
+    a difference, its path is appended to ``added`` (when given).
+    """
     if type(a) is not type(b):
         return f'{path}: type {type(a).__name__} != {type(b).__name__}'
     if isinstance(a, dict):
         for k in sorted(set(a) | set(b)):
+            if k not in a and k in b and added is not None:
+                added.append(f'{path}/{k}')
+                continue
             if k not in a or k not in b:
                 return f'{path}/{k}: missing on one side'
-            diff = _first_difference(a[k], b[k], f'{path}/{k}')
+            diff = _first_difference(a[k], b[k], f'{path}/{k}', added)
             if diff:
                 return diff
         return None
@@ -122,7 +132,7 @@ def _first_difference(a, b, path=''):
         if len(a) != len(b):
             return f'{path}: length {len(a)} != {len(b)}'
         for i, (x, y) in enumerate(zip(a, b)):
-            diff = _first_difference(x, y, f'{path}[{i}]')
+            diff = _first_difference(x, y, f'{path}[{i}]', added)
             if diff:
                 return diff
         return None
@@ -144,10 +154,14 @@ def main(argv=None) -> int:
         return 0
     baseline = json.loads(args.check.read_text())
     failed = 0
+    added = []
     for name in sorted(set(baseline) | set(answers)):
-        diff = _first_difference(baseline.get(name), answers.get(name), name)
+        diff = _first_difference(baseline.get(name), answers.get(name), name, added)
         print(f'{name}: ' + ('identical' if diff is None else f'DIFFERS at {diff}'))
         failed += diff is not None
+    new_keys = sorted({re.sub(r'\[\d+\]', '[]', p).split('/', 1)[1] for p in added})
+    if new_keys:
+        print(f"keys absent from the baseline (new fields, not compared): {', '.join(new_keys)}")
     print(f'{len(answers) - failed} identical, {failed} differ')
     return 1 if failed else 0
 

@@ -50,6 +50,9 @@ def _parser() -> argparse.ArgumentParser:
                             'demo grasp)')
     solve.add_argument('--json', action='store_true', help='print one JSON object')
     solve.add_argument('--plot', metavar='FILE.png', help='write the closed-list plot (Fig. 3)')
+    solve.add_argument('--plot-3d', metavar='FILE.png',
+                       help='write a 3D plot: the object, the explored contacts, the escape '
+                            'path and the grasps')
     solve.add_argument('--count', action='store_true',
                        help='also count every node of G (nodes_total; O(n^2) time: 75 s at '
                             '9k faces). Off by default: nodes_total is then null')
@@ -129,6 +132,9 @@ def _solve(args) -> int:
     if args.plot:
         from .plotting import plot_closed_list
         plot_closed_list(result, args.plot, title=name)
+    if args.plot_3d:
+        from .plotting import plot_escape_3d
+        plot_escape_3d(result, poly, args.plot_3d, title=name)
     data = {**result.to_dict(), **depth}
     if args.json:
         print(json.dumps(data))
@@ -137,6 +143,8 @@ def _solve(args) -> int:
             data, f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)'))
         if args.plot:
             print(f'plot: {args.plot}')
+        if args.plot_3d:
+            print(f'3D plot: {args.plot_3d}')
     return 0
 
 
@@ -190,7 +198,8 @@ def _demo(args) -> int:
     if args.no_ros:
         name = bundled_meshes.default_name()
         return _solve(argparse.Namespace(mesh=name, grasp=None, json=False, plot=args.plot,
-                                         no_count=False, count=False, time_limit=None,
+                                         plot_3d=None, no_count=False, count=False,
+                                         time_limit=None,
                                          all_tunnels=False, min_depth=None))
     from ..ros.demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)

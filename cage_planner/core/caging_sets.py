@@ -17,6 +17,7 @@ import numpy as np
 
 from .analysis import analyse_closed_list, ClosedListAnalysis
 from .caging_graph import CagingGraph
+from .critical_points import evaluate_pairs
 from .polyhedron import KIND_NAMES
 from .search import best_first_search, SearchTrace
 from .squeeze import SqueezeResult
@@ -103,6 +104,15 @@ class CagingResult:
     opening (the squeeze from the request to v0 never exceeds it), or None.
     ``tunnels`` lists the tunnel curves added at false immobilizing grasps
     (start and end grasps, the finger that moved, whether the fingers met).
+    ``escape_path`` is the way out the search found: the grasps of the search
+    tree (each closed node's parent, :attr:`SearchTrace.parent`) from v0 to
+    the escape, each oriented to follow the one before; its largest opening
+    is sigma_max (the puncture of the maximal set: the search is Prim's, so
+    the tree path is a bottleneck path). Empty when the search did not escape
+    or there was no search (not caged). ``closed_list_points`` holds the
+    finger points of the closed list in pop order, ``(k, 2, 3)`` (the paper's
+    Figs. 1-2: the contacts explored), oriented as ``immobilizing``; it is
+    not part of the JSON form.
     """
 
     caged: bool
@@ -123,6 +133,9 @@ class CagingResult:
     minima_steps: list[int] = field(default_factory=list, repr=False)
     squeeze_path: list[Grasp] = field(default_factory=list, repr=False)
     tunnels: list[dict] = field(default_factory=list)
+    escape_path: list[Grasp] = field(default_factory=list, repr=False)
+    closed_list_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)),
+                                           repr=False)
 
     def to_dict(self) -> dict:
         """Return the CLI's JSON contract (README, "Output format")."""
@@ -146,6 +159,7 @@ class CagingResult:
             'puncture_steps': list(self.puncture_steps),
             'immobilizing_steps': list(self.minima_steps),
             'tunnels': list(self.tunnels),
+            'escape_path': [g.to_dict() for g in self.escape_path],
         }
 
 
@@ -220,7 +234,37 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         nodes_total=nodes_total, seconds=seconds, closed_list_openings=trace.d,
         puncture_steps=[p.position for p in analysis.punctures],
         minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
-        tunnels=tunnel_reports)
+        tunnels=tunnel_reports, escape_path=_escape_path(graph, trace, q0),
+        closed_list_points=_closed_list_points(graph, trace, q0))
+
+
+def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> list[Grasp]:
+    """Return the search tree's path from v0 to the escape (parents walked back), as grasps."""
+    if not trace.escaped:
+        return []
+    positions = []
+    position = trace.steps - 1
+    while position >= 0:
+        positions.append(position)
+        position = int(trace.parent[position])
+    path = [q0]
+    for position in reversed(positions[:-1]):  # positions[-1] is v0 itself
+        path.append(_grasp_near(graph, int(trace.nodes[position]), path[-1]))
+    return path
+
+
+def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> np.ndarray:
+    """Return the closed list's finger points ``(k, 2, 3)``, finger 1 nearer q0's finger 1."""
+    x, y = np.divmod(trace.nodes, graph.n_features)
+    batch = evaluate_pairs(graph.poly, x, y)
+    points = np.stack([batch.p1, batch.p2], axis=1)
+    direct = (np.linalg.norm(points[:, 0] - q0.p1, axis=1)
+              + np.linalg.norm(points[:, 1] - q0.p2, axis=1))
+    crossed = (np.linalg.norm(points[:, 1] - q0.p1, axis=1)
+               + np.linalg.norm(points[:, 0] - q0.p2, axis=1))
+    swap = crossed < direct
+    points[swap] = points[swap][:, ::-1]
+    return points
 
 
 def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp) -> list[CagingSet]:
