@@ -13,3 +13,4 @@ cage_planner:
     default_frame: "world"      # frame_id of results and markers when an ObjectMesh header has none
     all_tunnels: false          # find every false immobilizing grasp first (O(n^2)); false: tunnels where the search meets them
     worker_processes: 2         # processes that run queries in parallel, more wait in a queue; 0: threads of the node process (read-only)
+    min_cage_depth: 1.0e-4      # plan_cage: a cage shallower than this fraction of the object's bounding-box diagonal is reported shallow

@@ -6,6 +6,9 @@ find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(shape_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(unique_identifier_msgs REQUIRED)
 find_package(Python3 REQUIRED COMPONENTS Interpreter Development NumPy)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
@@ -16,7 +19,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/CagingResult.msg"
   "srv/ComputeCagingSets.srv"
   "srv/FindImmobilizingGrasps.srv"
-  DEPENDENCIES std_msgs geometry_msgs shape_msgs
+  "action/PlanCage.action"
+  DEPENDENCIES std_msgs geometry_msgs shape_msgs action_msgs builtin_interfaces
+    unique_identifier_msgs
 )
 
 # Pitfall 1 of shared/ROS_WHEELS.md: the PyPI wheels export
@@ -30,7 +35,7 @@ set(_cage_planner_py_includes "${Python3_INCLUDE_DIRS};${Python3_NumPy_INCLUDE_D
 set(_cage_planner_py_targets "")
 foreach(_dep
     std_msgs geometry_msgs shape_msgs builtin_interfaces service_msgs
-    type_description_interfaces)
+    type_description_interfaces action_msgs unique_identifier_msgs)
   list(APPEND _cage_planner_py_targets "${_dep}::${_dep}__rosidl_generator_py")
 endforeach()
 # Also sweep every other imported generator_py target that the dependencies

@@ -3,7 +3,7 @@
 <package format="3">
   <name>cage_planner_interfaces</name>
   <version>0.1.0</version>
-  <description>Messages and services of cage_planner: object meshes, two-finger grasps, caging sets and caging results.</description>
+  <description>Messages and services of cage_planner: object meshes, two-finger grasps, caging sets caging results, and the PlanCage action.</description>
   <maintainer email="maintainers@cage-planner.dev">cage_planner maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,9 @@
   <depend>std_msgs</depend>
   <depend>geometry_msgs</depend>
   <depend>shape_msgs</depend>
+  <depend>action_msgs</depend>
+  <depend>builtin_interfaces</depend>
+  <depend>unique_identifier_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

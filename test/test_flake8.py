@@ -29,6 +29,8 @@ AMENT_STYLE = [
     'test/test_node.py', 'test/test_compute_pool.py', 'test/test_conversions.py',
     'test/test_markers.py', 'test/test_node_faults.py', 'bench/node_faults.py',
     'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
+    'test/test_action.py', 'test/test_escape_path.py', 'test/support/node_harness.py',
+    'cage_planner/app/plotting.py',
 ]
 
 

@@ -54,7 +54,8 @@ def test_caged_result_shows_its_grasps_where_the_core_put_them(caged):
     poly, result = caged
     built = markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE)
     counts = {ns: sum(m.ns == ns for m in built) for ns in markers.NAMESPACES}
-    assert counts == {'object': 1, 'immobilizing': 3, 'puncture': 3, 'escape': 3}
+    assert counts == {'object': 1, 'immobilizing': 3, 'puncture': 3, 'escape': 3,
+                      'escape_path': 3, 'explored': 1}
     assert len(_by_key(built)) == len(built)  # (ns, id) unique
     for ns, grasp in (('immobilizing', result.immobilizing),
                       ('puncture', result.maximal.puncture), ('escape', result.escape)):
@@ -97,12 +98,14 @@ def test_each_namespace_is_drawn_in_a_colour_of_its_own(caged):
     built = markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE)
     colours = {}
     for marker in built:
-        finger2 = marker.type == Marker.SPHERE and marker.id % 3 == 1
-        if not finger2:
+        finger2 = marker.id % 3 == 1 and marker.type in (Marker.SPHERE, Marker.LINE_STRIP)
+        per_point = marker.type in (Marker.POINTS, Marker.SPHERE_LIST)  # colours of their own
+        if not finger2 and not per_point:
             colours.setdefault(marker.ns, set()).add(
                 (marker.color.r, marker.color.g, marker.color.b))
     assert all(len(c) == 1 for c in colours.values()), colours  # sphere 1 and line agree
-    assert len({c.pop() for c in colours.values()}) == len(markers.NAMESPACES)
+    # every namespace but explored (coloured by opening) has a colour of its own
+    assert len({c.pop() for c in colours.values()}) == len(markers.NAMESPACES) - 1
 
 
 def test_several_grasps_get_consecutive_ids(caged):
@@ -140,23 +143,66 @@ def test_every_distinct_caging_set_shows_its_puncture_once():
     assert grasps['immobilizing'] == [q0] and grasps['escape'] == []
 
 
-def test_replacing_deletes_stale_ids(caged, not_caged):
+def test_replacing_clears_every_namespace_first(caged, not_caged):
     poly, first = caged
     built = markers.result_markers(first, _header(), poly.vertices, poly.faces, SCALE)
-    array, keys = markers.replace_markers(built, set(), _header())
-    assert array.markers == built  # nothing to delete the first time
-    assert keys == set(_by_key(built))
+    array = markers.replace_markers(built, _header())
+    n_ns = len(markers.NAMESPACES)
+    assert array.markers[n_ns:] == built
+    assert [(m.ns, m.action) for m in array.markers[:n_ns]] == [
+        (ns, Marker.DELETEALL) for ns in markers.NAMESPACES]
 
     poly2, second = not_caged
     header2 = _header('bench')
     built2 = markers.result_markers(second, header2, poly2.vertices, poly2.faces, SCALE)
-    array2, keys2 = markers.replace_markers(built2, keys, header2)
-    deleted = [m for m in array2.markers if m.action == Marker.DELETE]
-    assert {(m.ns, m.id) for m in deleted} == keys - keys2 == {
-        ('immobilizing', 0), ('immobilizing', 1), ('immobilizing', 2),
-        ('puncture', 0), ('puncture', 1), ('puncture', 2)}
-    assert array2.markers[len(deleted):] == built2  # deletions first, then the new markers
-    for marker in deleted:
+    array2 = markers.replace_markers(built2, header2)
+    cleared = array2.markers[:n_ns]
+    assert {m.action for m in cleared} == {Marker.DELETEALL}
+    assert array2.markers[n_ns:] == built2  # the clearing first, then the new markers
+    for marker in cleared:
         assert marker.header == header2
     assert markers.count_by_namespace(array2) == {
-        'immobilizing': (0, 3), 'puncture': (0, 3), 'object': (1, 0), 'escape': (3, 0)}
+        'immobilizing': (0, 1), 'puncture': (0, 1), 'object': (1, 1), 'escape': (3, 1),
+        'escape_path': (0, 1), 'explored': (0, 1)}
+
+
+def test_escape_path_markers_follow_the_path(caged):
+    poly, result = caged
+    built = _by_key(markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE))
+    strip1, strip2, spheres = (built['escape_path', k] for k in range(3))
+    assert (strip1.type, strip2.type, spheres.type) == (
+        Marker.LINE_STRIP, Marker.LINE_STRIP, Marker.SPHERE_LIST)
+    assert [_xyz(p) for p in strip1.points] == [g.p1.tolist() for g in result.escape_path]
+    assert [_xyz(p) for p in strip2.points] == [g.p2.tolist() for g in result.escape_path]
+    assert spheres.points == strip1.points + strip2.points
+    assert len(spheres.colors) == len(spheres.points)
+    assert spheres.scale.x == pytest.approx(SCALE * markers.PATH_SPHERE_FRACTION)
+
+
+def test_explored_points_are_the_closed_list_coloured_by_opening(caged):
+    poly, result = caged
+    built = _by_key(markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE))
+    explored = built['explored', 0]
+    k = result.steps
+    assert explored.type == Marker.POINTS and len(explored.points) == 2 * k
+    assert [_xyz(p) for p in explored.points[:k]] == result.closed_list_points[:, 0].tolist()
+    assert [_xyz(p) for p in explored.points[k:]] == result.closed_list_points[:, 1].tolist()
+    colors = [(c.r, c.g, c.b) for c in explored.colors[:k]]
+    assert colors == [(c.r, c.g, c.b) for c in explored.colors[k:]]  # one colour per node
+    d = result.closed_list_openings
+    top, bottom = int(np.argmax(d)), int(np.argmin(np.abs(d - result.immobilizing.distance)))
+    assert colors[top] == pytest.approx(markers.RAMP[-1], abs=1e-6)  # the highest: red
+    assert colors[bottom] == pytest.approx(markers.RAMP[0], abs=1e-6)  # sigma_0: blue
+
+
+def test_explored_is_strided_beyond_its_cap():
+    n = markers.MAX_EXPLORED + 7  # any count above the cap
+    points = np.zeros((n, 2, 3))
+    built = markers.explored_markers(_header(), points, np.linspace(0.0, 1.0, n), None, SCALE)
+    assert len(built[0].points) == 2 * markers.MAX_EXPLORED
+
+
+def test_not_caged_result_has_no_path_or_explored_markers(not_caged):
+    poly, result = not_caged
+    built = markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE)
+    assert not {m.ns for m in built} & {markers.NS_ESCAPE_PATH, markers.NS_EXPLORED}

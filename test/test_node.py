@@ -8,14 +8,12 @@ client node by a SingleThreadedExecutor that the test drives with
 """
 
 import importlib.util
-import itertools
 import operator
 import os
 from pathlib import Path
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 from cage_planner.core import find_immobilizing_grasps, MeshValidationError, plan_cage
@@ -24,96 +22,20 @@ from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.objects.test_solids import pit_bracket
 from cage_planner.ros import conversions
 from cage_planner.ros.node import build_object, CagePlannerNode, check_max_results, DropMonitor
-from cage_planner.ros.node import executor_threads, MeshCache, RequestRangeError
+from cage_planner.ros.node import MeshCache, RequestRangeError
 from cage_planner.ros.node import UnknownObjectError
 from cage_planner.ros.parameters import config_path, load_defaults, NodeConfig
-from cage_planner_interfaces.msg import CagingResult, ObjectMesh
+from cage_planner_interfaces.msg import ObjectMesh
 from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
 import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Header
+from support.node_harness import Harness, ROOT, TIMEOUT_SEC
 import trimesh
-from visualization_msgs.msg import Marker, MarkerArray
-
-TIMEOUT_SEC = 20.0
-ROOT = Path(__file__).resolve().parents[1]
-LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-class Harness:
-    """
-    The planner node, a client node and their executors in one Context.
-
-    Contexts of one process share the DDS domain, so each harness puts its
-    nodes in a namespace of its own: clients never reach another harness's
-    node (names are relative: 'objects' resolves to '<namespace>/objects').
-    """
-
-    _count = itertools.count()
-
-    def __init__(self, parameter_overrides=()):
-        self.namespace = f'/test_node_{os.getpid()}_{next(self._count)}'
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = CagePlannerNode(context=self.context, namespace=self.namespace,
-                                    parameter_overrides=list(parameter_overrides))
-        self.server = MultiThreadedExecutor(num_threads=executor_threads(),
-                                            context=self.context)
-        self.server.add_node(self.node)
-        self.spinner = threading.Thread(target=self.server.spin, daemon=True)
-        self.spinner.start()
-        self.client_node = rclpy.create_node('cage_planner_test_client', context=self.context,
-                                             namespace=self.namespace)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.client_node)
-        self.objects = self.client_node.create_publisher(ObjectMesh, 'objects', LATCHED)
-        self.marker_arrays, self.results = [], []
-        self.client_node.create_subscription(MarkerArray, 'caging_markers',
-                                             self.marker_arrays.append, LATCHED)
-        self.client_node.create_subscription(CagingResult, 'caging_results',
-                                             self.results.append, 10)
-        self.compute = self.new_client(ComputeCagingSets, 'compute_caging_sets')
-        self.find = self.new_client(FindImmobilizingGrasps, 'find_immobilizing_grasps')
-
-    def new_client(self, srv_type, name):
-        client = self.client_node.create_client(srv_type, name)
-        assert client.wait_for_service(timeout_sec=TIMEOUT_SEC), f'{name} not available'
-        return client
-
-    def call(self, client, request, timeout_sec=TIMEOUT_SEC):
-        future = client.call_async(request)
-        self.executor.spin_until_future_complete(future, timeout_sec=timeout_sec)
-        assert future.done(), 'no response within the time-out'
-        return future.result()
-
-    def spin_until(self, predicate, timeout_sec=TIMEOUT_SEC):
-        deadline = time.monotonic() + timeout_sec
-        while not predicate():
-            if time.monotonic() > deadline:
-                return False
-            self.executor.spin_once(timeout_sec=0.02)
-        return True
-
-    def publish(self, msg):
-        self.objects.publish(msg)
-
-    def publish_and_wait(self, msg):
-        self.publish(msg)
-        assert self.spin_until(lambda: self.node.has_object(msg.id)), f'{msg.id} not stored'
-
-    def close(self):
-        self.executor.shutdown()
-        self.server.shutdown()
-        self.spinner.join(timeout=10.0)
-        self.client_node.destroy_node()
-        self.node.destroy_node()
-        self.context.try_shutdown()
+from visualization_msgs.msg import Marker
 
 
 @pytest.fixture
@@ -424,14 +346,21 @@ def test_markers_published_and_replaced(make_harness):
     assert harness.call(harness.compute, compute_request(caged)).success
     assert harness.spin_until(lambda: len(harness.marker_arrays) >= 1)
     first = harness.marker_arrays[-1]
-    keys = {(m.ns, m.id) for m in first.markers}
-    assert {ns for ns, _ in keys} == {'object', 'immobilizing', 'puncture', 'escape'}
+    added_first = [m for m in first.markers if m.action == Marker.ADD]
+    keys = {(m.ns, m.id) for m in added_first}
+    assert {ns for ns, _ in keys} == {'object', 'immobilizing', 'puncture', 'escape',
+                                      'escape_path', 'explored'}
     _, expected = core_result(caged)
     spheres = {(m.ns, m.id): [m.pose.position.x, m.pose.position.y, m.pose.position.z]
-               for m in first.markers if m.type == Marker.SPHERE}
+               for m in added_first if m.type == Marker.SPHERE}
     for ns, grasp in (('immobilizing', expected.immobilizing),
                       ('puncture', expected.maximal.puncture), ('escape', expected.escape)):
         assert [spheres[ns, 0], spheres[ns, 1]] == [grasp.p1.tolist(), grasp.p2.tolist()]
+    strips = {m.id: m for m in added_first if m.ns == 'escape_path'}
+    assert [[p.x, p.y, p.z] for p in strips[0].points] == [
+        g.p1.tolist() for g in expected.escape_path]
+    explored = next(m for m in added_first if m.ns == 'explored')
+    assert len(explored.points) == len(explored.colors) == 2 * expected.steps
     for marker in first.markers:
         assert marker.header.frame_id == 'bench'  # default_frame: the mesh had none
         assert marker.header.stamp.sec > 0 or marker.header.stamp.nanosec > 0
@@ -442,11 +371,27 @@ def test_markers_published_and_replaced(make_harness):
     assert harness.call(harness.compute, compute_request(escaped)).success
     assert harness.spin_until(lambda: len(harness.marker_arrays) >= 2)
     second = harness.marker_arrays[-1]
-    deleted = {(m.ns, m.id) for m in second.markers if m.action == Marker.DELETE}
+    cleared = [m.ns for m in second.markers if m.action == Marker.DELETEALL]
     added = {(m.ns, m.id) for m in second.markers if m.action == Marker.ADD}
+    assert set(cleared) == {ns for ns, _ in keys}  # every namespace, first
+    clearing = [m for m in second.markers if m.action == Marker.DELETEALL]
+    assert second.markers[:len(cleared)] == clearing
     assert {ns for ns, _ in added} == {'object', 'escape'}
-    assert deleted == keys - added and deleted  # immobilizing and puncture ids go
     assert all(m.header.frame_id == 'table' for m in second.markers)
+
+
+def test_marker_stamp_is_the_objects(make_harness):
+    harness = make_harness()
+    msg = mesh_msg('crossed_grooves', frame='table')
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 1234, 5678  # an arbitrary mesh time
+    harness.publish_and_wait(msg)
+    response = harness.call(harness.compute, compute_request('crossed_grooves'))
+    assert response.success
+    assert harness.spin_until(lambda: len(harness.marker_arrays) >= 1)
+    stamps = {(m.header.stamp.sec, m.header.stamp.nanosec)
+              for m in harness.marker_arrays[-1].markers}
+    assert stamps == {(1234, 5678)}
+    assert response.result.header.stamp.sec != 1234  # the result's is when it was computed
 
 
 # ------------------------------------------------------------- concurrency
@@ -515,7 +460,7 @@ def test_parameters_are_declared_with_descriptors(shared):
     node = shared.node
     descriptors = {d.name: d for d in node.describe_parameters(
         ['surface_tolerance', 'cache_size', 'time_limit', 'marker_scale', 'qos_depth',
-         'default_frame', 'all_tunnels', 'worker_processes'])}
+         'default_frame', 'all_tunnels', 'worker_processes', 'min_cage_depth'])}
     assert descriptors['cache_size'].read_only and descriptors['qos_depth'].read_only
     assert descriptors['worker_processes'].read_only
     assert not descriptors['time_limit'].read_only

@@ -5,10 +5,10 @@ Messages in, numpy arrays out (:func:`mesh_msg_to_arrays`,
 :func:`point_to_array`); core results in, messages out, once
 (:func:`result_to_msg`, :func:`caging_set_to_msg`,
 :func:`grasp_to_finger_pair`, :func:`tunnel_to_msg`,
-:func:`ranked_cages_to_msgs`). The node never reads its messages back; a
-client that holds only a CagingResult message turns it into the core's JSON
-form with :func:`result_msg_to_dict`. Nothing here
-needs ``rclpy.init``: the functions take and return plain message objects,
+:func:`ranked_cages_to_msgs`, :func:`progress_to_feedback`). The node never
+reads its messages back; a client that holds only a CagingResult message
+turns it into the core's JSON form with :func:`result_msg_to_dict`. Nothing
+here needs ``rclpy.init``: the functions take and return plain message objects,
 so they are tested without a ROS context.
 
 Conventions: lengths in metres, points in the ``header.frame_id`` of the
@@ -17,6 +17,7 @@ edge ``j`` of ``Polyhedron.edges``, triangle ``k``), as ``Polyhedron``
 numbers them after validation.
 """
 
+from cage_planner_interfaces.action import PlanCage
 from cage_planner_interfaces.msg import CagingResult, CagingSet, FingerPair, ObjectMesh, Tunnel
 from geometry_msgs.msg import Point
 import numpy as np
@@ -217,7 +218,27 @@ def result_to_msg(result, header, object_id, poly=None):
     msg.immobilizing_steps = [int(p) for p in result.minima_steps]
     msg.puncture_steps = [int(p) for p in result.puncture_steps]
     msg.tunnels = [tunnel_to_msg(t) for t in result.tunnels]
+    msg.escape_path = [grasp_to_finger_pair(g, poly) for g in result.escape_path]
     return msg
+
+
+def progress_to_feedback(info, elapsed):
+    """
+    Convert a progress dict of ``plan_cage(progress=)`` to PlanCage feedback.
+
+    Parameters
+    ----------
+    info : dict
+        ``{"steps", "nodes_evaluated", "level", "best_sigma", ...}``.
+    elapsed : float
+        Seconds since the goal was accepted (the node's clock, not the
+        worker's: the wait for a worker counts).
+
+    """
+    return PlanCage.Feedback(steps=int(info['steps']),
+                             nodes_evaluated=int(info['nodes_evaluated']),
+                             level=float(info['level']), best_sigma=float(info['best_sigma']),
+                             elapsed=float(elapsed))
 
 
 def ranked_cages_to_msgs(ranked, poly=None):
@@ -279,6 +300,7 @@ def result_msg_to_dict(msg):
         'tunnels': [{'start': _grasp_dict(t.start), 'end': _grasp_dict(t.end),
                      'moved_finger': t.moved_finger, 'fingers_meet': t.fingers_meet,
                      'hit': _xyz(t.hit[0]) if len(t.hit) else None} for t in msg.tunnels],
+        'escape_path': [_grasp_dict(g) for g in msg.escape_path],
     }
 
 

@@ -6,7 +6,16 @@ One namespace per kind of marker (:data:`NAMESPACES`):
 * ``object``: the mesh as one TRIANGLE_LIST (id 0), translucent grey;
 * ``immobilizing``: the immobilizing grasp(s), green;
 * ``puncture``: the puncture grasp of each caging set, orange;
-* ``escape``: the grasp where the object escapes, magenta.
+* ``escape``: the grasp where the object escapes, magenta;
+* ``escape_path``: the way out the search found (``result.escape_path``:
+  the search tree from the immobilizing grasp over the maximal set's
+  puncture to the escape): id 0 a LINE_STRIP through finger 1's points,
+  id 1 one through finger 2's (darker), id 2 a SPHERE_LIST of both (half
+  the finger sphere diameter), cyan;
+* ``explored``: the contacts the search explored (the paper's Figs. 1-2):
+  id 0, POINTS at both fingers of every closed-list node, each coloured by
+  its node's opening (blue at sigma_0 through green and yellow to red at
+  the largest), at most :data:`MAX_EXPLORED` nodes (evenly strided).
 
 A grasp ``k`` of a namespace is three markers: ids ``3k`` and ``3k + 1`` are
 SPHEREs at finger 1 and finger 2 (finger 2 a darker shade), id ``3k + 2`` a
@@ -15,9 +24,11 @@ diameter; lines are ``scale / 4`` wide. Every marker carries the result's
 frame_id and stamp.
 
 A new result replaces the previous one: :func:`replace_markers` prefixes
-the new markers with a DELETE for every (namespace, id) published before
-and not re-published now, so no stale marker lingers when an array shrinks
-(e.g. a caged result followed by a non-caged one).
+the new markers with a DELETEALL for every namespace of :data:`NAMESPACES`
+(rviz2 scopes a DELETEALL with an ``ns`` to that namespace; a consumer that
+clears everything on any DELETEALL still ends with the new markers, which
+all come after), so no stale marker lingers when an array shrinks (e.g. a
+caged result followed by a non-caged one, a shorter escape path).
 
 Markers are built from what the core returned (:class:`cage_planner.core.Grasp`
 finger points ``p1``, ``p2``), not read back from the CagingResult message.
@@ -25,6 +36,7 @@ Pure functions building message objects: no ``rclpy.init`` needed.
 """
 
 from geometry_msgs.msg import Point
+import numpy as np
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -32,7 +44,22 @@ NS_OBJECT = 'object'
 NS_IMMOBILIZING = 'immobilizing'
 NS_PUNCTURE = 'puncture'
 NS_ESCAPE = 'escape'
-NAMESPACES = (NS_OBJECT, NS_IMMOBILIZING, NS_PUNCTURE, NS_ESCAPE)
+NS_ESCAPE_PATH = 'escape_path'
+NS_EXPLORED = 'explored'
+#: The grasp namespaces (three markers per grasp), after ``object``.
+GRASP_NAMESPACES = (NS_IMMOBILIZING, NS_PUNCTURE, NS_ESCAPE)
+NAMESPACES = (NS_OBJECT, *GRASP_NAMESPACES, NS_ESCAPE_PATH, NS_EXPLORED)
+
+#: Closed-list nodes drawn in ``explored`` at most (a larger closed list is
+#: strided evenly: 20,000 nodes are 40,000 points, about 1.3 MB of marker).
+MAX_EXPLORED = 20_000
+
+#: Escape-path spheres are this fraction of ``scale``; explored points too.
+PATH_SPHERE_FRACTION = 0.5
+EXPLORED_POINT_FRACTION = 0.3
+
+#: The opening colour ramp of ``explored``: RGB stops from low to high.
+RAMP = ((0.1, 0.2, 0.9), (0.1, 0.8, 0.3), (0.95, 0.85, 0.1), (0.9, 0.1, 0.1))
 
 #: RGBA of each namespace (finger 2 spheres are drawn at FINGER2_SHADE).
 COLORS = {
@@ -40,6 +67,7 @@ COLORS = {
     NS_IMMOBILIZING: (0.1, 0.8, 0.2, 1.0),
     NS_PUNCTURE: (1.0, 0.55, 0.0, 1.0),
     NS_ESCAPE: (0.9, 0.1, 0.7, 1.0),
+    NS_ESCAPE_PATH: (0.0, 0.8, 0.9, 1.0),
 }
 FINGER2_SHADE = 0.6
 LINE_WIDTH_FRACTION = 0.25
@@ -135,9 +163,100 @@ def caging_markers(header, vertices, faces, grasps, scale):
 
     """
     markers = [object_marker(header, vertices, faces)]
-    for ns in NAMESPACES[1:]:
+    for ns in GRASP_NAMESPACES:
         markers.extend(grasp_markers(header, ns, grasps.get(ns, ()), scale))
     return markers
+
+
+def escape_path_markers(header, path, scale):
+    """
+    Build the ``escape_path`` markers: a LINE_STRIP per finger and a SPHERE_LIST of both.
+
+    Parameters
+    ----------
+    header : std_msgs.msg.Header
+        Frame and stamp of the markers.
+    path : list of cage_planner.core.Grasp
+        ``result.escape_path`` (finger points ``p1``, ``p2``, metres); no
+        marker when it has fewer than two grasps.
+    scale : float
+        Finger sphere diameter, metres: lines are a quarter of it wide,
+        the path's spheres half of it.
+
+    """
+    if len(path) < 2:
+        return []
+    strips = []
+    for finger, shade in ((0, 1.0), (1, FINGER2_SHADE)):
+        strip = _marker(header, NS_ESCAPE_PATH, finger, Marker.LINE_STRIP)
+        strip.scale.x = float(scale) * LINE_WIDTH_FRACTION
+        strip.color = _color(NS_ESCAPE_PATH, shade)
+        strip.points = [_point(g.p2 if finger else g.p1) for g in path]
+        strips.append(strip)
+    spheres = _marker(header, NS_ESCAPE_PATH, 2, Marker.SPHERE_LIST)
+    spheres.scale.x = spheres.scale.y = spheres.scale.z = float(scale) * PATH_SPHERE_FRACTION
+    spheres.color = _color(NS_ESCAPE_PATH)
+    spheres.points = strips[0].points + strips[1].points
+    spheres.colors = ([_color(NS_ESCAPE_PATH)] * len(path)
+                      + [_color(NS_ESCAPE_PATH, FINGER2_SHADE)] * len(path))
+    return strips + [spheres]
+
+
+def opening_colors(openings, low, high):
+    """
+    Colour openings on the :data:`RAMP` from ``low`` (blue) to ``high`` (red).
+
+    Returns
+    -------
+    (k, 3) float
+        RGB in [0, 1]; openings outside ``[low, high]`` are clipped.
+
+    """
+    openings = np.asarray(openings, dtype=float)
+    span = high - low
+    t = np.clip((openings - low) / span, 0.0, 1.0) if span > 0 else np.zeros(len(openings))
+    stops = np.asarray(RAMP)
+    position = t * (len(stops) - 1)
+    index = np.minimum(position.astype(int), len(stops) - 2)
+    frac = (position - index)[:, None]
+    return stops[index] * (1.0 - frac) + stops[index + 1] * frac
+
+
+def explored_markers(header, points, openings, sigma_0, scale):
+    """
+    Build the ``explored`` marker: POINTS at the closed list's fingers, coloured by opening.
+
+    Parameters
+    ----------
+    header : std_msgs.msg.Header
+        Frame and stamp of the marker.
+    points : (k, 2, 3) float
+        ``result.closed_list_points``: finger 1 and finger 2 of each node.
+    openings : (k,) float
+        ``result.closed_list_openings``.
+    sigma_0 : float or None
+        Bottom of the colour ramp (the immobilizing grasp's opening); None:
+        the smallest opening. The top is the largest opening.
+    scale : float
+        Finger sphere diameter, metres: points are 0.3 of it.
+
+    """
+    points = np.asarray(points, dtype=float).reshape(-1, 2, 3)
+    openings = np.asarray(openings, dtype=float)
+    if len(points) == 0 or len(points) != len(openings):
+        return []
+    if len(points) > MAX_EXPLORED:
+        keep = np.linspace(0, len(points) - 1, MAX_EXPLORED).astype(int)
+        points, openings = points[keep], openings[keep]
+    low = float(openings.min()) if sigma_0 is None else float(sigma_0)
+    rgb = opening_colors(openings, low, float(openings.max()))
+    marker = _marker(header, NS_EXPLORED, 0, Marker.POINTS)
+    marker.scale.x = marker.scale.y = float(scale) * EXPLORED_POINT_FRACTION
+    marker.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+    marker.points = [_point(p) for p in np.concatenate([points[:, 0], points[:, 1]])]
+    colors = [ColorRGBA(r=float(r), g=float(g), b=float(b), a=1.0) for r, g, b in rgb]
+    marker.colors = colors + colors
+    return [marker]
 
 
 def result_grasps(result):
@@ -168,37 +287,37 @@ def result_markers(result, header, vertices, faces, scale):
     Build the markers of a core CagingResult on its object.
 
     Immobilizing grasp, the puncture grasp of every caging set (each once)
-    and the escape, when present (:func:`result_grasps`); ``header`` is the
-    result message's.
+    and the escape, when present (:func:`result_grasps`), the escape path
+    and the explored contacts; ``header`` gives the object's frame and stamp.
     """
-    return caging_markers(header, vertices, faces, result_grasps(result), scale)
+    sigma_0 = None if result.immobilizing is None else result.immobilizing.distance
+    return (caging_markers(header, vertices, faces, result_grasps(result), scale)
+            + escape_path_markers(header, result.escape_path, scale)
+            + explored_markers(header, result.closed_list_points, result.closed_list_openings,
+                               sigma_0, scale))
 
 
-def replace_markers(markers, previous_keys, header):
+def replace_markers(markers, header, namespaces=NAMESPACES):
     """
-    Build a MarkerArray replacing previously published markers by ``markers``.
+    Build a MarkerArray replacing every marker published before by ``markers``.
 
     Parameters
     ----------
     markers : list of Marker
         The new markers (all ADD).
-    previous_keys : set of (str, int)
-        ``(ns, id)`` of the markers the last array added.
     header : std_msgs.msg.Header
-        Frame and stamp of the DELETE markers.
+        Frame and stamp of the DELETEALL markers (the object's).
+    namespaces : sequence of str
+        The namespaces to clear: every one the node publishes.
 
     Returns
     -------
-    array : MarkerArray
-        A DELETE for each stale key (sorted), then ``markers``.
-    keys : set of (str, int)
-        Keys ``array`` adds: the next call's ``previous_keys``.
+    MarkerArray
+        A DELETEALL per namespace, then ``markers``.
 
     """
-    keys = {(m.ns, m.id) for m in markers}
-    deletions = [Marker(header=header, ns=ns, id=marker_id, action=Marker.DELETE)
-                 for ns, marker_id in sorted(previous_keys - keys)]
-    return MarkerArray(markers=deletions + list(markers)), keys
+    clear = [Marker(header=header, ns=ns, id=0, action=Marker.DELETEALL) for ns in namespaces]
+    return MarkerArray(markers=clear + list(markers))
 
 
 def count_by_namespace(array):
@@ -208,7 +327,7 @@ def count_by_namespace(array):
         added, deleted = counts.get(marker.ns, (0, 0))
         if marker.action == Marker.ADD:
             added += 1
-        elif marker.action == Marker.DELETE:
+        elif marker.action in (Marker.DELETE, Marker.DELETEALL):
             deleted += 1
         counts[marker.ns] = (added, deleted)
     return counts

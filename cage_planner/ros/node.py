@@ -9,9 +9,14 @@ Interfaces (docs/ros.md has the details):
   validated in a worker process (a rejected one is dropped); objects that
   arrive faster than stored are counted and logged once a second;
 * serves ``compute_caging_sets`` (ComputeCagingSets) and
-  ``find_immobilizing_grasps`` (FindImmobilizingGrasps);
+  ``find_immobilizing_grasps`` (FindImmobilizingGrasps), and the action
+  ``plan_cage`` (PlanCage: compute_caging_sets with per-goal overrides,
+  progress feedback and cancel); the service and the action take one path
+  (:meth:`CagePlannerNode._plan`);
 * publishes every result on ``caging_results`` (CagingResult) and its
-  markers on ``caging_markers`` (visualization_msgs/MarkerArray).
+  markers on ``caging_markers`` (visualization_msgs/MarkerArray), and the
+  node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) once
+  a second.
 
 Concurrency: queries run in worker processes (:mod:`cage_planner.app.compute_pool`,
 ``worker_processes`` of them): a search holds the GIL nearly all the time,
@@ -23,13 +28,17 @@ MutuallyExclusiveCallbackGroup) and new clients are served at once. Queries
 beyond ``worker_processes`` queue in the pool. Each request carries a
 deadline (``time_limit`` from its arrival) to the pool, which answers at the
 deadline and replaces a worker still computing; a dead worker fails only
-its own request. The cache is guarded by a lock.
+its own request. The cache is guarded by a lock. A goal's progress comes
+from its worker over the pool's pipe (the core's ``plan_cage(progress=)``
+hook) and is published as feedback from the pool's thread; a cancel asks
+the worker to stop its search (it polls every 20 ms), with a kill as the
+fallback.
 
 Callbacks only convert (:mod:`cage_planner.ros.conversions`), call the core and
 convert back; domain errors become ``success = False`` with the reason.
 """
 
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from dataclasses import dataclass
 import functools
 import os
@@ -37,10 +46,14 @@ import threading
 import time
 import traceback
 
+from cage_planner_interfaces.action import PlanCage
 from cage_planner_interfaces.msg import CagingResult, ObjectMesh
 from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -52,11 +65,13 @@ from visualization_msgs.msg import MarkerArray
 
 from . import conversions
 from . import markers as marker_builder
-from .parameters import (config_from_values, declare_parameters, load_defaults, NODE_NAME,
-                         SPECS, validate_parameter)
-from ..app.compute_pool import ComputePool, mesh_digest, mesh_job, WorkerCrashedError
+from .parameters import (config_from_values, declare_parameters, goal_config, load_defaults,
+                         NODE_NAME, SPECS, validate_parameter)
+from ..app.compute_pool import (ComputePool, mesh_digest, mesh_job, QueryCancelledError,
+                                WorkerCrashedError)
 from ..core import CagePlannerError, GraspRequestError, MeshValidationError
 from ..core import SearchLimitError, Tolerances
+from ..core.planner import cage_depth
 from ..core.polyhedron import MAX_FACES
 
 #: Threads of the executor :func:`main` spins. Callbacks only convert and
@@ -69,6 +84,13 @@ UINT32_MAX = 2**32 - 1
 
 #: Seconds between two log lines about objects that arrive faster than stored.
 DROP_LOG_PERIOD = 1.0
+
+#: Seconds between two DiagnosticArrays on /diagnostics (the ROS convention: 1 Hz).
+DIAGNOSTICS_PERIOD = 1.0
+
+#: Seconds a cancelled goal's execution waits for rclpy to mark it CANCELING
+#: (the cancel callback runs just before; the worker's answer is not faster).
+CANCELING_WAIT = 1.0
 
 
 class UnknownObjectError(CagePlannerError):
@@ -98,6 +120,9 @@ class StoredObject:
     faces : (m, 3) int
     digest : str
         :func:`~cage_planner.app.compute_pool.mesh_digest` of the arrays.
+    stamp : builtin_interfaces.msg.Time or None
+        ``ObjectMesh.header.stamp`` (when the mesh was valid): the stamp of
+        the object's markers; None or zero: the time of the result.
 
     """
 
@@ -106,6 +131,7 @@ class StoredObject:
     vertices: object
     faces: object
     digest: str
+    stamp: object = None
 
     def job(self, surface_tolerance):
         """Return the worker's description of this mesh with the given surface tolerance."""
@@ -231,6 +257,11 @@ class MeshCache:
         with self._lock:
             entry = self._objects.get(object_id)
             return entry is not None and entry.valid
+
+    def summary(self):
+        """Return ``[(id, faces, validated), ...]`` of the objects held (LRU first)."""
+        with self._lock:
+            return [(k, len(e.stored.faces), e.valid) for k, e in self._objects.items()]
 
     def ids(self):
         """Return the ids held (validated or not yet), least recently used first."""
@@ -361,7 +392,7 @@ def build_object(msg):
     vertices.setflags(write=False)
     faces.setflags(write=False)
     return StoredObject(msg.id, msg.header.frame_id, vertices, faces,
-                        mesh_digest(vertices, faces))
+                        mesh_digest(vertices, faces), msg.header.stamp)
 
 
 class CagePlannerNode(Node):
@@ -385,7 +416,11 @@ class CagePlannerNode(Node):
         self._cache = MeshCache(config.cache_size)
         self._drops = DropMonitor()
         self._marker_lock = threading.Lock()
-        self._marker_keys = set()
+        self._goals_lock = threading.Lock()
+        self._goal_queries = {}        # goal id (bytes) -> the pool future of its query
+        self._cancelled_goals = set()  # goal ids whose cancel was accepted
+        self._refused = Counter()      # failed requests by reason (diagnostics)
+        self._last_request = None      # (name, seconds, success, time.monotonic() at the end)
         self._pool = ComputePool(config.worker_processes)
         self._pool.warm_up()
 
@@ -415,6 +450,13 @@ class CagePlannerNode(Node):
                             callback_group=services)
         self.create_service(FindImmobilizingGrasps, 'find_immobilizing_grasps', self._on_find,
                             callback_group=services)
+        self._action = ActionServer(
+            self, PlanCage, 'plan_cage', execute_callback=self._on_goal,
+            goal_callback=lambda goal: GoalResponse.ACCEPT, cancel_callback=self._on_cancel,
+            callback_group=services)
+        # /diagnostics is absolute by convention (an aggregator listens there)
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=objects)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(
@@ -512,18 +554,153 @@ class CagePlannerNode(Node):
         return await self._answer('find_immobilizing_grasps', self._find, request, response)
 
     async def _compute(self, request, response, config, deadline):
+        stored, result, response.result = await self._plan(request, config, deadline)
+        response.success = True
+        response.message = _summary(result)
+        return stored.object_id
+
+    async def _plan(self, request, config, deadline, progress=None, started=None):
+        """
+        Plan a ComputeCagingSets request or a PlanCage goal: the path both take.
+
+        Resolves the object, submits ``plan_cage`` to the pool (with the
+        ``progress`` callable, from the pool's thread), hands the query's
+        future to ``started`` (the action's cancel needs it), awaits it,
+        converts the result once and publishes it with its markers.
+
+        Returns
+        -------
+        stored : StoredObject
+        result : cage_planner.core.CagingResult
+        msg : CagingResult message
+
+        """
         stored, job = self._resolve(request.object_id, request.object, config)
         p1 = conversions.point_to_array(request.finger1)
         p2 = conversions.point_to_array(request.finger2)
-        result = await self._query(request.object_id, stored, self._pool.plan(
-            job, p1, p2, deadline=deadline, all_tunnels=config.all_tunnels))
+        query = self._pool.plan(job, p1, p2, deadline=deadline, progress=progress,
+                                all_tunnels=config.all_tunnels)
+        if started is not None:
+            started(query)
+        result = await self._query(request.object_id, stored, query)
         header = self._header(stored, config)
-        response.result = conversions.result_to_msg(result, header, stored.object_id)
-        response.success = True
-        response.message = _summary(result)
-        self._publish([response.result], header, marker_builder.result_markers(
-            result, header, stored.vertices, stored.faces, config.marker_scale))
+        msg = conversions.result_to_msg(result, header, stored.object_id)
+        self._publish([msg], self._marker_header(stored, header), marker_builder.result_markers(
+            result, self._marker_header(stored, header), stored.vertices, stored.faces,
+            config.marker_scale))
+        return stored, result, msg
+
+    # ------------------------------------------------------------ the action
+    async def _on_goal(self, goal_handle):
+        """
+        Execute a PlanCage goal: the compute_caging_sets path, with feedback and cancel.
+
+        The goal's overrides apply to a copy of the parameters; a bad one,
+        any domain error and a cancel end the goal with ``success = False``
+        and the reason (aborted, or canceled), never an exception.
+        """
+        goal = goal_handle.request
+        key = bytes(goal_handle.goal_id.uuid)
+        accepted = time.monotonic()
+        result = PlanCage.Result()
+        try:
+            config = goal_config(self._config, goal.time_limit, goal.min_cage_depth,
+                                 goal.all_tunnels)
+        except ValueError as exc:
+            config = None
+            self._refuse('plan_cage', RequestRangeError(str(exc)), result, self._config)
+        if config is not None:
+            execute = functools.partial(self._execute_goal, goal_handle, key, accepted)
+            await self._answer('plan_cage', execute, goal, result, config)
+        with self._goals_lock:
+            self._goal_queries.pop(key, None)
+            cancelled = key in self._cancelled_goals
+            self._cancelled_goals.discard(key)
+        if result.success:
+            goal_handle.succeed()
+        elif cancelled and _wait_canceling(goal_handle):
+            goal_handle.canceled()
+        else:
+            goal_handle.abort()
+        return result
+
+    async def _execute_goal(self, goal_handle, key, accepted, goal, result, config, deadline):
+        def feedback(info):  # in the pool's thread
+            goal_handle.publish_feedback(
+                conversions.progress_to_feedback(info, time.monotonic() - accepted))
+
+        def started(query):  # a cancel that came before the query reaches it here
+            with self._goals_lock:
+                self._goal_queries[key] = query
+                cancelled = key in self._cancelled_goals
+            if cancelled:
+                self._pool.cancel(query)
+
+        stored, caging, result.result = await self._plan(goal, config, deadline, feedback,
+                                                         started)
+        depth = cage_depth(caging, None, config.min_cage_depth * _size(stored.vertices))
+        result.cage_depth = 0.0 if depth['depth'] is None else float(depth['depth'])
+        result.min_cage_depth = float(depth['min_depth'])
+        result.shallow = depth['shallow']
+        result.success = True
+        result.message = _summary(caging) + (
+            f'; SHALLOW: depth {result.cage_depth:.3g} m < min_cage_depth '
+            f'{result.min_cage_depth:.3g} m, not a cage to rely on' if result.shallow else '')
         return stored.object_id
+
+    def _on_cancel(self, goal_handle):
+        """Accept a cancel and stop the goal's query (queued: dropped; running: told to stop)."""
+        key = bytes(goal_handle.goal_id.uuid)
+        with self._goals_lock:
+            self._cancelled_goals.add(key)
+            query = self._goal_queries.get(key)
+        if query is not None:
+            self._pool.cancel(query)
+        return CancelResponse.ACCEPT
+
+    # ------------------------------------------------------------ diagnostics
+    def diagnostics(self):
+        """Return the node's DiagnosticStatus now (what /diagnostics carries)."""
+        stats = self._pool.stats()
+        objects = self._cache.summary()
+        with self._goals_lock:
+            refused = dict(self._refused)
+            last = self._last_request
+        expected = self._config.worker_processes
+        values = {
+            'worker_processes': expected, 'workers_alive': stats['workers'],
+            'workers_busy': stats['busy'], 'queue_length': stats['queued'],
+            'background_queue_length': stats['background'],
+            'worker_crashes': stats['crashes'], 'workers_terminated': stats['terminated'],
+            'queries_cancelled': stats['cancelled'], 'objects_cached': len(objects),
+            'objects_faces': sum(n for _, n, _ in objects),
+        }
+        for object_id, n_faces, valid in objects:
+            values[f'object {object_id} faces'] = n_faces if valid else f'{n_faces} (validating)'
+        if last is not None:
+            name, seconds, success, ended = last
+            values.update({'last_request': name, 'last_request_seconds': f'{seconds:.3f}',
+                           'last_request_success': success,
+                           'last_request_age': f'{time.monotonic() - ended:.1f}'})
+        values['requests_refused'] = sum(refused.values())
+        for reason, count in sorted(refused.items()):
+            values[f'refused: {reason}'] = count
+        level, message = DiagnosticStatus.OK, 'ok'
+        if expected and stats['workers'] < expected:
+            level, message = DiagnosticStatus.WARN, (
+                f"{stats['workers']} of {expected} workers alive (starting or replaced)")
+        elif stats['queued']:
+            level, message = DiagnosticStatus.WARN, (
+                f"all workers busy, {stats['queued']} request(s) queued")
+        return DiagnosticStatus(
+            level=level, name=f'{self.get_fully_qualified_name()}: caging planner',
+            message=message, hardware_id='',
+            values=[KeyValue(key=k, value=_text(v)) for k, v in values.items()])
+
+    def _publish_diagnostics(self):
+        array = DiagnosticArray(status=[self.diagnostics()])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics_pub.publish(array)
 
     async def _find(self, request, response, config, deadline):
         max_results = check_max_results(request.max_results)
@@ -536,12 +713,13 @@ class CagePlannerNode(Node):
         header = self._header(stored, config)
         results = [conversions.result_to_msg(r.result, header, stored.object_id)
                    for r in ranked]
-        self._publish(results, header, marker_builder.caging_markers(
-            header, stored.vertices, stored.faces,
+        marker_header = self._marker_header(stored, header)
+        self._publish(results, marker_header, marker_builder.caging_markers(
+            marker_header, stored.vertices, stored.faces,
             {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale))
         return stored.object_id
 
-    async def _answer(self, service, compute, request, response):
+    async def _answer(self, service, compute, request, response, config=None):
         """
         Run the coroutine ``compute`` for a service call; errors become a failed response.
 
@@ -553,23 +731,38 @@ class CagePlannerNode(Node):
         else is a bug, logged with its traceback and reported as an internal
         error, so that the executor never unwinds and the node keeps serving.
         """
-        config = self._config  # one snapshot for the whole request
+        config = self._config if config is None else config  # one snapshot per request
         limit = config.time_limit_or_none
-        deadline = None if limit is None else time.monotonic() + limit
+        start = time.monotonic()
+        deadline = None if limit is None else start + limit
         try:
             object_id = await compute(request, response, config, deadline)
         except (CagePlannerError, WorkerCrashedError) as exc:
-            response.success = False
-            response.message = _failure_message(exc, config)
-            self.get_logger().warning(f'{service} failed: {response.message}')
-            return response
+            return self._refuse(service, exc, response, config, start)
         except Exception as exc:  # a bug: log it and keep serving
             response.success = False
             response.message = f'internal error (please report): {type(exc).__name__}: {exc}'
             self.get_logger().error(f'{service}: {response.message}\n{traceback.format_exc()}')
+            self._count(service, start, False, 'internal error')
             return response
         self.get_logger().info(f'{service} {object_id!r}: {response.message}')
+        self._count(service, start, True)
         return response
+
+    def _refuse(self, service, exc, response, config, start=None):
+        """Answer a domain error: ``success = False``, the reason, a log line and a count."""
+        response.success = False
+        response.message = _failure_message(exc, config)
+        self.get_logger().warning(f'{service} failed: {response.message}')
+        self._count(service, time.monotonic() if start is None else start, False,
+                    _refusal_reason(exc))
+        return response
+
+    def _count(self, service, start, success, reason=None):
+        with self._goals_lock:
+            self._last_request = (service, time.monotonic() - start, success, time.monotonic())
+            if reason is not None:
+                self._refused[reason] += 1
 
     def _on_set_parameters(self, parameters):
         for parameter in parameters:
@@ -638,14 +831,19 @@ class CagePlannerNode(Node):
         return Header(frame_id=stored.frame_id or config.default_frame,
                       stamp=self.get_clock().now().to_msg())
 
+    def _marker_header(self, stored, header):
+        """Frame and stamp of an object's markers: the mesh's stamp, else the result's."""
+        stamp = stored.stamp
+        if stamp is None or (stamp.sec == 0 and stamp.nanosec == 0):
+            return header
+        return Header(frame_id=header.frame_id, stamp=stamp)
+
     def _publish(self, results, header, markers):
-        """Publish result messages on caging_results and markers, replacing the old ones."""
+        """Publish result messages on caging_results and markers, replacing every old one."""
         for result in results:
             self._result_pub.publish(result)
         with self._marker_lock:
-            array, self._marker_keys = marker_builder.replace_markers(
-                markers, self._marker_keys, header)
-            self._marker_pub.publish(array)
+            self._marker_pub.publish(marker_builder.replace_markers(markers, header))
 
 
 def _failure_message(exc, config):
@@ -656,7 +854,56 @@ def _failure_message(exc, config):
         return f'invalid finger points: {exc}'
     if isinstance(exc, MeshValidationError):
         return f'invalid object mesh: {exc}'
+    if isinstance(exc, QueryCancelledError):
+        return f'canceled: {exc}'
     return str(exc)  # unknown id, rejected mesh, out-of-range field, dead worker
+
+
+def _refusal_reason(exc):
+    """Name the kind of a domain error for the refusal counts of /diagnostics."""
+    if isinstance(exc, QueryCancelledError):
+        return 'canceled'
+    if isinstance(exc, SearchLimitError):
+        return 'time limit'
+    if isinstance(exc, GraspRequestError):
+        return 'invalid finger points'
+    if isinstance(exc, MeshValidationError):
+        return 'invalid mesh'
+    if isinstance(exc, UnknownObjectError):
+        return 'unknown object'
+    if isinstance(exc, RequestRangeError):
+        return 'invalid request'
+    if isinstance(exc, WorkerCrashedError):
+        return 'worker died'
+    return 'other'
+
+
+def _wait_canceling(goal_handle):
+    """
+    Wait until rclpy has marked a cancelled goal CANCELING (then it may be canceled()).
+
+    The cancel callback stops the query; rclpy updates the goal's state right
+    after it returns, in another executor thread, so the query's answer may
+    be here first. False when the state does not come within CANCELING_WAIT.
+    """
+    end = time.monotonic() + CANCELING_WAIT
+    while not goal_handle.is_cancel_requested:
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.001)
+    return True
+
+
+def _size(vertices):
+    """Return the bounding-box diagonal of raw vertices (the Polyhedron's ``scale``), metres."""
+    return float(np.linalg.norm(np.ptp(vertices, axis=0)))
+
+
+def _text(value):
+    """Return a diagnostic value as text (booleans as ROS spells them)."""
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    return str(value)
 
 
 def _find_summary(ranked):

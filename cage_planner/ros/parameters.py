@@ -59,6 +59,10 @@ class NodeConfig:
     worker_processes : int
         Processes that run queries (:mod:`cage_planner.app.compute_pool`);
         0 runs them in threads of the node's process (GIL-shared).
+    min_cage_depth : float
+        A cage shallower (``sigma_max - sigma_0``) than this fraction of the
+        object's bounding-box diagonal is reported shallow by ``plan_cage``
+        (the action's result); the core's ``Tolerances.min_depth``.
 
     """
 
@@ -70,6 +74,7 @@ class NodeConfig:
     default_frame: str = 'world'
     all_tunnels: bool = False
     worker_processes: int = 2
+    min_cage_depth: float = 1.0e-4
 
     @property
     def time_limit_or_none(self):
@@ -146,7 +151,16 @@ PARAMETERS = (
         'Processes that run queries in parallel (more requests wait in a queue); 0 runs '
         "them in threads of the node's process, where a search slows the node's callbacks.",
         read_only=True, low=0, high=256),
+    ParameterSpec(
+        'min_cage_depth', _DOUBLE,
+        "plan_cage: a cage shallower (sigma_max - sigma_0) than this fraction of the object's "
+        'bounding-box diagonal is reported shallow, not a cage to rely on (dimensionless).',
+        low=0.0, high=1.0),
 )
+
+#: The action's encoding of "use the node's parameter" for all_tunnels
+#: (PlanCage.Goal.ALL_TUNNELS_NODE_DEFAULT; numbers: negative or NaN).
+ALL_TUNNELS_NODE_DEFAULT = -1
 
 SPECS = {spec.name: spec for spec in PARAMETERS}
 
@@ -254,3 +268,41 @@ def validate_parameter(name, value):
         if name == 'default_frame' and not value.strip():
             return 'default_frame must not be empty'
     return None
+
+
+def goal_config(config, time_limit, min_cage_depth, all_tunnels):
+    """
+    Return ``config`` with a goal's overrides applied (PlanCage's encoding).
+
+    Parameters
+    ----------
+    config : NodeConfig
+        The node's parameters now.
+    time_limit, min_cage_depth : float
+        Negative or NaN: keep the parameter; else the value, checked against
+        the parameter's range.
+    all_tunnels : int
+        ``ALL_TUNNELS_NODE_DEFAULT`` (-1): keep the parameter; 0 or 1.
+
+    Raises
+    ------
+    ValueError
+        A value outside its range; the message names the field.
+
+    """
+    values = {}
+    for name, value in (('time_limit', time_limit), ('min_cage_depth', min_cage_depth)):
+        value = float(value)
+        if math.isnan(value) or value < 0.0:
+            continue
+        spec = SPECS[name]
+        if not spec.low <= value <= spec.high:  # inf included
+            raise ValueError(f'invalid goal: {name} must be in [{spec.low:g}, {spec.high:g}] '
+                             f'(negative or NaN: the parameter), got {value!r}')
+        values[name] = value
+    if all_tunnels not in (ALL_TUNNELS_NODE_DEFAULT, 0, 1):
+        raise ValueError('invalid goal: all_tunnels must be -1 (the parameter), 0 or 1, '
+                         f'got {all_tunnels!r}')
+    if all_tunnels != ALL_TUNNELS_NODE_DEFAULT:
+        values['all_tunnels'] = bool(all_tunnels)
+    return replace(config, **values)

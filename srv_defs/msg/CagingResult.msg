@@ -22,3 +22,4 @@ uint64 pairs_evaluated                # candidate feature pairs put through a cl
 uint32[] immobilizing_steps           # positions in closed_list_openings of the immobilizing grasps
 uint32[] puncture_steps               # positions in closed_list_openings of the puncture grasps
 Tunnel[] tunnels                      # tunnel curves added at false immobilizing grasps
+FingerPair[] escape_path               # the search tree's path (parents of the closed list) from the immobilizing grasp over the maximal puncture to the escape; empty when the search did not escape
