@@ -129,8 +129,8 @@ def test_parameter_file_declares_the_node_parameters():
     assert params == {
         'surface_tolerance': 1.0e-6, 'cache_size': 16, 'time_limit': 30.0,
         'marker_scale': 0.01, 'qos_depth': 10, 'default_frame': 'world',
-        'all_tunnels': False, 'worker_processes': 2}
+        'all_tunnels': False, 'worker_processes': 2, 'min_cage_depth': 1.0e-4}
     assert all(isinstance(params[k], float)
-               for k in ('surface_tolerance', 'time_limit', 'marker_scale'))
+               for k in ('surface_tolerance', 'time_limit', 'marker_scale', 'min_cage_depth'))
     assert all(isinstance(params[k], int)
                for k in ('cache_size', 'qos_depth', 'worker_processes'))
