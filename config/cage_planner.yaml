@@ -13,3 +13,4 @@ cage_planner:
     default_frame: "world"      # frame_id of results and markers when an ObjectMesh header has none
     all_tunnels: false          # find every false immobilizing grasp first (O(n^2)); false: tunnels where the search meets them
     worker_processes: 2         # processes that run queries in parallel, more wait in a queue; 0: threads of the node process (read-only)
+    min_cage_depth: 0.0         # metres: shallower cages are not cages to rely on (action: shallow; find: left out); 0 = 1e-4 of the object's bounding-box diagonal

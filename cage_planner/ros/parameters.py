@@ -25,6 +25,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import yaml
 
+from ..core.tolerances import TOL
+
 NODE_NAME = 'cage_planner'
 CONFIG_FILE = 'cage_planner.yaml'
 
@@ -59,6 +61,12 @@ class NodeConfig:
     worker_processes : int
         Processes that run queries (:mod:`cage_planner.app.compute_pool`);
         0 runs them in threads of the node's process (GIL-shared).
+    min_cage_depth : float
+        Metres: a cage shallower (``sigma_max - sigma_0``) than this is
+        reported shallow (the action's result) and left out of
+        ``find_immobilizing_grasps``; 0 means the core's relative default,
+        ``Tolerances.min_depth`` (1e-4) of the object's bounding-box
+        diagonal. See :func:`min_depth_metres`.
 
     """
 
@@ -70,6 +78,7 @@ class NodeConfig:
     default_frame: str = 'world'
     all_tunnels: bool = False
     worker_processes: int = 2
+    min_cage_depth: float = 0.0
 
     @property
     def time_limit_or_none(self):
@@ -146,7 +155,17 @@ PARAMETERS = (
         'Processes that run queries in parallel (more requests wait in a queue); 0 runs '
         "them in threads of the node's process, where a search slows the node's callbacks.",
         read_only=True, low=0, high=256),
+    ParameterSpec(
+        'min_cage_depth', _DOUBLE,
+        'a cage shallower (sigma_max - sigma_0) than this many metres is not a cage to rely '
+        'on: shallow in the action result, left out of find_immobilizing_grasps; 0: the '
+        "relative default, 1e-4 of the object's bounding-box diagonal (m).",
+        low=0.0, high=100.0),
 )
+
+#: The action's encoding of "use the node's parameter" for all_tunnels
+#: (PlanCage.Goal.ALL_TUNNELS_NODE_DEFAULT; numbers: negative or NaN).
+ALL_TUNNELS_NODE_DEFAULT = -1
 
 SPECS = {spec.name: spec for spec in PARAMETERS}
 
@@ -254,3 +273,57 @@ def validate_parameter(name, value):
         if name == 'default_frame' and not value.strip():
             return 'default_frame must not be empty'
     return None
+
+
+def goal_config(config, time_limit, min_cage_depth, all_tunnels):
+    """
+    Return ``config`` with a goal's overrides applied (PlanCage's encoding).
+
+    Parameters
+    ----------
+    config : NodeConfig
+        The node's parameters now.
+    time_limit, min_cage_depth : float
+        Negative or NaN: keep the parameter; else the value, checked against
+        the parameter's range.
+    all_tunnels : int
+        ``ALL_TUNNELS_NODE_DEFAULT`` (-1): keep the parameter; 0 or 1.
+
+    Raises
+    ------
+    ValueError
+        A value outside its range; the message names the field.
+
+    """
+    values = {}
+    for name, value in (('time_limit', time_limit), ('min_cage_depth', min_cage_depth)):
+        value = float(value)
+        if math.isnan(value) or value < 0.0:
+            continue
+        spec = SPECS[name]
+        if not spec.low <= value <= spec.high:  # inf included
+            raise ValueError(f'invalid goal: {name} must be in [{spec.low:g}, {spec.high:g}] '
+                             f'(negative or NaN: the parameter), got {value!r}')
+        values[name] = value
+    if all_tunnels not in (ALL_TUNNELS_NODE_DEFAULT, 0, 1):
+        raise ValueError('invalid goal: all_tunnels must be -1 (the parameter), 0 or 1, '
+                         f'got {all_tunnels!r}')
+    if all_tunnels != ALL_TUNNELS_NODE_DEFAULT:
+        values['all_tunnels'] = bool(all_tunnels)
+    return replace(config, **values)
+
+
+def min_depth_metres(min_cage_depth, size):
+    """
+    Return the minimum cage depth in metres of a ``min_cage_depth`` value.
+
+    Parameters
+    ----------
+    min_cage_depth : float
+        The parameter (or a goal's override): metres, or 0 for the relative
+        default.
+    size : float
+        The object's bounding-box diagonal, metres.
+
+    """
+    return min_cage_depth if min_cage_depth > 0.0 else TOL.min_depth * size
