@@ -17,15 +17,20 @@ immobilizing grasps), :mod:`classification` (Theorem 1) and :mod:`tunnels`
 (tunnel curves at false immobilizing grasps, Section IX.E);
 :mod:`object_pipeline` turns a user's multi-piece, seamed, unit-odd mesh
 (or URDF, :mod:`urdf`) into the closed polyhedra to plan on.
+
+Importing the core loads numpy only: trimesh and scipy load on first use
+(a mesh file read, a ray cast, a validation), and :mod:`object_pipeline`
+(which needs both) on first access to one of its names here (PEP 562), so
+a worker process that plans on arrays starts fast (README, performance).
 """
+
+import importlib
 
 from .caging_graph import CagingGraph
 from .classification import classify, classify_node, NodeClass
 from .critical_points import count_nodes, evaluate_pairs
 from .exceptions import CagePlannerError, GraspRequestError, MeshValidationError, SearchLimitError
 from .immobilizing import find_immobilizing_grasps, RankedCage, RankedCages
-from .object_pipeline import (PipelineReport, prepare_mesh_file, prepare_object,
-                              PreparedObject, StepReport)
 from .planner import CagingResult, CagingSet, Grasp, plan_cage, plan_cage_at_node
 from .polyhedron import Polyhedron
 from .search import best_first_search
@@ -41,3 +46,17 @@ __all__ = [
     'classify_node', 'count_nodes', 'evaluate_pairs', 'find_immobilizing_grasps',
     'plan_cage', 'plan_cage_at_node',
 ]
+
+#: Names re-exported from :mod:`object_pipeline`, imported on first access.
+_LAZY = {name: 'object_pipeline' for name in (
+    'PipelineReport', 'prepare_mesh_file', 'prepare_object', 'PreparedObject', 'StepReport')}
+
+
+def __getattr__(name):
+    """Import a lazily re-exported name (PEP 562) on first access."""
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'.{module}', __name__), name)
+    globals()[name] = value
+    return value

@@ -18,14 +18,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-import trimesh
 
 from .exceptions import MeshValidationError
 from .tolerances import TOL, Tolerances
+
+if TYPE_CHECKING:  # trimesh and scipy load lazily (start-up: README, performance)
+    from trimesh import Trimesh
 
 #: Largest mesh accepted by default (faces); bigger meshes are refused with
 #: a clear error instead of exhausting memory. Callers may raise it.
@@ -93,7 +94,7 @@ class Polyhedron:
         return cls(vertices, faces, tol)
 
     @classmethod
-    def from_trimesh(cls, mesh: trimesh.Trimesh, tol: Tolerances = TOL,
+    def from_trimesh(cls, mesh: Trimesh, tol: Tolerances = TOL,
                      max_faces: int = MAX_FACES) -> 'Polyhedron':
         """Build from a :class:`trimesh.Trimesh` (its arrays are copied)."""
         return cls.from_arrays(np.array(mesh.vertices), np.array(mesh.faces),
@@ -106,6 +107,7 @@ class Polyhedron:
         path = Path(path)
         if not path.is_file():
             raise MeshValidationError(f'mesh file not found: {path}')
+        import trimesh
         try:
             mesh = trimesh.load_mesh(path, process=False)
         except Exception as exc:  # trimesh raises many types for bad files
@@ -252,8 +254,9 @@ class Polyhedron:
         return GeometryTables.of(self)
 
     @cached_property
-    def trimesh(self) -> trimesh.Trimesh:
+    def trimesh(self) -> Trimesh:
         """Return a trimesh view for proximity queries and ray casts (not processed)."""
+        import trimesh
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
 
     def transformed(self, matrix) -> 'Polyhedron':
@@ -418,6 +421,8 @@ def _validate_closed_manifold(faces, n_vertices):
     order = np.argsort(key)
     twin = order[np.searchsorted(key[order], twin_key)]
     # corner of vertex a in this face joins the corner of a in the twin face (slot_b of twin)
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
     rows = np.concatenate([slot_a, slot_b])
     cols = np.concatenate([slot_b[twin], slot_a[twin]])
     graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)),
@@ -430,6 +435,8 @@ def _validate_closed_manifold(faces, n_vertices):
 
 
 def _validate_volume(vertices, faces, tol):
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
     n_faces = len(faces)
     edge_faces = np.argsort(
         np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from trimesh.triangles import closest_point
 
 from .exceptions import GraspRequestError
 from .graph_protocol import SearchGraph, SqueezeGraph
@@ -85,6 +84,7 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
         raise GraspRequestError(f'a finger point must be 3 numbers, got {point!r}') from exc
     if not np.isfinite(p).all():
         raise GraspRequestError(f'finger point has NaN or infinite coordinates: {p.tolist()}')
+    from trimesh.triangles import closest_point  # trimesh loads lazily (README, performance)
     triangles = poly.vertices[poly.faces]
     nearest = closest_point(triangles, np.broadcast_to(p, (len(triangles), 3)))
     distance = np.linalg.norm(nearest - p, axis=1)
