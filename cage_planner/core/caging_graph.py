@@ -99,6 +99,7 @@ class CagingGraph:
         self._stars: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._incident: dict[int, tuple[tuple[int, ...], tuple[int, ...], int, int]] = {}
         self._face_tables: _FaceTables | None = None
+        self._incidence: tuple[np.ndarray, np.ndarray] | None = None
         self._extra_edges: dict[int, dict[int, float]] = {}
         self._escape_below = poly.tol.zero * poly.scale
         #: Candidate feature pairs whose closed form was evaluated (with repeats).
@@ -248,6 +249,42 @@ class CagingGraph:
             self._incident[fid] = entry
         return entry
 
+    def face_tables(self) -> '_FaceTables':
+        """Return the packed per-face constants of the closed forms (built once)."""
+        if self._face_tables is None:
+            self._face_tables = _FaceTables(self.poly)
+        return self._face_tables
+
+    def incidence(self) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the faces at every feature as CSR (built once; the compiled search's table).
+
+        Returns
+        -------
+        ptr : (n_features + 1,) int64
+            Feature ``f``'s faces are ``faces[ptr[f]:ptr[f + 1]]``.
+        faces : (k,) int64
+            Face indices, per feature in ``Polyhedron.incident_faces`` order
+            (the order :meth:`polychora` inserts them in).
+
+        """
+        if self._incidence is None:
+            poly = self.poly
+            indptr, indices = poly.vertex_faces
+            counts = np.concatenate([np.diff(indptr), np.full(poly.n_edges, 2),
+                                     np.ones(poly.n_faces, dtype=np.int64)])
+            ptr = np.zeros(poly.n_features + 1, dtype=np.int64)
+            np.cumsum(counts, out=ptr[1:])
+            faces = np.concatenate([np.asarray(indices, dtype=np.int64)[indptr[0]:indptr[-1]],
+                                    np.asarray(poly.edge_faces, dtype=np.int64).ravel(),
+                                    np.arange(poly.n_faces, dtype=np.int64)])
+            self._incidence = ptr, faces
+        return self._incidence
+
+    def tunnel_nodes(self) -> np.ndarray:
+        """Return the sorted keys (int64) of the nodes with edges added by :meth:`add_edge`."""
+        return np.array(sorted(self._extra_edges), dtype=np.int64)
+
     def polychoron_node_lists(self, ids) -> list[tuple[list[int], list[float]]]:
         """
         Return the nodes on each polychoron's boundary, as Python lists (the search's push loop).
@@ -283,8 +320,7 @@ class CagingGraph:
         Finger points and openings are computed for the valid pairs only.
         """
         ids = np.asarray(ids, dtype=np.int64)
-        if self._face_tables is None:
-            self._face_tables = _FaceTables(self.poly)
+        self.face_tables()
         tol, n, m = self.poly.tol, self.n_features, len(ids)
         first, second = np.divmod(ids, self.poly.n_faces)
         a = self._face_tables.gather(np.concatenate([first, second]))  # rows [i; j]

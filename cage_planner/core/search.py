@@ -11,6 +11,16 @@ value sigma_max exactly (DESIGN.md section 3).
 it does per pop (which polychora to evaluate, in look-ahead batches, and
 which are pushed already) is :class:`PolychoronBatcher`'s, and no result
 depends on it.
+
+Two engines run this loop with identical answers (the same closed list,
+openings, parents, counts; test/test_engines.py): this module's Python
+code, the reference, and the compiled loop of :mod:`kernels` (numba) on a
+:class:`~caging_graph.CagingGraph`. ``engine`` (or the environment variable
+``CAGE_PLANNER_ENGINE``) picks one: ``'python'``, ``'compiled'``, or
+``'auto'`` (the default), which runs the compiled loop from the start once
+the kernels are loaded in the process, and otherwise starts in Python and
+hands its state over after :data:`HANDOFF` pops, so a short search never
+pays numba's import (README, performance).
 """
 
 from __future__ import annotations
@@ -18,11 +28,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 import heapq
 import itertools
+import os
+import sys
 import time
 from typing import Callable
 
 import numpy as np
 
+from .caging_graph import CagingGraph
 from .exceptions import SearchLimitError
 from .graph_protocol import SearchGraph
 
@@ -38,6 +51,17 @@ LOOKAHEAD = 16
 #: search never reaches (the 672-face demo: 2.3x the pairs at 128).
 LONG_SEARCH = 1024
 LOOKAHEAD_LONG = 128
+
+#: Engines of :func:`best_first_search` (module doc).
+ENGINES = ('auto', 'compiled', 'python')
+
+#: Pops after which ``engine='auto'`` loads the compiled loop (numba's import and the
+#: cached kernels: about 0.35 s of CPU, the Python engine's cost of some 4,000 pops)
+#: and hands the search over to it, when it is not loaded yet.
+HANDOFF = 2000
+
+#: The compiled loop returns to Python every YIELD_EVERY pops when a time limit is set.
+YIELD_EVERY = 1024
 
 
 @dataclass(frozen=True)
@@ -88,8 +112,8 @@ class SearchTrace:
 def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
                       time_limit: float | None = None, max_steps: int | None = None,
                       lookahead: int | None = None,
-                      at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None
-                      ) -> SearchTrace:
+                      at_minimum: Callable[[int, float], list[tuple[int, float]]] | None = None,
+                      engine: str | None = None) -> SearchTrace:
     """
     Search G from node ``start`` until the first escape.
 
@@ -114,6 +138,11 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         Called as ``at_minimum(key, d)`` for every popped node none of whose
         neighbours is lower (a contact-space local minimum); returns extra
         neighbours ``[(key, d), ...]`` (the tunnel curves of Section IX.E).
+    engine : {'auto', 'compiled', 'python'}, optional
+        Which loop runs (module doc); default: ``CAGE_PLANNER_ENGINE``, else
+        ``'auto'``. No choice changes the result. A graph other than a
+        ``CagingGraph`` is always searched in Python (``'compiled'`` raises
+        TypeError for it).
 
     Returns
     -------
@@ -121,6 +150,7 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
 
     """
     t0 = time.perf_counter()
+    handoff = _handoff(engine, graph)
     pairs_before = graph.pairs_evaluated
     deadline = None if time_limit is None else t0 + time_limit
     eps = graph.poly.plateau_eps
@@ -144,7 +174,7 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
     # else push the neighbours in neither list
     x_nodes, x_d, x_parent, x_min_nb = [], [], [], []  # X and what the trace keeps of it
     push([([int(start)], [float(start_d)])], -1)
-    while open_list:
+    while open_list and handoff != len(x_nodes):
         d, _, node, parent = heappop(open_list)
         position = len(x_nodes)
         x_nodes.append(node)
@@ -167,6 +197,12 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchLimitError(
                 f'search exceeded the time limit of {time_limit:g} s after {len(x_nodes)} steps')
+    if handoff == len(x_nodes) and open_list and not (x_nodes and graph.is_escape(x_d[-1])):
+        closed = _compiled_search(graph, (open_list, seen, next(counter), batcher,
+                                          (x_nodes, x_d, x_parent, x_min_nb)),
+                                  lookahead=lookahead, max_steps=max_steps, deadline=deadline,
+                                  time_limit=time_limit, at_minimum=at_minimum)
+        return _trace(graph, closed, pairs_before, t0)
     return SearchTrace(
         nodes=np.asarray(x_nodes, dtype=np.int64),
         d=np.asarray(x_d),
@@ -177,6 +213,113 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         pairs_evaluated=graph.pairs_evaluated - pairs_before,
         seconds=time.perf_counter() - t0,
     )
+
+
+def _handoff(engine: str | None, graph) -> int | None:
+    """Pops after which the compiled loop takes over (None: never), for ``engine``."""
+    if engine is None:
+        engine = os.environ.get('CAGE_PLANNER_ENGINE', 'auto')
+    if engine not in ENGINES:
+        raise ValueError(f'engine must be one of {ENGINES}, got {engine!r}')
+    compilable = type(graph) is CagingGraph
+    if engine == 'python' or (engine == 'auto' and not compilable):
+        return None
+    if not compilable:
+        raise TypeError(f'the compiled engine searches a CagingGraph, not {type(graph).__name__}')
+    if engine == 'compiled' or f'{__package__}.kernels' in sys.modules:
+        return 0
+    try:  # auto: numba is an optional dependency
+        import numba  # noqa: F401
+    except ImportError:
+        return None
+    return HANDOFF
+
+
+def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, deadline,
+                     time_limit, at_minimum) -> tuple:
+    """
+    Run the rest of the search in the compiled loop (:func:`kernels.run`) from the Python state.
+
+    ``python_state`` is ``(open_list, seen, next counter, batcher, X lists)``
+    at a pop boundary. Returns ``(nodes, d, parent, min_nb, nodes_evaluated)``.
+    """
+    from . import kernels
+    open_list, seen, counter, batcher, closed = python_state
+    state = kernels.LoopState(graph)
+    state.load(open_list, seen, counter, batcher.pushed, batcher.evaluated, closed)
+    poly, st = graph.poly, state.st
+    eps = poly.plateau_eps
+    cfg = np.array([graph.n_features, poly.n_faces, poly.n_vertices, poly.n_edges,
+                    0 if lookahead is None else lookahead,
+                    -1 if max_steps is None else max_steps,
+                    0 if deadline is None else YIELD_EVERY, at_minimum is not None,
+                    state.per_node], dtype=np.int64)
+    geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
+    while True:
+        x_nodes, x_d, x_parent, x_min = state.x
+        status = kernels.run(state.floats, state.ints, state.inc_ptr, state.inc_faces,
+                             graph.tunnel_nodes(), geo, cfg, state.h, st, state.seen,
+                             state.ptab, state.pval, x_nodes, x_d, x_parent, x_min)
+        if status == kernels.GROW:
+            state.grow(cfg[4] if cfg[4] else LOOKAHEAD_LONG)
+            continue
+        if status in (kernels.DONE, kernels.ESCAPED):
+            break
+        if status in (kernels.EXTRA, kernels.MINIMUM):
+            position = int(st[kernels.S_STATUS_NODE])
+            node, d, parent = int(x_nodes[position]), float(x_d[position]), int(x_parent[position])
+
+            def push(groups, position=position) -> None:
+                for keys, openings in groups:
+                    state.push(keys, openings, position)
+            if status == kernels.EXTRA:  # as the Python loop does it
+                push([_unzip(graph.extra_neighbours(node))])
+                if parent >= 0 and x_d[parent] < d - eps:
+                    x_min[position] = x_d[parent]
+                else:
+                    x_min[position] = _lowest_neighbour(graph, node, d, eps, at_minimum, push)
+            else:  # a contact-space minimum: the hook (Section IX.E)
+                ends = at_minimum(node, d)
+                lowest = float(x_min[position])
+                for _, value in ends:
+                    lowest = min(lowest, value)
+                push([_unzip(ends)])
+                x_min[position] = lowest
+            status = kernels.LIMIT if max_steps is not None and st[kernels.S_NX] >= max_steps \
+                else kernels.YIELD
+        if status == kernels.LIMIT:
+            raise SearchLimitError(f'search exceeded {max_steps} steps without escaping')
+        if deadline is not None and time.perf_counter() > deadline:
+            raise SearchLimitError(
+                f'search exceeded the time limit of {time_limit:g} s after '
+                f'{int(st[kernels.S_NX])} steps')
+    count = int(st[kernels.S_NX])
+    graph.pairs_evaluated += int(st[kernels.S_PAIRS])
+    return tuple(a[:count].copy() for a in state.x) + (int(st[kernels.S_SEEN]),)
+
+
+def _trace(graph, closed, pairs_before: int, t0: float) -> SearchTrace:
+    """The :class:`SearchTrace` of a compiled search's closed list."""
+    nodes, d, parent, min_nb, nodes_evaluated = closed
+    return SearchTrace(
+        nodes=nodes, d=d, parent=parent, min_neighbour_d=min_nb,
+        escaped=bool(len(nodes)) and bool(graph.is_escape(d[-1])),
+        nodes_evaluated=nodes_evaluated,
+        pairs_evaluated=graph.pairs_evaluated - pairs_before,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the compiled engine: one search on a tetrahedron."""
+    from .polyhedron import Polyhedron
+    poly = Polyhedron.from_arrays(
+        np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+        np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    graph = CagingGraph(poly)
+    start = graph.key(1, 2)
+    best_first_search(graph, start, graph.record(start).d, engine='compiled',
+                      at_minimum=lambda key, d: [])
 
 
 def _lowest_neighbour(graph: SearchGraph, node: int, d: float, eps: float, at_minimum,

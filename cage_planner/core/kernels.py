@@ -1,0 +1,670 @@
+"""
+The compiled engine of the best-first search (paper Section V), with numba.
+
+One ``@njit`` loop (:func:`run`) does what :func:`search.best_first_search`
+and :class:`search.PolychoronBatcher` do in Python: pop the lowest open node,
+append it to the closed list X, stop at an escape, push the unseen nodes of
+the polychora at the node that were not pushed before, and record the
+lowest neighbour's opening. Its answers are those of the Python engine, bit
+for bit and in the same order (test/test_engines.py, bench/parity.py), so
+the Python engine stays the reference and either may be used:
+
+* the closed forms (:func:`polychoron_nodes`) are those of
+  :mod:`critical_points` written per pair, the same IEEE operations in the
+  same order as the numpy kernels (no fastmath: numba's default keeps
+  LLVM from contracting a multiply and an add into an FMA);
+* the open list is an array port of CPython's ``heapq`` (the same sift
+  steps on ``(d, counter)``), so its array layout, and with it the
+  look-ahead window, is the Python engine's;
+* the polychora at a node are listed in the iteration order of the Python
+  set ``CagingGraph.polychora`` builds (:func:`set_order`, a port of the
+  insertion and resize rules of CPython's set of small ints), which fixes
+  the push order;
+* ``pairs_evaluated`` is the reference schedule's count: 42 candidate
+  pairs for every polychoron the batcher would evaluate (those at the
+  popped node and at the look-ahead nodes, once each), and for each
+  neighbourhood query the pairs of the product of stars. The compiled loop
+  itself evaluates a polychoron when it pushes it (and again for a
+  neighbourhood minimum): in compiled code a batch saves nothing.
+
+The loop returns to Python (a status code) when a popped node has tunnel
+edges, when a contact-space minimum needs the ``at_minimum`` hook
+(Section IX.E: rare), when a table needs to grow, at ``max_steps`` and
+every ``yield_every`` pops (the time limit). Its state lives in numpy arrays
+(:class:`LoopState`): open addressing tables for the seen set and the
+polychoron states, no per-node Python objects.
+
+numba compiles each function once per install into its cache directory
+(``cache=True``): lazily, on the first compiled search, or ahead by
+``scripts/setup.sh`` (``search.warm_up``). Importing this module imports numba
+(about 0.3 s): :mod:`search` imports it only when the compiled engine runs.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+import numpy as np
+
+# run()'s status codes: why the loop returned to Python
+DONE, ESCAPED, GROW, EXTRA, MINIMUM, LIMIT, YIELD = range(7)
+
+# st[] slots: the loop's scalar state
+(S_HEAP, S_COUNTER, S_NX, S_SEEN, S_POLY, S_PAIRS, S_STATUS_NODE) = range(7)
+N_SCALARS = 7
+
+EMPTY = -1
+EVALUATED, PUSHED = 1, 2
+
+
+# ------------------------------------------------------------ closed forms
+@njit(cache=True)
+def _dot(ax, ay, az, bx, by, bz):
+    """``(ax bx + ay by) + az bz``: the order of ``critical_points.dot``."""
+    return ax * bx + ay * by + az * bz
+
+
+@njit(cache=True)
+def _key(x, y, n):
+    """Pair key of two global feature ids, either order."""
+    if x <= y:
+        return x * n + y
+    return y * n + x
+
+
+@njit(cache=True)
+def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
+    """
+    Write the nodes on polychoron ``pid``'s boundary into ``keys``, ``d``; return their number.
+
+    The 42 candidate pairs of ``CagingGraph._polychoron_nodes`` (9 VV, 9 EE,
+    18 VE, 6 VF), each computed as its numpy kernel computes it; keys come
+    out sorted and unique, as there.
+
+    Parameters
+    ----------
+    pid : int
+        Polychoron id ``i * nf + j``, ``i <= j``.
+    nf, n : int
+        Numbers of faces and of features.
+    floats, ints : (nf, 49) float, (nf, 13) int
+        ``_FaceTables`` rows.
+    interior, parallel2 : float
+        ``tol.interior`` and ``tol.parallel ** 2``.
+    keys : (>= 42,) int64
+        Output node keys.
+    d : (>= 42,) float
+        Output openings (metres).
+
+    """
+    i = pid // nf
+    j = pid - i * nf
+    c = 0
+    upper = 1.0 - interior
+    # VV: the corners of face i against those of face j
+    for p in range(3):
+        for q in range(3):
+            dx = floats[i, 3 * p] - floats[j, 3 * q]
+            dy = floats[i, 3 * p + 1] - floats[j, 3 * q + 1]
+            dz = floats[i, 3 * p + 2] - floats[j, 3 * q + 2]
+            keys[c] = _key(ints[i, p], ints[j, q], n)
+            d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+            c += 1
+    # EE: an edge of face i (first) against one of face j (critical_points.edge_parameters)
+    for p in range(3):
+        ax, ay, az = floats[i, 9 + 3 * p], floats[i, 10 + 3 * p], floats[i, 11 + 3 * p]
+        ux, uy, uz = floats[i, 18 + 3 * p], floats[i, 19 + 3 * p], floats[i, 20 + 3 * p]
+        big_a = floats[i, 27 + p]
+        a0, a1 = ints[i, 7 + p], ints[i, 10 + p]
+        for q in range(3):
+            cx, cy, cz = floats[j, 9 + 3 * q], floats[j, 10 + 3 * q], floats[j, 11 + 3 * q]
+            vx, vy, vz = floats[j, 18 + 3 * q], floats[j, 19 + 3 * q], floats[j, 20 + 3 * q]
+            big_c = floats[j, 27 + q]
+            b0, b1 = ints[j, 7 + q], ints[j, 10 + q]
+            wx, wy, wz = ax - cx, ay - cy, az - cz
+            big_b = _dot(ux, uy, uz, vx, vy, vz)
+            big_d = _dot(ux, uy, uz, wx, wy, wz)
+            big_e = _dot(vx, vy, vz, wx, wy, wz)
+            den = big_a * big_c - big_b * big_b
+            shared = a0 == b0 or a0 == b1 or a1 == b0 or a1 == b1
+            not_parallel = den > parallel2 * big_a * big_c
+            safe = den if not_parallel else 1.0
+            s = (big_b * big_e - big_c * big_d) / safe
+            t = (big_a * big_e - big_b * big_d) / safe
+            if (not shared and not_parallel and s > interior and s < upper
+                    and t > interior and t < upper):
+                dx = (ax + s * ux) - (cx + t * vx)
+                dy = (ay + s * uy) - (cy + t * vy)
+                dz = (az + s * uz) - (cz + t * vz)
+                keys[c] = _key(ints[i, 3 + p], ints[j, 3 + q], n)
+                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                c += 1
+    for side in range(2):
+        fa, fb = (i, j) if side == 0 else (j, i)
+        # VE: a corner of face fa against an edge of face fb (critical_points.edge_parameter)
+        for p in range(3):
+            px, py, pz = floats[fa, 3 * p], floats[fa, 3 * p + 1], floats[fa, 3 * p + 2]
+            u = ints[fa, p]
+            for q in range(3):
+                sx, sy, sz = floats[fb, 9 + 3 * q], floats[fb, 10 + 3 * q], floats[fb, 11 + 3 * q]
+                vx, vy, vz = floats[fb, 18 + 3 * q], floats[fb, 19 + 3 * q], floats[fb, 20 + 3 * q]
+                t = _dot(px - sx, py - sy, pz - sz, vx, vy, vz) * floats[fb, 30 + q]
+                if (u != ints[fb, 7 + q] and u != ints[fb, 10 + q] and t > interior
+                        and t < upper):
+                    dx = px - (sx + t * vx)
+                    dy = py - (sy + t * vy)
+                    dz = pz - (sz + t * vz)
+                    keys[c] = u * n + ints[fb, 3 + q]
+                    d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                    c += 1
+        # VF: a corner of face fa against face fb (critical_points.face_height)
+        ox, oy, oz = floats[fb, 33], floats[fb, 34], floats[fb, 35]
+        nx, ny, nz = floats[fb, 36], floats[fb, 37], floats[fb, 38]
+        g00, g01, g11, inv_det = floats[fb, 45], floats[fb, 46], floats[fb, 47], floats[fb, 48]
+        for p in range(3):
+            px, py, pz = floats[fa, 3 * p], floats[fa, 3 * p + 1], floats[fa, 3 * p + 2]
+            u = ints[fa, p]
+            rx, ry, rz = px - ox, py - oy, pz - oz
+            height = _dot(rx, ry, rz, nx, ny, nz)
+            d20 = _dot(rx, ry, rz, floats[fb, 39], floats[fb, 40], floats[fb, 41])
+            d21 = _dot(rx, ry, rz, floats[fb, 42], floats[fb, 43], floats[fb, 44])
+            beta = (g11 * d20 - g01 * d21) * inv_det
+            gamma = (g00 * d21 - g01 * d20) * inv_det
+            if (beta > interior and gamma > interior and 1.0 - beta - gamma > interior
+                    and ints[fb, 0] != u and ints[fb, 1] != u and ints[fb, 2] != u):
+                dx = px - (px - height * nx)
+                dy = py - (py - height * ny)
+                dz = pz - (pz - height * nz)
+                keys[c] = u * n + ints[fb, 6]
+                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                c += 1
+    # sort by key (insertion sort: at most 42) and drop repeats (the same value)
+    for a in range(1, c):
+        k, v = keys[a], d[a]
+        b = a - 1
+        while b >= 0 and keys[b] > k:
+            keys[b + 1], d[b + 1] = keys[b], d[b]
+            b -= 1
+        keys[b + 1], d[b + 1] = k, v
+    m = 0
+    for a in range(c):
+        if m == 0 or keys[a] != keys[m - 1]:
+            keys[m], d[m] = keys[a], d[a]
+            m += 1
+    return m
+
+
+# ----------------------------------------------------- CPython's set order
+@njit(cache=True)
+def _set_insert(table, mask, value, check):
+    """Probe as CPython's ``set_add_entry`` (hash = value); return the slot, -1 if present."""
+    i = value & mask
+    perturb = value
+    while True:
+        probes = 9 if i + 9 <= mask else 0
+        e = i
+        for _ in range(probes + 1):
+            if table[e] == EMPTY:
+                return e
+            if check and table[e] == value:
+                return -1
+            e += 1
+        perturb >>= 5
+        i = (i * 5 + 1 + perturb) & mask
+
+
+@njit(cache=True)
+def set_order(values, count, out):
+    """
+    Write ``list(set(values[:count]))`` (non-negative ints) into ``out``; return its length.
+
+    A port of CPython 3.11's set of small ints (setobject.c): a table of 8
+    slots, 10 linear probes then perturbed probing, resized to the next
+    power of two above 4x the used slots (2x above 50,000) when 3/5 full;
+    iteration in slot order. test_engines checks it against CPython.
+    """
+    size = 8
+    table = np.full(size, EMPTY, dtype=np.int64)
+    used = 0
+    for a in range(count):
+        value = values[a]
+        slot = _set_insert(table, size - 1, value, True)
+        if slot < 0:
+            continue
+        table[slot] = value
+        used += 1
+        if used * 5 >= (size - 1) * 3:
+            minused = used * 2 if used > 50000 else used * 4
+            new_size = 8
+            while new_size <= minused:
+                new_size <<= 1
+            new_table = np.full(new_size, EMPTY, dtype=np.int64)
+            for e in range(size):
+                if table[e] != EMPTY:
+                    new_table[_set_insert(new_table, new_size - 1, table[e], False)] = table[e]
+            table, size = new_table, new_size
+    m = 0
+    for e in range(size):
+        if table[e] != EMPTY:
+            out[m] = table[e]
+            m += 1
+    return m
+
+
+@njit(cache=True)
+def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out):
+    """
+    Write ``CagingGraph.polychora(key)``, in its order, into ``out``; return its length.
+
+    Ids ``i * nf + j`` (``i <= j``) for every face i at feature x and j at y
+    (Definition 9), inserted ``for i in faces(x) for j in faces(y)``.
+    """
+    x = key // n
+    y = key - x * n
+    c = 0
+    for a in range(inc_ptr[x], inc_ptr[x + 1]):
+        i = inc_faces[a]
+        for b in range(inc_ptr[y], inc_ptr[y + 1]):
+            j = inc_faces[b]
+            scratch[c] = i * nf + j if i <= j else j * nf + i
+            c += 1
+    return set_order(scratch, c, out)
+
+
+@njit(cache=True)
+def _star_counts(fid, nv, ne, inc_ptr, inc_faces, ints):
+    """Numbers of (vertices, edges, faces) in ``Polyhedron.star_closure(fid)``."""
+    k = inc_ptr[fid + 1] - inc_ptr[fid]
+    ids = np.empty(7 * k, dtype=np.int64)
+    for a in range(k):
+        f = inc_faces[inc_ptr[fid] + a]
+        for b in range(7):
+            ids[7 * a + b] = ints[f, b]
+    ids.sort()
+    counts = np.zeros(3, dtype=np.int64)
+    for a in range(len(ids)):
+        if a == 0 or ids[a] != ids[a - 1]:
+            kind = 0 if ids[a] < nv else (1 if ids[a] < nv + ne else 2)
+            counts[kind] += 1
+    return counts
+
+
+# ------------------------------------------------------ hash tables (int64)
+@njit(cache=True)
+def _slot(table, value):
+    """Slot of ``value`` in an open addressing table (linear probes), or of the empty end."""
+    mask = len(table) - 1
+    h = np.uint64(value) * np.uint64(0x9E3779B97F4A7C15)
+    i = np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
+    while table[i] != EMPTY and table[i] != value:
+        i = (i + 1) & mask
+    return i
+
+
+@njit(cache=True)
+def insert_keys(table, values, keys, value):
+    """Insert ``keys`` into a table, each with ``value`` (when ``values`` has slots)."""
+    for a in range(len(keys)):
+        s = _slot(table, keys[a])
+        table[s] = keys[a]
+        if len(values):
+            values[s] = value
+
+
+@njit(cache=True)
+def rehash(table, values, size):
+    """Return ``table`` (and per-slot ``values``) moved into ``size`` slots."""
+    new_table = np.full(size, EMPTY, dtype=np.int64)
+    new_values = np.zeros(size, dtype=values.dtype)
+    for e in range(len(table)):
+        if table[e] != EMPTY:
+            s = _slot(new_table, table[e])
+            new_table[s] = table[e]
+            new_values[s] = values[e]
+    return new_table, new_values
+
+
+# --------------------------------------------------------- heapq, on arrays
+@njit(cache=True)
+def _less(hd, hc, a, b):
+    """Heap entry a < entry b, as the tuples ``(d, counter, ...)`` compare."""
+    return hd[a] < hd[b] or (hd[a] == hd[b] and hc[a] < hc[b])
+
+
+@njit(cache=True)
+def _move(h, a, b):
+    """Copy heap entry a into slot b (all fields)."""
+    hd, hc, hk, hp, hv = h
+    hd[b], hc[b], hk[b], hp[b], hv[b] = hd[a], hc[a], hk[a], hp[a], hv[a]
+
+
+@njit(cache=True)
+def _siftdown(h, start, pos, tmp):
+    """``heapq._siftdown``: move the entry at pos up; slot ``tmp`` is scratch."""
+    hd, hc = h[0], h[1]
+    _move(h, pos, tmp)
+    while pos > start:
+        parent = (pos - 1) >> 1
+        if _less(hd, hc, tmp, parent):
+            _move(h, parent, pos)
+            pos = parent
+            continue
+        break
+    _move(h, tmp, pos)
+
+
+@njit(cache=True)
+def _siftup(h, pos, end, tmp):
+    """``heapq._siftup``: down to a leaf by the smaller child, then ``_siftdown``."""
+    hd, hc = h[0], h[1]
+    start = pos
+    _move(h, pos, tmp + 1)
+    child = 2 * pos + 1
+    while child < end:
+        right = child + 1
+        if right < end and not _less(hd, hc, child, right):
+            child = right
+        _move(h, child, pos)
+        pos = child
+        child = 2 * pos + 1
+    _move(h, tmp + 1, pos)
+    _siftdown(h, start, pos, tmp)
+
+
+@njit(cache=True)
+def push(h, st, seen, key, value, parent):
+    """Push node ``key`` (opening ``value``) with ``parent`` unless seen; mark it seen."""
+    s = _slot(seen, key)
+    if seen[s] == key:
+        return
+    seen[s] = key
+    st[S_SEEN] += 1
+    pos = st[S_HEAP]
+    tmp = len(h[0]) - 2
+    h[0][pos], h[1][pos], h[2][pos], h[3][pos], h[4][pos] = value, st[S_COUNTER], key, parent, 0
+    st[S_COUNTER] += 1
+    st[S_HEAP] = pos + 1
+    _siftdown(h, 0, pos, tmp)
+
+
+@njit(cache=True)
+def push_many(h, st, seen, keys, values, parent):
+    """:func:`push` each of ``keys`` in order (the Python hooks' pushes)."""
+    for a in range(len(keys)):
+        push(h, st, seen, keys[a], values[a], parent)
+
+
+@njit(cache=True)
+def _pop(h, st):
+    """``heapq.heappop``: return the slot-0 entry's (d, key, parent), the heap restored."""
+    hd, hk, hp = h[0], h[2], h[3]
+    tmp = len(hd) - 2
+    last = st[S_HEAP] - 1
+    st[S_HEAP] = last
+    if last == 0:
+        return hd[0], hk[0], hp[0]
+    d, key, parent = hd[0], hk[0], hp[0]
+    _move(h, last, 0)
+    _siftup(h, 0, last, tmp)
+    return d, key, parent
+
+
+# ------------------------------------------------------------ the loop
+@njit(cache=True)
+def _mark(pid, ptab, pval, st):
+    """Count polychoron ``pid`` as evaluated (42 pairs) unless it was."""
+    s = _slot(ptab, pid)
+    if ptab[s] == pid:
+        return
+    ptab[s] = pid
+    pval[s] = EVALUATED
+    st[S_POLY] += 1
+    st[S_PAIRS] += 42
+
+
+@njit(cache=True)
+def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, ptab, pval,
+        x_nodes, x_d, x_parent, x_min):
+    """
+    Run Section V's loop until an escape or an event Python must handle; return the status.
+
+    Parameters
+    ----------
+    floats, ints : (nf, 49) float, (nf, 13) int64
+        ``_FaceTables`` rows.
+    inc_ptr, inc_faces : (n + 1,) int64, (k,) int64
+        Faces at each feature (``Polyhedron.incident_faces`` order), CSR.
+    extra_keys : (e,) int64
+        Sorted keys of the nodes with tunnel edges (EXTRA returns there).
+    geo : (4,) float
+        ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level (metres).
+    cfg : (9,) int64
+        n_features, n_faces, n_vertices, n_edges, look-ahead (0: the default
+        schedule), max_steps (-1: none), yield_every (0: never), whether an
+        ``at_minimum`` hook is set (0 or 1), the most polychora at a node.
+    h : tuple of arrays
+        The open list: d, counter, key, parent, covered (2 spare slots at the end).
+    st : (N_SCALARS,) int64
+        Scalar state (S_* slots).
+    seen, ptab, pval : arrays
+        The seen set, the polychoron table and its states (EVALUATED, PUSHED).
+    x_nodes, x_d, x_parent, x_min : arrays
+        The closed list and what the trace keeps of it.
+
+    Returns
+    -------
+    int
+        DONE (open list empty), ESCAPED, GROW (a table needs room: nothing
+        popped), EXTRA or MINIMUM (the node at ``st[S_STATUS_NODE]`` in X
+        needs Python), LIMIT (max_steps reached) or YIELD.
+
+    """
+    n, nf, nv, ne = cfg[0], cfg[1], cfg[2], cfg[3]
+    lookahead, max_steps, yield_every = cfg[4], cfg[5], cfg[6]
+    interior, parallel2, eps, escape_below = geo[0], geo[1], geo[2], geo[3]
+    per_node = cfg[8]
+    scratch = np.empty(per_node, dtype=np.int64)
+    plist = np.empty(per_node, dtype=np.int64)
+    other = np.empty(per_node, dtype=np.int64)
+    keys = np.empty(48, dtype=np.int64)
+    values = np.empty(48)
+    hd, hk, hv = h[0], h[2], h[4]
+    pops = 0
+    while True:
+        if st[S_HEAP] == 0:
+            return DONE
+        window = lookahead if lookahead > 0 else (128 if st[S_NX] >= 1024 else 16)
+        # room for one pop: its pushes, its polychora and the look-ahead's
+        if (st[S_HEAP] + 42 * per_node + 2 > len(hd) or 2 * (st[S_SEEN] + 42 * per_node) > len(seen)
+                or 2 * (st[S_POLY] + window * per_node) > len(ptab) or st[S_NX] + 1 > len(x_nodes)):
+            return GROW
+        d, node, parent = _pop(h, st)
+        position = st[S_NX]
+        st[S_NX] = position + 1
+        x_nodes[position], x_d[position], x_parent[position] = node, d, parent
+        if d <= escape_below:  # the fingers coincide: an escape (Definition 7)
+            x_min[position] = np.inf
+            return ESCAPED
+        # the polychora at the node not pushed before; evaluate (count) those not
+        # evaluated, with the look-ahead's (PolychoronBatcher.fresh_nodes)
+        m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist)
+        missing = False
+        for a in range(m):
+            s = _slot(ptab, plist[a])
+            if ptab[s] != plist[a]:
+                missing = True
+        if missing:
+            for a in range(m):
+                _mark(plist[a], ptab, pval, st)
+            for e in range(min(window - 1, st[S_HEAP])):
+                if hv[e]:
+                    continue
+                hv[e] = 1
+                x = hk[e] // n
+                y = hk[e] - x * n
+                for ia in range(inc_ptr[x], inc_ptr[x + 1]):
+                    i = inc_faces[ia]
+                    for ja in range(inc_ptr[y], inc_ptr[y + 1]):
+                        j = inc_faces[ja]
+                        _mark(i * nf + j if i <= j else j * nf + i, ptab, pval, st)
+        for a in range(m):  # Definition 9 edges, in the Python engine's order
+            s = _slot(ptab, plist[a])
+            if pval[s] == PUSHED:
+                continue
+            pval[s] = PUSHED
+            c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
+                                 keys, values)
+            for b in range(c):
+                push(h, st, seen, keys[b], values[b], position)
+        if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
+            at = np.searchsorted(extra_keys, node)
+            if at < len(extra_keys) and extra_keys[at] == node:
+                st[S_STATUS_NODE] = position
+                return EXTRA
+        if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
+            x_min[position] = x_d[parent]
+        else:  # the lowest neighbour, over the polychora at the node
+            lowest = np.inf
+            for a in range(m):
+                c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
+                                     keys, values)
+                for b in range(c):
+                    if keys[b] != node and values[b] < lowest:
+                        lowest = values[b]
+            x = node // n
+            y = node - x * n
+            first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
+            second = _star_counts(y, nv, ne, inc_ptr, inc_faces, ints)
+            st[S_PAIRS] += (first[0] * second[0] + first[1] * second[1]
+                            + first[0] * second[1] + second[0] * first[1]
+                            + first[0] * second[2] + second[0] * first[2])
+            x_min[position] = lowest
+            if cfg[7] and lowest >= d - eps:
+                st[S_STATUS_NODE] = position
+                return MINIMUM
+        if max_steps >= 0 and st[S_NX] >= max_steps:
+            return LIMIT
+        pops += 1
+        if yield_every > 0 and pops >= yield_every:
+            return YIELD
+    return DONE
+
+
+class LoopState:
+    """
+    The compiled loop's state: the open list, the seen set, the polychoron table, X.
+
+    Parameters
+    ----------
+    graph : CagingGraph
+        The graph searched (its ``face_tables()`` and ``incidence()``).
+
+    """
+
+    def __init__(self, graph):
+        tables = graph.face_tables()
+        self.floats = np.ascontiguousarray(tables.floats, dtype=np.float64)
+        self.ints = np.ascontiguousarray(tables.ints, dtype=np.int64)
+        self.inc_ptr, self.inc_faces = graph.incidence()
+        self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
+        self.st = np.zeros(N_SCALARS, dtype=np.int64)
+        self.h = _heap(1024)
+        self.seen = np.full(4096, EMPTY, dtype=np.int64)
+        self.ptab = np.full(4096, EMPTY, dtype=np.int64)
+        self.pval = np.zeros(4096, dtype=np.int8)
+        self.x = (np.empty(1024, dtype=np.int64), np.empty(1024), np.empty(1024, dtype=np.int64),
+                  np.empty(1024))
+
+    def load(self, open_list, seen, counter, pushed, evaluated, closed) -> None:
+        """
+        Take over the Python engine's state at a pop boundary.
+
+        Parameters
+        ----------
+        open_list : list of (float, int, int, int)
+            Its heap (``(d, counter, key, parent)``), in heap order.
+        seen : set of int
+            Nodes in X or O.
+        counter : int
+            The next tie counter.
+        pushed, evaluated : set of int
+            The batcher's polychoron sets.
+        closed : tuple of 4 lists
+            X: keys, openings, parents, lowest-neighbour openings.
+
+        """
+        st = self.st
+        self.ensure_room(len(open_list) + len(seen))
+        if open_list:
+            d, c, k, p = (np.array(col) for col in zip(*open_list))
+            for array, column in zip(self.h, (d, c, k, p)):
+                array[:len(open_list)] = column
+        st[S_HEAP] = len(open_list)
+        insert_keys(self.seen, self.pval[:0], np.fromiter(seen, dtype=np.int64), 0)
+        st[S_SEEN] = len(seen)
+        st[S_COUNTER] = counter
+        size = len(self.ptab)
+        while 2 * len(evaluated) + 2 > size:
+            size *= 2
+        self.ptab, self.pval = rehash(self.ptab, self.pval, size)
+        insert_keys(self.ptab, self.pval, np.fromiter(evaluated - pushed, dtype=np.int64),
+                    EVALUATED)
+        insert_keys(self.ptab, self.pval, np.fromiter(pushed, dtype=np.int64), PUSHED)
+        st[S_POLY] = len(evaluated)
+        count = len(closed[0])
+        size = len(self.x[0])
+        while size < count + 1:
+            size *= 2
+        self.x = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.int64),
+                  np.empty(size))
+        for array, column in zip(self.x, closed):
+            array[:count] = column
+        st[S_NX] = count
+
+    def grow(self, window: int) -> None:
+        """Double each table short of room for one more pop (``run`` returned GROW)."""
+        st, per_node = self.st, self.per_node
+        self.ensure_room(42 * per_node)
+        if 2 * (st[S_POLY] + window * per_node) > len(self.ptab):
+            size = len(self.ptab)
+            while 2 * (st[S_POLY] + window * per_node) > size:
+                size *= 2
+            self.ptab, self.pval = rehash(self.ptab, self.pval, size)
+        if st[S_NX] + 1 > len(self.x[0]):
+            self.x = tuple(np.concatenate([a, np.empty_like(a)]) for a in self.x)
+
+    def ensure_room(self, more: int) -> None:
+        """Make room for ``more`` pushes in the heap and the seen set."""
+        st = self.st
+        if st[S_HEAP] + more + 2 > len(self.h[0]) - 2:
+            self.h = _heap(2 * (len(self.h[0]) + more), self.h, st[S_HEAP])
+        if 2 * (st[S_SEEN] + more) > len(self.seen):
+            size = len(self.seen)
+            while 2 * (st[S_SEEN] + more) > size:
+                size *= 2
+            self.seen, _ = rehash(self.seen, np.zeros(len(self.seen), dtype=np.int8), size)
+
+    def push(self, keys, values, parent: int) -> None:
+        """Push ``keys`` (openings ``values``) in order, unless seen (the Python hooks' pushes)."""
+        if len(keys):
+            self.ensure_room(len(keys))
+            push_many(self.h, self.st, self.seen, np.asarray(keys, dtype=np.int64),
+                      np.asarray(values, dtype=np.float64), parent)
+
+
+def _heap(size, old=None, used=0):
+    """Heap arrays of ``size`` slots (+2 scratch), the first ``used`` copied from ``old``."""
+    h = (np.empty(size + 2), np.empty(size + 2, dtype=np.int64),
+         np.empty(size + 2, dtype=np.int64), np.empty(size + 2, dtype=np.int64),
+         np.zeros(size + 2, dtype=np.int8))
+    if old is not None:
+        for new, a in zip(h, old):
+            new[:used] = a[:used]
+    return h
+
+
+def dummy_push():
+    """Arguments of a no-op :func:`push_many` call (to compile it)."""
+    return (_heap(8), np.zeros(N_SCALARS, dtype=np.int64), np.full(8, EMPTY, dtype=np.int64),
+            np.empty(0, dtype=np.int64), np.empty(0), -1)
