@@ -29,10 +29,11 @@ the Python engine stays the reference and either may be used:
 
 The loop returns to Python (a status code) when a popped node has tunnel
 edges, when a contact-space minimum needs the ``at_minimum`` hook
-(Section IX.E: rare), when a table needs to grow, at ``max_steps`` and
-every ``yield_every`` pops (the time limit). Its state lives in numpy arrays
-(:class:`LoopState`): open addressing tables for the seen set and the
-polychoron states, no per-node Python objects.
+(Section IX.E: rare), at ``max_steps`` and every ``yield_every`` pops (the
+time limit). Its state lives in numpy arrays (:class:`LoopState`), grown
+by doubling inside the loop: the heap, open addressing tables for the seen
+set and the polychoron states (with each pushed polychoron's two lowest
+openings), the closed list; no per-node Python objects.
 
 numba compiles each function once per install into its cache directory
 (``cache=True``): lazily, on the first compiled search, or ahead by
@@ -48,7 +49,7 @@ from numba import njit
 import numpy as np
 
 # run()'s status codes: why the loop returned to Python
-DONE, ESCAPED, GROW, EXTRA, MINIMUM, LIMIT, YIELD = range(7)
+DONE, ESCAPED, EXTRA, MINIMUM, LIMIT, YIELD = range(6)
 
 # st[] slots: the loop's scalar state
 (S_HEAP, S_COUNTER, S_NX, S_SEEN, S_POLY, S_PAIRS, S_STATUS_NODE) = range(7)
@@ -313,6 +314,45 @@ def insert_keys(table, values, keys, value):
 
 
 @njit(cache=True)
+def rehash_polychora(table, values, low1, key1, low2, size):
+    """:func:`rehash` of the polychoron table with its per-slot minima."""
+    new = np.full(size, EMPTY, dtype=np.int64)
+    out = (np.zeros(size, dtype=np.int8), np.empty(size), np.empty(size, dtype=np.int64),
+           np.empty(size))
+    for e in range(len(table)):
+        if table[e] != EMPTY:
+            s = _slot(new, table[e])
+            new[s] = table[e]
+            out[0][s], out[1][s], out[2][s], out[3][s] = values[e], low1[e], key1[e], low2[e]
+    return new, out[0], out[1], out[2], out[3]
+
+
+@njit(cache=True)
+def _rehash_set(table, size):
+    """Return the set ``table`` moved into ``size`` slots."""
+    new = np.full(size, EMPTY, dtype=np.int64)
+    for e in range(len(table)):
+        if table[e] != EMPTY:
+            new[_slot(new, table[e])] = table[e]
+    return new
+
+
+@njit(cache=True)
+def _grown(a, used):
+    """Return ``a`` in twice the room, its first ``used`` entries kept."""
+    out = np.empty(2 * len(a), dtype=a.dtype)
+    out[:used] = a[:used]
+    return out
+
+
+@njit(cache=True)
+def _heap_grown(h, used):
+    """Return the heap arrays ``h`` with twice the slots (2 scratch at the end)."""
+    return (_grown(h[0], used), _grown(h[1], used), _grown(h[2], used), _grown(h[3], used),
+            _grown(h[4], used))
+
+
+@njit(cache=True)
 def rehash(table, values, size):
     """Return ``table`` (and per-slot ``values``) moved into ``size`` slots."""
     new_table = np.full(size, EMPTY, dtype=np.int64)
@@ -412,6 +452,23 @@ def _pop(h, st):
 
 # ------------------------------------------------------------ the loop
 @njit(cache=True)
+def set_minima(pids, ptab, pm1, pk1, pm2, nf, n, floats, ints, interior, parallel2):
+    """Store the two lowest nodes of polychora ``pids`` (pushed by the Python engine)."""
+    keys = np.empty(48, dtype=np.int64)
+    values = np.empty(48)
+    for a in range(len(pids)):
+        c = polychoron_nodes(pids[a], nf, n, floats, ints, interior, parallel2, keys, values)
+        low1, low2, key1 = np.inf, np.inf, -1
+        for b in range(c):
+            if values[b] < low1:
+                low1, low2, key1 = values[b], low1, keys[b]
+            elif values[b] < low2:
+                low2 = values[b]
+        s = _slot(ptab, pids[a])
+        pm1[s], pk1[s], pm2[s] = low1, key1, low2
+
+
+@njit(cache=True)
 def _mark(pid, ptab, pval, st):
     """Count polychoron ``pid`` as evaluated (42 pairs) unless it was."""
     s = _slot(ptab, pid)
@@ -425,7 +482,7 @@ def _mark(pid, ptab, pval, st):
 
 @njit(cache=True)
 def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, ptab, pval,
-        x_nodes, x_d, x_parent, x_min):
+        pm1, pk1, pm2, x_nodes, x_d, x_parent, x_min):
     """
     Run Section V's loop until an escape or an event Python must handle; return the status.
 
@@ -449,15 +506,21 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         Scalar state (S_* slots).
     seen, ptab, pval : arrays
         The seen set, the polychoron table and its states (EVALUATED, PUSHED).
+    pm1, pk1, pm2 : arrays
+        Per polychoron table slot, once pushed: its lowest opening, that
+        node's key and the second lowest opening (a neighbourhood's minimum
+        without re-evaluating it: the same value, as min is exact).
     x_nodes, x_d, x_parent, x_min : arrays
         The closed list and what the trace keeps of it.
 
     Returns
     -------
-    int
-        DONE (open list empty), ESCAPED, GROW (a table needs room: nothing
-        popped), EXTRA or MINIMUM (the node at ``st[S_STATUS_NODE]`` in X
-        needs Python), LIMIT (max_steps reached) or YIELD.
+    status : int
+        DONE (open list empty), ESCAPED, EXTRA or MINIMUM (the node at
+        ``st[S_STATUS_NODE]`` in X needs Python), LIMIT (max_steps reached)
+        or YIELD.
+    h, seen, ptab, pval, pm1, pk1, pm2, x_nodes, x_d, x_parent, x_min : arrays
+        The tables, grown (doubled or more) where they were full.
 
     """
     n, nf, nv, ne = cfg[0], cfg[1], cfg[2], cfg[3]
@@ -469,23 +532,24 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
     other = np.empty(per_node, dtype=np.int64)
     keys = np.empty(48, dtype=np.int64)
     values = np.empty(48)
-    hd, hk, hv = h[0], h[2], h[4]
+    hk, hv = h[2], h[4]
     pops = 0
+    status = DONE
     while True:
         if st[S_HEAP] == 0:
-            return DONE
+            break
         window = lookahead if lookahead > 0 else (128 if st[S_NX] >= 1024 else 16)
-        # room for one pop: its pushes, its polychora and the look-ahead's
-        if (st[S_HEAP] + 42 * per_node + 2 > len(hd) or 2 * (st[S_SEEN] + 42 * per_node) > len(seen)
-                or 2 * (st[S_POLY] + window * per_node) > len(ptab) or st[S_NX] + 1 > len(x_nodes)):
-            return GROW
+        if st[S_NX] + 1 > len(x_nodes):  # the tables grow here, by doubling
+            x_nodes, x_d = _grown(x_nodes, st[S_NX]), _grown(x_d, st[S_NX])
+            x_parent, x_min = _grown(x_parent, st[S_NX]), _grown(x_min, st[S_NX])
         d, node, parent = _pop(h, st)
         position = st[S_NX]
         st[S_NX] = position + 1
         x_nodes[position], x_d[position], x_parent[position] = node, d, parent
         if d <= escape_below:  # the fingers coincide: an escape (Definition 7)
             x_min[position] = np.inf
-            return ESCAPED
+            status = ESCAPED
+            break
         # the polychora at the node not pushed before; evaluate (count) those not
         # evaluated, with the look-ahead's (PolychoronBatcher.fresh_nodes)
         m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist)
@@ -495,6 +559,9 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
             if ptab[s] != plist[a]:
                 missing = True
         if missing:
+            if 2 * (st[S_POLY] + m) > len(ptab):
+                ptab, pval, pm1, pk1, pm2 = rehash_polychora(ptab, pval, pm1, pk1, pm2,
+                                                             4 * len(ptab))
             for a in range(m):
                 _mark(plist[a], ptab, pval, st)
             for e in range(min(window - 1, st[S_HEAP])):
@@ -503,6 +570,10 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
                 hv[e] = 1
                 x = hk[e] // n
                 y = hk[e] - x * n
+                more = (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
+                if 2 * (st[S_POLY] + more) > len(ptab):
+                    ptab, pval, pm1, pk1, pm2 = rehash_polychora(ptab, pval, pm1, pk1, pm2,
+                                                                 4 * len(ptab))
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
                     for ja in range(inc_ptr[y], inc_ptr[y + 1]):
@@ -515,23 +586,35 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
             pval[s] = PUSHED
             c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
                                  keys, values)
+            if st[S_HEAP] + c + 2 > len(h[0]) - 2:
+                h = _heap_grown(h, st[S_HEAP])
+                hk, hv = h[2], h[4]
+            if 2 * (st[S_SEEN] + c) > len(seen):
+                seen = _rehash_set(seen, 4 * len(seen))
+            # its two lowest nodes, for the neighbourhood minima of later pops
+            low1, low2, key1 = np.inf, np.inf, -1
             for b in range(c):
                 push(h, st, seen, keys[b], values[b], position)
+                if values[b] < low1:
+                    low1, low2, key1 = values[b], low1, keys[b]
+                elif values[b] < low2:
+                    low2 = values[b]
+            pm1[s], pk1[s], pm2[s] = low1, key1, low2
         if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
             at = np.searchsorted(extra_keys, node)
             if at < len(extra_keys) and extra_keys[at] == node:
                 st[S_STATUS_NODE] = position
-                return EXTRA
+                status = EXTRA
+                break
         if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
             x_min[position] = x_d[parent]
         else:  # the lowest neighbour, over the polychora at the node
-            lowest = np.inf
+            lowest = np.inf  # each polychoron's lowest node other than this one
             for a in range(m):
-                c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
-                                     keys, values)
-                for b in range(c):
-                    if keys[b] != node and values[b] < lowest:
-                        lowest = values[b]
+                s = _slot(ptab, plist[a])
+                low = pm2[s] if pk1[s] == node else pm1[s]
+                if low < lowest:
+                    lowest = low
             x = node // n
             y = node - x * n
             first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
@@ -542,13 +625,16 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
             x_min[position] = lowest
             if cfg[7] and lowest >= d - eps:
                 st[S_STATUS_NODE] = position
-                return MINIMUM
+                status = MINIMUM
+                break
         if max_steps >= 0 and st[S_NX] >= max_steps:
-            return LIMIT
+            status = LIMIT
+            break
         pops += 1
         if yield_every > 0 and pops >= yield_every:
-            return YIELD
-    return DONE
+            status = YIELD
+            break
+    return status, h, seen, ptab, pval, pm1, pk1, pm2, x_nodes, x_d, x_parent, x_min
 
 
 class LoopState:
@@ -568,11 +654,16 @@ class LoopState:
         self.ints = np.ascontiguousarray(tables.ints, dtype=np.int64)
         self.inc_ptr, self.inc_faces = graph.incidence()
         self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
+        poly = graph.poly
+        self.n_faces, self.n_features = poly.n_faces, graph.n_features
+        self.interior, self.parallel2 = poly.tol.interior, poly.tol.parallel ** 2
         self.st = np.zeros(N_SCALARS, dtype=np.int64)
         self.h = _heap(1024)
         self.seen = np.full(4096, EMPTY, dtype=np.int64)
         self.ptab = np.full(4096, EMPTY, dtype=np.int64)
         self.pval = np.zeros(4096, dtype=np.int8)
+        self.pm1, self.pk1, self.pm2 = (np.empty(4096), np.empty(4096, dtype=np.int64),
+                                        np.empty(4096))
         self.x = (np.empty(1024, dtype=np.int64), np.empty(1024), np.empty(1024, dtype=np.int64),
                   np.empty(1024))
 
@@ -607,10 +698,13 @@ class LoopState:
         size = len(self.ptab)
         while 2 * len(evaluated) + 2 > size:
             size *= 2
-        self.ptab, self.pval = rehash(self.ptab, self.pval, size)
+        self.rehash_polychora(size)
         insert_keys(self.ptab, self.pval, np.fromiter(evaluated - pushed, dtype=np.int64),
                     EVALUATED)
-        insert_keys(self.ptab, self.pval, np.fromiter(pushed, dtype=np.int64), PUSHED)
+        pushed = np.fromiter(pushed, dtype=np.int64)
+        insert_keys(self.ptab, self.pval, pushed, PUSHED)
+        set_minima(pushed, self.ptab, self.pm1, self.pk1, self.pm2, self.n_faces,
+                   self.n_features, self.floats, self.ints, self.interior, self.parallel2)
         st[S_POLY] = len(evaluated)
         count = len(closed[0])
         size = len(self.x[0])
@@ -622,17 +716,10 @@ class LoopState:
             array[:count] = column
         st[S_NX] = count
 
-    def grow(self, window: int) -> None:
-        """Double each table short of room for one more pop (``run`` returned GROW)."""
-        st, per_node = self.st, self.per_node
-        self.ensure_room(42 * per_node)
-        if 2 * (st[S_POLY] + window * per_node) > len(self.ptab):
-            size = len(self.ptab)
-            while 2 * (st[S_POLY] + window * per_node) > size:
-                size *= 2
-            self.ptab, self.pval = rehash(self.ptab, self.pval, size)
-        if st[S_NX] + 1 > len(self.x[0]):
-            self.x = tuple(np.concatenate([a, np.empty_like(a)]) for a in self.x)
+    def rehash_polychora(self, size: int) -> None:
+        """Move the polychoron table into ``size`` slots."""
+        self.ptab, self.pval, self.pm1, self.pk1, self.pm2 = rehash_polychora(
+            self.ptab, self.pval, self.pm1, self.pk1, self.pm2, size)
 
     def ensure_room(self, more: int) -> None:
         """Make room for ``more`` pushes in the heap and the seen set."""

@@ -256,13 +256,12 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     state.per_node], dtype=np.int64)
     geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
     while True:
-        x_nodes, x_d, x_parent, x_min = state.x
-        status = kernels.run(state.floats, state.ints, state.inc_ptr, state.inc_faces,
-                             graph.tunnel_nodes(), geo, cfg, state.h, st, state.seen,
-                             state.ptab, state.pval, x_nodes, x_d, x_parent, x_min)
-        if status == kernels.GROW:
-            state.grow(cfg[4] if cfg[4] else LOOKAHEAD_LONG)
-            continue
+        (status, state.h, state.seen, state.ptab, state.pval, state.pm1, state.pk1, state.pm2,
+         *x) = kernels.run(state.floats, state.ints, state.inc_ptr, state.inc_faces,
+                                 graph.tunnel_nodes(), geo, cfg, state.h, st, state.seen,
+                                 state.ptab, state.pval, state.pm1, state.pk1, state.pm2,
+                                 *state.x)
+        state.x = x_nodes, x_d, x_parent, x_min = tuple(x)
         if status in (kernels.DONE, kernels.ESCAPED):
             break
         if status in (kernels.EXTRA, kernels.MINIMUM):

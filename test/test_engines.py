@@ -1,0 +1,139 @@
+"""The compiled search engine gives the Python engine's answers, bit for bit.
+
+Both engines of ``best_first_search`` (core/search.py, core/kernels.py) run
+on every bundled mesh, on seeded perturbations of them and on the tunnel
+brackets, at several look-ahead widths, with and without the tunnel hook;
+closed list, openings, parents, lower-neighbour openings, escape flag and
+the node and pair counts must be equal (floats compared exactly). The hand
+over of ``engine='auto'`` from Python to the compiled loop mid-search is
+checked the same way, and the set-order port against CPython's sets.
+"""
+
+import numpy as np
+import pytest
+
+from cage_planner.core import CagingGraph, plan_cage, Polyhedron, SearchLimitError
+from cage_planner.core import search
+from cage_planner.core.squeeze import locate_on_surface, squeeze
+from cage_planner.core.tunnels import TunnelSet
+from cage_planner.objects import bundled, test_solids
+
+kernels = pytest.importorskip('cage_planner.core.kernels', reason='numba is not installed')
+
+
+def _cases():
+    for name in bundled.names():
+        mesh = bundled.load(name)
+        yield name, mesh.vertices, mesh.faces, bundled.BUNDLED[name].demo_grasp
+    rng = np.random.default_rng(11)
+    for name in bundled.names():
+        mesh = bundled.load(name)
+        jitter = rng.normal(scale=2e-5, size=mesh.vertices.shape)
+        vertices = mesh.vertices + jitter
+        grasp = [vertices[np.argmin(np.linalg.norm(vertices - p, axis=1))]
+                 for p in bundled.BUNDLED[name].demo_grasp]
+        yield f'{name}_perturbed', vertices, mesh.faces, grasp
+    yield ('c_bracket', *test_solids.c_bracket(), ([0, 0, -0.015], [0, 0, 0.015]))
+    yield ('pit_bracket', *test_solids.pit_bracket(0.03, 0.01, 0.012, 0.008, 0.004, 0.006),
+           ([0.004, 0.001, -0.008], [-0.004, -0.001, 0.019]))
+
+
+CASES = {name: (vertices, faces, grasp) for name, vertices, faces, grasp in _cases()}
+
+
+def _trace(poly, grasp, engine, lookahead, tunnels):
+    graph = CagingGraph(poly)
+    curves = TunnelSet(graph) if tunnels else None
+    s1, s2 = (locate_on_surface(poly, p) for p in grasp)
+    squeezed = squeeze(graph, s1.face, s2.face, s1.point, at_minimum=curves)
+    if graph.is_escape(squeezed.d):
+        return None
+    return search.best_first_search(graph, squeezed.node, squeezed.d, lookahead=lookahead,
+                                    at_minimum=curves, engine=engine)
+
+
+def _assert_same(a, b):
+    assert (a is None) == (b is None)
+    if a is None:
+        return
+    assert a.steps == b.steps
+    np.testing.assert_array_equal(a.nodes, b.nodes)
+    assert a.d.tobytes() == b.d.tobytes()
+    np.testing.assert_array_equal(a.parent, b.parent)
+    assert a.min_neighbour_d.tobytes() == b.min_neighbour_d.tobytes()
+    assert a.escaped == b.escaped
+    assert a.nodes_evaluated == b.nodes_evaluated
+    assert a.pairs_evaluated == b.pairs_evaluated
+
+
+@pytest.mark.parametrize('name', sorted(CASES))
+def test_engines_agree(name):
+    vertices, faces, grasp = CASES[name]
+    poly = Polyhedron.from_arrays(vertices, faces)
+    for lookahead in (None, 1, 4):
+        for tunnels in (True, False):
+            reference = _trace(poly, grasp, 'python', lookahead, tunnels)
+            _assert_same(reference, _trace(poly, grasp, 'compiled', lookahead, tunnels))
+
+
+@pytest.mark.parametrize('name', ['dimpled_dumbbell', 'pocket_block', 'pit_bracket',
+                                  'crossed_grooves_perturbed'])
+def test_auto_hands_over_mid_search(name, monkeypatch):
+    vertices, faces, grasp = CASES[name]
+    poly = Polyhedron.from_arrays(vertices, faces)
+    reference = _trace(poly, grasp, 'python', None, True)
+    for handoff in (1, 3, 10):
+        monkeypatch.setattr(search, '_handoff', lambda engine, graph, pops=handoff: pops)
+        _assert_same(reference, _trace(poly, grasp, 'auto', None, True))
+
+
+def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
+    # all_tunnels: tunnel edges exist before the search (the loop's EXTRA return)
+    for name in ('c_bracket', 'pit_bracket', 'dimpled_dumbbell'):
+        vertices, faces, grasp = CASES[name]
+        poly = Polyhedron.from_arrays(vertices, faces)
+        answers = []
+        for engine in ('python', 'compiled'):
+            monkeypatch.setenv('CAGE_PLANNER_ENGINE', engine)
+            result = plan_cage(poly, *grasp, all_tunnels=True).to_dict()
+            result.pop('seconds')
+            answers.append(result)
+        assert answers[0] == answers[1]
+
+
+def test_step_limit_in_both_engines():
+    vertices, faces, grasp = CASES['dimpled_dumbbell']
+    poly = Polyhedron.from_arrays(vertices, faces)
+    for engine in ('python', 'compiled'):
+        graph = CagingGraph(poly)
+        s1, s2 = (locate_on_surface(poly, p) for p in grasp)
+        squeezed = squeeze(graph, s1.face, s2.face, s1.point)
+        with pytest.raises(SearchLimitError, match='5 steps'):
+            search.best_first_search(graph, squeezed.node, squeezed.d, max_steps=5,
+                                     engine=engine)
+
+
+def test_engine_choice_is_checked():
+    poly = Polyhedron.from_arrays(*test_solids.c_bracket())
+    graph = CagingGraph(poly)
+    with pytest.raises(ValueError, match='engine'):
+        search.best_first_search(graph, 0, 1.0, engine='fast')
+
+    class Other(CagingGraph):
+        pass
+
+    with pytest.raises(TypeError, match='CagingGraph'):
+        search.best_first_search(Other(poly), 0, 1.0, engine='compiled')
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_set_order_is_cpythons(seed):
+    rng = np.random.default_rng(seed)
+    for count in (1, 5, 9, 40, 300, 3000):
+        span = [10, 1_000, 10 ** 10][seed % 3]
+        values = rng.integers(0, span, size=count).astype(np.int64)
+        if seed >= 3:  # colliding low bits: the perturbed probes
+            values = values * 4096
+        out = np.empty(count, dtype=np.int64)
+        m = kernels.set_order(values, count, out)
+        assert out[:m].tolist() == list(set(values.tolist()))
