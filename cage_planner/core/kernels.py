@@ -32,8 +32,8 @@ edges, when a contact-space minimum needs the ``at_minimum`` hook
 (Section IX.E: rare), at ``max_steps`` and every ``yield_every`` pops (the
 time limit). Its state lives in numpy arrays (:class:`LoopState`), grown
 by doubling inside the loop: the heap, open addressing tables for the seen
-set and the polychoron states (with each pushed polychoron's two lowest
-openings), the closed list; no per-node Python objects.
+set and the polychoron states (8 bytes a slot, at most half full), the
+closed list; no per-node Python objects.
 
 numba compiles each function once per install into its cache directory
 (``cache=True``): lazily, on the first compiled search, or ahead by
@@ -56,7 +56,8 @@ DONE, ESCAPED, EXTRA, MINIMUM, LIMIT, YIELD = range(6)
 N_SCALARS = 7
 
 EMPTY = -1
-EVALUATED, PUSHED = 1, 2
+#: A polychoron table slot holds ``pid`` once evaluated, ``pid | PUSHED`` once pushed.
+PUSHED = np.int64(1 << 62)
 
 
 # ------------------------------------------------------------ closed forms
@@ -304,27 +305,27 @@ def _slot(table, value):
 
 
 @njit(cache=True)
-def insert_keys(table, values, keys, value):
-    """Insert ``keys`` into a table, each with ``value`` (when ``values`` has slots)."""
+def insert_keys(table, keys):
+    """Insert ``keys`` into a set table."""
     for a in range(len(keys)):
-        s = _slot(table, keys[a])
-        table[s] = keys[a]
-        if len(values):
-            values[s] = value
+        table[_slot(table, keys[a])] = keys[a]
 
 
 @njit(cache=True)
-def rehash_polychora(table, values, low1, key1, low2, size):
-    """:func:`rehash` of the polychoron table with its per-slot minima."""
+def insert_polychora(table, pids, bit):
+    """Insert polychora ``pids`` into the polychoron table, with ``bit`` (0 or PUSHED)."""
+    for a in range(len(pids)):
+        table[_pslot(table, pids[a])] = pids[a] | bit
+
+
+@njit(cache=True)
+def rehash_polychora(table, size):
+    """Return the polychoron table moved into ``size`` slots."""
     new = np.full(size, EMPTY, dtype=np.int64)
-    out = (np.zeros(size, dtype=np.int8), np.empty(size), np.empty(size, dtype=np.int64),
-           np.empty(size))
     for e in range(len(table)):
         if table[e] != EMPTY:
-            s = _slot(new, table[e])
-            new[s] = table[e]
-            out[0][s], out[1][s], out[2][s], out[3][s] = values[e], low1[e], key1[e], low2[e]
-    return new, out[0], out[1], out[2], out[3]
+            new[_pslot(new, table[e] & ~PUSHED)] = table[e]
+    return new
 
 
 @njit(cache=True)
@@ -350,19 +351,6 @@ def _heap_grown(h, used):
     """Return the heap arrays ``h`` with twice the slots (2 scratch at the end)."""
     return (_grown(h[0], used), _grown(h[1], used), _grown(h[2], used), _grown(h[3], used),
             _grown(h[4], used))
-
-
-@njit(cache=True)
-def rehash(table, values, size):
-    """Return ``table`` (and per-slot ``values``) moved into ``size`` slots."""
-    new_table = np.full(size, EMPTY, dtype=np.int64)
-    new_values = np.zeros(size, dtype=values.dtype)
-    for e in range(len(table)):
-        if table[e] != EMPTY:
-            s = _slot(new_table, table[e])
-            new_table[s] = table[e]
-            new_values[s] = values[e]
-    return new_table, new_values
 
 
 # --------------------------------------------------------- heapq, on arrays
@@ -452,37 +440,30 @@ def _pop(h, st):
 
 # ------------------------------------------------------------ the loop
 @njit(cache=True)
-def set_minima(pids, ptab, pm1, pk1, pm2, nf, n, floats, ints, interior, parallel2):
-    """Store the two lowest nodes of polychora ``pids`` (pushed by the Python engine)."""
-    keys = np.empty(48, dtype=np.int64)
-    values = np.empty(48)
-    for a in range(len(pids)):
-        c = polychoron_nodes(pids[a], nf, n, floats, ints, interior, parallel2, keys, values)
-        low1, low2, key1 = np.inf, np.inf, -1
-        for b in range(c):
-            if values[b] < low1:
-                low1, low2, key1 = values[b], low1, keys[b]
-            elif values[b] < low2:
-                low2 = values[b]
-        s = _slot(ptab, pids[a])
-        pm1[s], pk1[s], pm2[s] = low1, key1, low2
+def _pslot(table, pid):
+    """Slot of polychoron ``pid`` in the polychoron table (its PUSHED bit ignored)."""
+    mask = len(table) - 1
+    h = np.uint64(pid) * np.uint64(0x9E3779B97F4A7C15)
+    i = np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
+    while table[i] != EMPTY and (table[i] & ~PUSHED) != pid:
+        i = (i + 1) & mask
+    return i
 
 
 @njit(cache=True)
-def _mark(pid, ptab, pval, st):
+def _mark(pid, ptab, st):
     """Count polychoron ``pid`` as evaluated (42 pairs) unless it was."""
-    s = _slot(ptab, pid)
-    if ptab[s] == pid:
+    s = _pslot(ptab, pid)
+    if ptab[s] != EMPTY:
         return
     ptab[s] = pid
-    pval[s] = EVALUATED
     st[S_POLY] += 1
     st[S_PAIRS] += 42
 
 
 @njit(cache=True)
-def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, ptab, pval,
-        pm1, pk1, pm2, x_nodes, x_d, x_parent, x_min):
+def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, ptab,
+        x_nodes, x_d, x_parent, x_min):
     """
     Run Section V's loop until an escape or an event Python must handle; return the status.
 
@@ -504,12 +485,9 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         The open list: d, counter, key, parent, covered (2 spare slots at the end).
     st : (N_SCALARS,) int64
         Scalar state (S_* slots).
-    seen, ptab, pval : arrays
-        The seen set, the polychoron table and its states (EVALUATED, PUSHED).
-    pm1, pk1, pm2 : arrays
-        Per polychoron table slot, once pushed: its lowest opening, that
-        node's key and the second lowest opening (a neighbourhood's minimum
-        without re-evaluating it: the same value, as min is exact).
+    seen, ptab : (2^k,) int64
+        The seen set and the polychoron table (ids, with the PUSHED bit once
+        pushed).
     x_nodes, x_d, x_parent, x_min : arrays
         The closed list and what the trace keeps of it.
 
@@ -519,7 +497,7 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         DONE (open list empty), ESCAPED, EXTRA or MINIMUM (the node at
         ``st[S_STATUS_NODE]`` in X needs Python), LIMIT (max_steps reached)
         or YIELD.
-    h, seen, ptab, pval, pm1, pk1, pm2, x_nodes, x_d, x_parent, x_min : arrays
+    h, seen, ptab, x_nodes, x_d, x_parent, x_min : arrays
         The tables, grown (doubled or more) where they were full.
 
     """
@@ -555,15 +533,14 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist)
         missing = False
         for a in range(m):
-            s = _slot(ptab, plist[a])
-            if ptab[s] != plist[a]:
+            if ptab[_pslot(ptab, plist[a])] == EMPTY:
                 missing = True
+                break
         if missing:
-            if 2 * (st[S_POLY] + m) > len(ptab):
-                ptab, pval, pm1, pk1, pm2 = rehash_polychora(ptab, pval, pm1, pk1, pm2,
-                                                             4 * len(ptab))
+            while 2 * (st[S_POLY] + m) > len(ptab):
+                ptab = rehash_polychora(ptab, 2 * len(ptab))
             for a in range(m):
-                _mark(plist[a], ptab, pval, st)
+                _mark(plist[a], ptab, st)
             for e in range(min(window - 1, st[S_HEAP])):
                 if hv[e]:
                     continue
@@ -571,35 +548,27 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
                 x = hk[e] // n
                 y = hk[e] - x * n
                 more = (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
-                if 2 * (st[S_POLY] + more) > len(ptab):
-                    ptab, pval, pm1, pk1, pm2 = rehash_polychora(ptab, pval, pm1, pk1, pm2,
-                                                                 4 * len(ptab))
+                while 2 * (st[S_POLY] + more) > len(ptab):
+                    ptab = rehash_polychora(ptab, 2 * len(ptab))
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
                     for ja in range(inc_ptr[y], inc_ptr[y + 1]):
                         j = inc_faces[ja]
-                        _mark(i * nf + j if i <= j else j * nf + i, ptab, pval, st)
+                        _mark(i * nf + j if i <= j else j * nf + i, ptab, st)
         for a in range(m):  # Definition 9 edges, in the Python engine's order
-            s = _slot(ptab, plist[a])
-            if pval[s] == PUSHED:
+            s = _pslot(ptab, plist[a])
+            if ptab[s] & PUSHED:
                 continue
-            pval[s] = PUSHED
+            ptab[s] = plist[a] | PUSHED
             c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
                                  keys, values)
             if st[S_HEAP] + c + 2 > len(h[0]) - 2:
                 h = _heap_grown(h, st[S_HEAP])
                 hk, hv = h[2], h[4]
             if 2 * (st[S_SEEN] + c) > len(seen):
-                seen = _rehash_set(seen, 4 * len(seen))
-            # its two lowest nodes, for the neighbourhood minima of later pops
-            low1, low2, key1 = np.inf, np.inf, -1
+                seen = _rehash_set(seen, 2 * len(seen))
             for b in range(c):
                 push(h, st, seen, keys[b], values[b], position)
-                if values[b] < low1:
-                    low1, low2, key1 = values[b], low1, keys[b]
-                elif values[b] < low2:
-                    low2 = values[b]
-            pm1[s], pk1[s], pm2[s] = low1, key1, low2
         if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
             at = np.searchsorted(extra_keys, node)
             if at < len(extra_keys) and extra_keys[at] == node:
@@ -609,12 +578,13 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
             x_min[position] = x_d[parent]
         else:  # the lowest neighbour, over the polychora at the node
-            lowest = np.inf  # each polychoron's lowest node other than this one
+            lowest = np.inf  # the nodes on the polychora at the node, re-evaluated
             for a in range(m):
-                s = _slot(ptab, plist[a])
-                low = pm2[s] if pk1[s] == node else pm1[s]
-                if low < lowest:
-                    lowest = low
+                c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
+                                     keys, values)
+                for b in range(c):
+                    if keys[b] != node and values[b] < lowest:
+                        lowest = values[b]
             x = node // n
             y = node - x * n
             first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
@@ -634,7 +604,7 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         if yield_every > 0 and pops >= yield_every:
             status = YIELD
             break
-    return status, h, seen, ptab, pval, pm1, pk1, pm2, x_nodes, x_d, x_parent, x_min
+    return status, h, seen, ptab, x_nodes, x_d, x_parent, x_min
 
 
 class LoopState:
@@ -654,16 +624,10 @@ class LoopState:
         self.ints = np.ascontiguousarray(tables.ints, dtype=np.int64)
         self.inc_ptr, self.inc_faces = graph.incidence()
         self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
-        poly = graph.poly
-        self.n_faces, self.n_features = poly.n_faces, graph.n_features
-        self.interior, self.parallel2 = poly.tol.interior, poly.tol.parallel ** 2
         self.st = np.zeros(N_SCALARS, dtype=np.int64)
         self.h = _heap(1024)
         self.seen = np.full(4096, EMPTY, dtype=np.int64)
         self.ptab = np.full(4096, EMPTY, dtype=np.int64)
-        self.pval = np.zeros(4096, dtype=np.int8)
-        self.pm1, self.pk1, self.pm2 = (np.empty(4096), np.empty(4096, dtype=np.int64),
-                                        np.empty(4096))
         self.x = (np.empty(1024, dtype=np.int64), np.empty(1024), np.empty(1024, dtype=np.int64),
                   np.empty(1024))
 
@@ -692,19 +656,15 @@ class LoopState:
             for array, column in zip(self.h, (d, c, k, p)):
                 array[:len(open_list)] = column
         st[S_HEAP] = len(open_list)
-        insert_keys(self.seen, self.pval[:0], np.fromiter(seen, dtype=np.int64), 0)
+        insert_keys(self.seen, np.fromiter(seen, dtype=np.int64))
         st[S_SEEN] = len(seen)
         st[S_COUNTER] = counter
         size = len(self.ptab)
         while 2 * len(evaluated) + 2 > size:
             size *= 2
-        self.rehash_polychora(size)
-        insert_keys(self.ptab, self.pval, np.fromiter(evaluated - pushed, dtype=np.int64),
-                    EVALUATED)
-        pushed = np.fromiter(pushed, dtype=np.int64)
-        insert_keys(self.ptab, self.pval, pushed, PUSHED)
-        set_minima(pushed, self.ptab, self.pm1, self.pk1, self.pm2, self.n_faces,
-                   self.n_features, self.floats, self.ints, self.interior, self.parallel2)
+        self.ptab = rehash_polychora(self.ptab, size)
+        insert_polychora(self.ptab, np.fromiter(evaluated - pushed, dtype=np.int64), 0)
+        insert_polychora(self.ptab, np.fromiter(pushed, dtype=np.int64), PUSHED)
         st[S_POLY] = len(evaluated)
         count = len(closed[0])
         size = len(self.x[0])
@@ -716,11 +676,6 @@ class LoopState:
             array[:count] = column
         st[S_NX] = count
 
-    def rehash_polychora(self, size: int) -> None:
-        """Move the polychoron table into ``size`` slots."""
-        self.ptab, self.pval, self.pm1, self.pk1, self.pm2 = rehash_polychora(
-            self.ptab, self.pval, self.pm1, self.pk1, self.pm2, size)
-
     def ensure_room(self, more: int) -> None:
         """Make room for ``more`` pushes in the heap and the seen set."""
         st = self.st
@@ -730,7 +685,7 @@ class LoopState:
             size = len(self.seen)
             while 2 * (st[S_SEEN] + more) > size:
                 size *= 2
-            self.seen, _ = rehash(self.seen, np.zeros(len(self.seen), dtype=np.int8), size)
+            self.seen = _rehash_set(self.seen, size)
 
     def push(self, keys, values, parent: int) -> None:
         """Push ``keys`` (openings ``values``) in order, unless seen (the Python hooks' pushes)."""

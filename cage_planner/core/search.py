@@ -55,10 +55,12 @@ LOOKAHEAD_LONG = 128
 #: Engines of :func:`best_first_search` (module doc).
 ENGINES = ('auto', 'compiled', 'python')
 
-#: Pops after which ``engine='auto'`` loads the compiled loop (numba's import and the
-#: cached kernels: about 0.35 s of CPU, the Python engine's cost of some 4,000 pops)
-#: and hands the search over to it, when it is not loaded yet.
-HANDOFF = 2000
+#: Pops after which ``engine='auto'`` loads the compiled loop and hands the search
+#: over to it, when the kernels are not loaded in the process yet: numba's import and
+#: loading the cached kernels take about 0.7 s of CPU (measured), the Python engine's
+#: cost of some 10,000 pops; a search still running after HANDOFF pops is likely a
+#: big one, and 4,000 pops bound what a search that ends just after it overpays.
+HANDOFF = 4000
 
 #: The compiled loop returns to Python every YIELD_EVERY pops when a time limit is set.
 YIELD_EVERY = 1024
@@ -256,11 +258,9 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     state.per_node], dtype=np.int64)
     geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
     while True:
-        (status, state.h, state.seen, state.ptab, state.pval, state.pm1, state.pk1, state.pm2,
-         *x) = kernels.run(state.floats, state.ints, state.inc_ptr, state.inc_faces,
-                                 graph.tunnel_nodes(), geo, cfg, state.h, st, state.seen,
-                                 state.ptab, state.pval, state.pm1, state.pk1, state.pm2,
-                                 *state.x)
+        status, state.h, state.seen, state.ptab, *x = kernels.run(
+            state.floats, state.ints, state.inc_ptr, state.inc_faces, graph.tunnel_nodes(), geo,
+            cfg, state.h, st, state.seen, state.ptab, *state.x)
         state.x = x_nodes, x_d, x_parent, x_min = tuple(x)
         if status in (kernels.DONE, kernels.ESCAPED):
             break
