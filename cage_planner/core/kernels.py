@@ -219,7 +219,9 @@ def _set_insert(table, mask, value, check):
 @njit(cache=True)
 def set_order(values, count, out):
     """
-    Write ``list(set(values[:count]))`` (non-negative ints) into ``out``; return its length.
+    Write the iteration order of a Python set of ``values[:count]`` into ``out``; return m.
+
+    ``values`` are non-negative ints (so their hash is their value).
 
     A port of CPython 3.11's set of small ints (setobject.c): a table of 8
     slots, 10 linear probes then perturbed probing, resized to the next
@@ -257,9 +259,9 @@ def set_order(values, count, out):
 @njit(cache=True)
 def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out):
     """
-    Write ``CagingGraph.polychora(key)``, in its order, into ``out``; return its length.
+    Write the polychora at node ``key``, in ``CagingGraph.polychora`` order, into ``out``.
 
-    Ids ``i * nf + j`` (``i <= j``) for every face i at feature x and j at y
+    Returns their number. Ids ``i * nf + j`` (``i <= j``) for every face i at x and j at y
     (Definition 9), inserted ``for i in faces(x) for j in faces(y)``.
     """
     x = key // n
@@ -507,7 +509,6 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
     per_node = cfg[8]
     scratch = np.empty(per_node, dtype=np.int64)
     plist = np.empty(per_node, dtype=np.int64)
-    other = np.empty(per_node, dtype=np.int64)
     keys = np.empty(48, dtype=np.int64)
     values = np.empty(48)
     hk, hv = h[2], h[4]

@@ -298,7 +298,7 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
 
 
 def _trace(graph, closed, pairs_before: int, t0: float) -> SearchTrace:
-    """The :class:`SearchTrace` of a compiled search's closed list."""
+    """Return the :class:`SearchTrace` of a compiled search's closed list."""
     nodes, d, parent, min_nb, nodes_evaluated = closed
     return SearchTrace(
         nodes=nodes, d=d, parent=parent, min_neighbour_d=min_nb,
