@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import heapq
+import importlib.util
 import itertools
 import os
 import sys
@@ -230,9 +231,7 @@ def _handoff(engine: str | None, graph) -> int | None:
         raise TypeError(f'the compiled engine searches a CagingGraph, not {type(graph).__name__}')
     if engine == 'compiled' or f'{__package__}.kernels' in sys.modules:
         return 0
-    try:  # auto: numba is an optional dependency
-        import numba  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec('numba') is None:  # auto: numba is optional; not imported here
         return None
     return HANDOFF
 
