@@ -13,7 +13,11 @@ flake8-docstrings, flake8-builtins, flake8-comprehensions) in the venv this
 test is skipped, saying so.
 """
 
+import json
 from pathlib import Path
+import subprocess
+import sys
+import textwrap
 
 import pytest
 
@@ -35,15 +39,32 @@ AMENT_STYLE = [
 ]
 
 
+def _in_fresh_process(code):
+    """
+    Run linter ``code`` in a new interpreter; return the JSON pair it prints last.
+
+    flake8 checks files in a multiprocessing pool that forks; forked from this
+    test process, which by now holds threads of other tests (ROS executors,
+    dask, tqdm), a child can inherit a held lock and the pool hang for good
+    (seen: test_flake8 hung after test_batch). A fresh process has no threads.
+    """
+    proc = subprocess.run([sys.executable, '-c', 'import json\n' + textwrap.dedent(code)],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
 @pytest.mark.flake8
 @pytest.mark.linter
 def test_flake8():
     pytest.importorskip(
         'flake8', reason='flake8 is not installed in the venv (ament_flake8 needs it)')
-    from ament_flake8.main import main_with_errors
-    rc, errors = main_with_errors(argv=[str(ROOT / p) for p in AMENT_STYLE])
-    assert rc == 0, f'found {len(errors)} code style errors / warnings:\n' + '\n'.join(
-        map(str, errors))
+    rc, errors = _in_fresh_process(f"""
+        from ament_flake8.main import main_with_errors
+        rc, errors = main_with_errors(argv={[str(ROOT / p) for p in AMENT_STYLE]!r})
+        print(json.dumps([rc, [str(e) for e in errors]]))
+        """)
+    assert rc == 0, f'found {len(errors)} code style errors / warnings:\n' + '\n'.join(errors)
 
 
 @pytest.mark.linter
@@ -53,10 +74,13 @@ def test_pyflakes_everywhere():
     # columns. (The ament style above covers the package, not all tests and
     # benches.)
     pytest.importorskip('flake8', reason='flake8 is not installed in the venv')
-    from flake8.api import legacy
-    everything = legacy.get_style_guide(select=['F', 'E9'])
-    report = everything.check_files([str(ROOT / p) for p in
-                                     ('cage_planner', 'bench', 'test', 'conftest.py')])
-    assert report.total_errors == 0
-    columns = legacy.get_style_guide(select=['E501'], max_line_length=100)
-    assert columns.check_files([str(ROOT / 'cage_planner'), str(ROOT / 'bench')]).total_errors == 0
+    paths = [str(ROOT / p) for p in ('cage_planner', 'bench', 'test', 'conftest.py')]
+    wide = [str(ROOT / 'cage_planner'), str(ROOT / 'bench')]
+    flakes, columns = _in_fresh_process(f"""
+        from flake8.api import legacy
+        flakes = legacy.get_style_guide(select=['F', 'E9']).check_files({paths!r})
+        columns = legacy.get_style_guide(select=['E501'], max_line_length=100)
+        print(json.dumps([flakes.total_errors, columns.check_files({wide!r}).total_errors]))
+        """)
+    assert flakes == 0
+    assert columns == 0

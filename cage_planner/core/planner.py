@@ -202,9 +202,11 @@ class _Progress:
         """Report between phases (``level``: the opening reached), throttled the same way."""
         self._maybe(level)
 
-    def __call__(self, steps: int, nodes: int, level: float) -> None:
-        if level > self.best:
-            self.best = level
+    def __call__(self, steps: int, nodes: int, level: float, peak: float | None = None) -> None:
+        # peak: the largest opening since the last call, when calls skip pops (compiled loop)
+        top = level if peak is None else max(level, peak)
+        if top > self.best:
+            self.best = top
         self.steps, self.nodes = steps, nodes
         self._maybe(level)
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from trimesh.triangles import closest_point
 
 from .exceptions import GraspRequestError
 from .graph_protocol import SearchGraph, SqueezeGraph
@@ -99,6 +98,7 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
         raise GraspRequestError(
             f'finger point {p.tolist()} is off the surface: at least {gap:.6g} from the '
             f"surface (outside the object's bounding box); the limit is {limit:.3g}")
+    from trimesh.triangles import closest_point  # trimesh loads lazily (README, performance)
     work, frame = poly.working, poly.frame
     p_work = frame.to_working(p)
     triangles = work.vertices[work.faces]
