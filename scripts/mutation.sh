@@ -8,22 +8,29 @@
 # folder, configures mutmut (requirements-mutation.txt, installed into .venv
 # here on first use) to mutate only MODULE, runs it with the given tests, and
 # prints the score: killed / (killed + survived + timed out). Surviving
-# mutants are listed; `cd <printed folder> && ../.venv/bin/mutmut show NAME`
+# mutants are listed; `cd <printed folder> && $VENV/bin/mutmut show NAME`
 # shows one.
+#
+# CAGE_VENV=/path/to/.venv uses that venv (a git worktree sharing the main
+# tree's venv) instead of this tree's .venv, and skips scripts/setup.sh; the
+# copied tree's own package is still what is tested (the tests run from it).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 (( $# >= 2 )) || { echo "usage: $0 MODULE.py TEST [TEST ...]" >&2; exit 2; }
 module="$1"; shift
 
-bash "$ROOT/scripts/setup.sh"
-"$ROOT/.venv/bin/python" -m pip install -q --disable-pip-version-check \
+VENV="${CAGE_VENV:-$ROOT/.venv}"
+if [[ -z "${CAGE_VENV:-}" ]]; then
+    bash "$ROOT/scripts/setup.sh"
+fi
+"$VENV/bin/python" -m pip install -q --disable-pip-version-check \
     -r "$ROOT/requirements-mutation.txt"
 
 work="$(mktemp -d /tmp/cage-mutation.XXXXXX)"
 cd "$ROOT"
 git ls-files -co --exclude-standard -z | xargs -0 cp --parents -t "$work"
 cd "$work"
-"$ROOT/.venv/bin/python" - "$module" "$@" << 'EOF'
+"$VENV/bin/python" - "$module" "$@" << 'EOF'
 import glob
 import sys
 
@@ -39,9 +46,9 @@ with open('setup.cfg', 'a') as cfg:
 EOF
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( $$ % 100 + 1 ))}"
-"$ROOT/.venv/bin/mutmut" run --max-children "$(nproc)" > mutmut.log 2>&1 || true
-"$ROOT/.venv/bin/mutmut" results --all true > results.txt 2>/dev/null || true
-"$ROOT/.venv/bin/python" - "$module" << 'EOF'
+"$VENV/bin/mutmut" run --max-children "$(nproc)" > mutmut.log 2>&1 || true
+"$VENV/bin/mutmut" results --all true > results.txt 2>/dev/null || true
+"$VENV/bin/python" - "$module" << 'EOF'
 import collections
 import sys
 
