@@ -4,25 +4,65 @@ Each trace is what best-first search would pop on a small graph given by an
 explicit adjacency; the expected punctures are read off by hand from
 Definition 13 (a local maximum higher than every earlier puncture-related
 local maximum).
+
+Ties: the analysis treats openings within eps of each other as equal
+(analysis module doc). The tie tests use the stub tolerance EPS = 2**-10, a
+power of two, so that openings like ``3 - EPS`` and the analysis's own
+``3 - eps`` are the same float and a difference of exactly EPS is exact.
 """
 
 import numpy as np
 import pytest
 
 from cage_planner.core.analysis import analyse_closed_list
-from cage_planner.core.search import SearchTrace
+from cage_planner.core.search import best_first_search, SearchTrace
 from support.graph_stub import GraphStub
 
+EPS = 2.0 ** -10
 
-def make_trace(d, parent, min_nb):
+
+def make_trace(d, parent, min_nb, nodes=None):
     n = len(d)
-    return SearchTrace(nodes=np.arange(n), d=np.asarray(d, float),
+    return SearchTrace(nodes=np.arange(n) if nodes is None else np.asarray(nodes),
+                       d=np.asarray(d, float),
                        parent=np.asarray(parent), min_neighbour_d=np.asarray(min_nb, float),
                        escaped=d[-1] == 0.0, nodes_evaluated=n, pairs_evaluated=n, seconds=0.0)
 
 
 def chain_adjacency(n):
     return {i: {j for j in (i - 1, i + 1) if 0 <= j < n} for i in range(n)}
+
+
+def chain_analysis(d, eps=EPS):
+    """Analyse a path graph 0 - 1 - ... - n-1 popped in order (one open node at a time)."""
+    n = len(d)
+    min_nb = [min(d[j] for j in chain_adjacency(n)[i]) for i in range(n)]
+    trace = make_trace(d, [-1] + list(range(n - 1)), min_nb)
+    return analyse_closed_list(GraphStub(chain_adjacency(n), eps=eps), trace)
+
+
+def graph_trace(adjacency, value, order):
+    """
+    The trace of a hand-derived pop order on a graph.
+
+    Each node's parent is its earliest-popped neighbour (the one that pushed
+    it), its min_neighbour_d the smallest opening next to it.
+    """
+    position = {node: p for p, node in enumerate(order)}
+    parent = [-1] + [min(position[m] for m in adjacency[node] if position[m] < position[node])
+                     for node in order[1:]]
+    min_nb = [min(value[m] for m in adjacency[node]) for node in order]
+    return make_trace([value[node] for node in order], parent, min_nb, nodes=order)
+
+
+# v0 = 0 (1) - saddle 1 (5) - plateau 2, 3, 4 at 3, where 3 also touches 5 (2):
+# pop 0, 1, 2, 3 (opens 4 at 3 and 5 at 2), 5 (lower, opens 6), 4, 6 (6), escape 7.
+# Node 3 has a lower neighbour, so the plateau {2, 3, 4} is no minimum although
+# its first (2) and last (4) members are candidates; 5 is one.
+FALSE_PLATEAU = ({0: {1}, 1: {0, 2}, 2: {1, 3}, 3: {2, 4, 5}, 4: {3}, 5: {3, 6}, 6: {5, 7},
+                  7: {6}},
+                 [1.0, 5.0, 3.0, 3.0, 3.0, 2.0, 6.0, 0.0],
+                 [0, 1, 2, 3, 5, 4, 6, 7])
 
 
 def test_definition_13_on_a_chain():
@@ -39,6 +79,9 @@ def test_definition_13_on_a_chain():
     assert [p.sigma for p in result.punctures] == [3, 4, 5]
     assert result.minima_positions.tolist() == [0, 4, 6]
     assert result.minima_before(5).tolist() == [0, 4]
+    # "popped before X[position]": a minimum at the position itself is not
+    assert result.minima_before(4).tolist() == [0]
+    assert result.minima_before(6).tolist() == [0, 4]
 
 
 def test_lower_local_maximum_is_not_a_puncture():
@@ -104,3 +147,121 @@ def test_single_puncture_is_initial_and_maximal(d):
     result = analyse_closed_list(GraphStub(chain_adjacency(n)), trace)
     assert len(result.punctures) == 1
     assert result.punctures[0].sigma == max(d)
+
+
+def test_a_drop_of_exactly_eps_is_a_plateau_and_a_larger_one_a_descent():
+    # 1 3 3-EPS 4 0: 3-EPS is not below the running max 3 by more than EPS,
+    # so no descent at 3: only the escape's drop from 4 (puncture at pos 3).
+    # The node at 3-EPS has neighbours 3 and 4; its plateau (3, 3-EPS: exactly
+    # EPS apart) holds pos 1, which touches v0 (1) below: no minimum.
+    exact = chain_analysis([1, 3, 3 - EPS, 4, 0])
+    assert [p.position for p in exact.punctures] == [3]
+    assert exact.minima_positions.tolist() == [0]
+    # 1 3 3-2EPS 4 0: a descent at 3 (puncture at pos 1), and 3-2EPS is a
+    # plateau of its own whose neighbours (3, 4) are higher: a minimum.
+    wider = chain_analysis([1, 3, 3 - 2 * EPS, 4, 0])
+    assert [p.position for p in wider.punctures] == [1, 3]
+    assert [p.sigma for p in wider.punctures] == [3, 4]
+    assert wider.minima_positions.tolist() == [0, 2]
+
+
+def test_a_basin_tilted_by_exactly_eps_is_one_minimum():
+    # 1 4 2 2-EPS 5 0: the nodes at 2 and 2-EPS are one plateau (EPS apart);
+    # 2's lowest neighbour 2-EPS is not lower than 2 by more than EPS, so the
+    # plateau is a minimum, reported once, at its first-popped member (pos 2).
+    exact = chain_analysis([1, 4, 2, 2 - EPS, 5, 0])
+    assert exact.minima_positions.tolist() == [0, 2]
+    assert [p.position for p in exact.punctures] == [1, 4]
+    # tilted by 2EPS: 2 has a lower neighbour; 2-2EPS alone is the minimum
+    wider = chain_analysis([1, 4, 2, 2 - 2 * EPS, 5, 0])
+    assert wider.minima_positions.tolist() == [0, 3]
+
+
+def test_a_level_exactly_eps_above_the_last_puncture_is_the_same_puncture():
+    # 1 3 2 3+EPS 2.5 5 0: descents at running max 3 (pos 2), 3+EPS (pos 4)
+    # and 5 (pos 6). 3+EPS is within EPS of the puncture at 3: one puncture.
+    exact = chain_analysis([1, 3, 2, 3 + EPS, 2.5, 5, 0])
+    assert [p.position for p in exact.punctures] == [1, 5]
+    assert [p.sigma for p in exact.punctures] == [3, 5]
+    # 3+2EPS is a new puncture (pos 3, the parent of the descent at pos 4)
+    wider = chain_analysis([1, 3, 2, 3 + 2 * EPS, 2.5, 5, 0])
+    assert [p.position for p in wider.punctures] == [1, 3, 5]
+    assert [p.sigma for p in wider.punctures] == [3, 3 + 2 * EPS, 5]
+
+
+def test_a_saddle_plateau_tilted_by_eps_reports_the_member_nearest_the_basin():
+    # 1 5 5-EPS 2 6 0: the saddle is the plateau {5, 5-EPS}; the descent at
+    # pos 3 has level 5, floor 5-EPS, and its parent (pos 2, at 5-EPS exactly
+    # on the floor) is the saddle grasp the tree crossed.
+    result = chain_analysis([1, 5, 5 - EPS, 2, 6, 0])
+    assert [p.position for p in result.punctures] == [2, 4]
+    assert [p.sigma for p in result.punctures] == [5 - EPS, 6]
+
+
+def test_minima_after_a_plateau_are_still_found():
+    # 1 4 2 2 5 3 6 0: a plateau minimum at 2 (pos 2, 3: its second member
+    # is skipped), then a later minimum at 3 (pos 5, neighbours 5 and 6).
+    result = chain_analysis([1, 4, 2, 2, 5, 3, 6, 0])
+    assert result.minima_positions.tolist() == [0, 2, 5]
+    assert [p.sigma for p in result.punctures] == [4, 5, 6]
+
+
+def test_a_plateau_with_one_lower_member_is_no_minimum_whatever_its_other_members():
+    result = analyse_closed_list(GraphStub(FALSE_PLATEAU[0], eps=EPS), graph_trace(*FALSE_PLATEAU))
+    # positions: 0 1 2 3 | 4 = node 5 (the minimum at 2) | 5 = node 4 | 6 7
+    assert result.minima_positions.tolist() == [0, 4]
+    # descents below 5 from pos 2 on (saddle pos 1); the escape below 6 (pos 6)
+    assert [p.position for p in result.punctures] == [1, 6]
+
+
+def test_v0_on_a_plateau_with_a_way_down_is_no_minimum():
+    # 2 2 0: v0 slides along the plateau to a node next to the escape. No
+    # immobilizing grasp at all; the positions still index the closed list.
+    d = [2.0, 2.0, 0.0]
+    trace = make_trace(d, [-1, 0, 1], [2.0, 0.0, 2.0])
+    result = analyse_closed_list(GraphStub(chain_adjacency(3), eps=EPS), trace)
+    assert result.minima_positions.tolist() == []
+    assert trace.nodes[result.minima_positions].tolist() == []
+    assert trace.nodes[result.minima_before(2)].tolist() == []
+    assert [(p.position, p.sigma) for p in result.punctures] == [(1, 2.0)]
+
+
+def test_the_hand_derived_pop_order_is_the_searchs():
+    adjacency, value, order = FALSE_PLATEAU
+    trace = best_first_search(GraphStub(adjacency, d=value, eps=EPS), 0, value[0])
+    hand = graph_trace(*FALSE_PLATEAU)
+    assert trace.nodes.tolist() == order
+    assert trace.parent.tolist() == hand.parent.tolist() == [-1, 0, 1, 2, 3, 3, 4, 6]
+
+
+def test_the_first_descent_after_a_rise_has_its_saddle_as_parent():
+    # Why analysis._saddle_on_tree_path never walks past the parent: in Prim's
+    # order, let the running maximum rise to M at pop R and the first descent
+    # (d < M - eps) after R be pop i. Its parent P pushed it, so P was popped
+    # after R (else i, below M, would have been popped before R) and before i,
+    # hence is no descent: d(P) >= M - eps. Checked on best-first searches of
+    # random trees plus chords, openings 1..4 shifted by 0, EPS/2 or +-EPS
+    # (ties) and one escape.
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(200):
+        n = int(rng.integers(3, 12))
+        adjacency = {i: set() for i in range(n)}
+        edges = [(i, int(rng.integers(0, i))) for i in range(1, n)]
+        edges += [tuple(int(k) for k in rng.integers(0, n, 2)) for _ in range(n // 2)]
+        for a, b in edges:
+            if a != b:
+                adjacency[a].add(b)
+                adjacency[b].add(a)
+        value = rng.integers(1, 5, n) + rng.choice([0.0, EPS / 2, EPS, -EPS], n)
+        value[int(rng.integers(1, n))] = 0.0
+        trace = best_first_search(GraphStub(adjacency, d=value, eps=EPS), 0, value[0])
+        running_max, rose = trace.d[0], True  # v0 sets the first maximum
+        for i in range(1, len(trace.d)):
+            if trace.d[i] < running_max - EPS and rose:
+                assert trace.d[trace.parent[i]] >= running_max - EPS
+                checked += 1
+                rose = False
+            if trace.d[i] > running_max:
+                running_max, rose = trace.d[i], True
+    assert checked >= 200  # every search ends with a descent: the drop to its escape

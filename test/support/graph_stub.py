@@ -15,11 +15,12 @@ class GraphStub:
     bench's eager baseline does), so ``best_first_search`` runs on it.
     Openings default to NaN for the analysis tests, which read them from the
     trace; a node of opening 0 is an escape. The plateau tolerance is
-    ``TOL.plateau`` (scale 1).
+    ``TOL.plateau`` (scale 1) unless ``eps`` is given (a power of two makes
+    openings such as ``3 - eps`` exact, for ties at exactly eps).
     """
 
-    def __init__(self, adjacency, d=None):
-        self.poly = SimpleNamespace(plateau_eps=TOL.plateau * 1.0)
+    def __init__(self, adjacency, d=None, eps=TOL.plateau * 1.0):
+        self.poly = SimpleNamespace(plateau_eps=float(eps))
         self.pairs_evaluated = 0
         self._adjacency = adjacency
         self._d = d
