@@ -125,6 +125,30 @@ def test_invariance_under_rigid_motion_and_scale(results, name, seed):
         assert np.allclose(moved.immobilizing.p1, apply(matrix, base.immobilizing.p1), atol=1e-9 * scale)
 
 
+@pytest.mark.parametrize("name", CAGED)
+@pytest.mark.parametrize("scale", [1e-3, 1e3])
+def test_the_plateau_tolerance_scales_with_the_mesh(results, name, scale):
+    # A mesh in millimetres read as metres (1e3) or the reverse (1e-3): every
+    # tie and plateau of the closed list is the same relative to the object's
+    # size, so the search pops the same sequence and the analysis finds the
+    # same punctures and minima at the same steps; sigmas scale exactly (to
+    # rounding). eps must be proportional: plateau / scale would be 1e-9 /
+    # 9.4e-5 m = 1.1e-5 m on the 1e-3 crossed grooves (scale: the bounding
+    # box diagonal), half its opening sigma_0 = 2.2e-5 m.
+    base_poly, p1, p2 = bundled(name)
+    mesh = bundled_meshes.load(name)
+    poly = Polyhedron.from_arrays(mesh.vertices * scale, mesh.faces)
+    assert poly.plateau_eps == pytest.approx(scale * base_poly.plateau_eps, rel=1e-12)
+    moved = plan_cage(poly, p1 * scale, p2 * scale)
+    base = results[name]
+    assert moved.caged
+    assert (moved.steps, moved.puncture_steps, moved.minima_steps) == (
+        base.steps, base.puncture_steps, base.minima_steps)
+    sigmas = [s.sigma for s in [moved.initial, *moved.intermediate, moved.maximal]]
+    base_sigmas = [s.sigma for s in [base.initial, *base.intermediate, base.maximal]]
+    assert sigmas == pytest.approx([scale * s for s in base_sigmas], rel=1e-9)
+
+
 def test_swapping_the_fingers_changes_no_sigma(results):
     poly, p1, p2 = bundled("dimpled_dumbbell")
     swapped = plan_cage(poly, p2, p1)
