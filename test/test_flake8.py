@@ -30,6 +30,7 @@ AMENT_STYLE = [
     'test/test_markers.py', 'test/test_cli_objects.py', 'cage_planner/app/loading.py',
     'test/test_node_faults.py', 'bench/node_faults.py',
     'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
+    'test/test_caging_sets.py',
 ]
 
 

@@ -49,3 +49,32 @@ class GraphStub:
             keys = sorted(self._adjacency.get(node, ()) | {node})
             out.append((keys, [self._opening(k) for k in keys]))
         return out
+
+
+class RecordGraphStub(GraphStub):
+    """
+    A GraphStub whose nodes are grasps, for the result assembly (caging_sets).
+
+    Node k is the vertex pair (2k, 2k + 1) (``features``) with the fingers at
+    ``centre +- (0, 0, d_k / 2)``: finger x above for even k, below for odd k
+    (the stored order of odd nodes is the reverse of the even ones', so
+    orienting them near another grasp swaps them). Labels are ``"vertex i"``.
+    """
+
+    CENTRE = np.array([10.0, 0.0, 0.0])
+
+    def __init__(self, adjacency, d, eps=TOL.plateau * 1.0):
+        super().__init__(adjacency, d=d, eps=eps)
+        self.poly.feature_kind = lambda feature: 0
+        self.poly.feature_label = lambda feature: f'vertex {int(feature)}'
+
+    def features(self, node):
+        return 2 * int(node), 2 * int(node) + 1
+
+    def record(self, node):
+        d = self._opening(node)
+        up = self.CENTRE + [0.0, 0.0, d / 2]
+        down = self.CENTRE - [0.0, 0.0, d / 2]
+        x, y = self.features(node)
+        p1, p2 = (up, down) if int(node) % 2 == 0 else (down, up)
+        return SimpleNamespace(key=int(node), x=x, y=y, p1=p1, p2=p2, d=d)
