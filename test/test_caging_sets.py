@@ -196,18 +196,22 @@ def test_plan_cage_at_node_passes_its_limits_to_the_search():
 
 def test_plan_cage_at_node_on_a_false_minimum_adds_its_tunnel_by_default():
     # the C bracket's apex grasp (test_tunnels): contact space alone calls it
-    # caged; its tunnel (the fingers meet, finger 1 moving) says it is not
+    # caged, opening 2 (c - hb) = 0.030 m, sigma_max 2c = 0.040 m by hand; a
+    # tunnel for each finger (retracted along the grasp line, it reaches the
+    # other finger: they meet) says it is not
     poly = Polyhedron.from_arrays(*c_bracket(0.03, 0.02, 0.006, 0.008, 0.005))
     low, high = (int(np.argmin(np.linalg.norm(poly.vertices - p, axis=1)))
                  for p in ([0, 0, -0.015], [0, 0, 0.015]))
     graph = CagingGraph(poly)
-    key = min(low, high) * poly.n_features + max(low, high)
-    assert graph.features(key) == (min(low, high), max(low, high))
+    key = graph.key(low, high)
     free = plan_cage_at_node(graph, key)
-    assert not free.caged and len(free.tunnels) >= 1
+    assert not free.caged and free.escape.distance == 0.0
+    assert sorted(t['moved_finger'] for t in free.tunnels) == [1, 2]
     assert all(t['fingers_meet'] and t['end']['distance'] == 0.0 for t in free.tunnels)
     contact = plan_cage_at_node(CagingGraph(poly), key, tunnels=False)
     assert contact.caged and contact.tunnels == []
+    assert contact.immobilizing.distance == pytest.approx(0.030)
+    assert contact.maximal.sigma == pytest.approx(0.040)
 
 
 def test_an_escape_node_is_not_searched():
@@ -275,11 +279,11 @@ def test_json_form_of_tunnels():
     poly = Polyhedron.from_arrays(*c_bracket(0.03, 0.02, 0.006, 0.008, 0.005))
     r = plan_cage(poly, [0.0, 0.0, -0.015], [0.0, 0.0, 0.015])
     data = json.loads(json.dumps(r.to_dict()))
-    assert data['tunnels'] == r.tunnels and len(r.tunnels) >= 1
+    assert data['tunnels'] == r.tunnels
+    assert sorted(t['moved_finger'] for t in r.tunnels) == [1, 2]  # test_tunnels
     for tunnel in data['tunnels']:
         assert list(tunnel) == ['start', 'end', 'moved_finger', 'fingers_meet', 'hit']
         assert list(tunnel['start']) == GRASP_KEYS and list(tunnel['end']) == GRASP_KEYS
-        assert tunnel['moved_finger'] in (1, 2)
         # the fingers meet (test_tunnels): the end is an escape, no material hit
         assert tunnel['fingers_meet'] is True and tunnel['hit'] is None
         assert tunnel['end']['distance'] == 0.0
