@@ -11,6 +11,12 @@
 # mutants are listed; `cd <printed folder> && $VENV/bin/mutmut show NAME`
 # shows one.
 #
+# mutmut runs, for each mutant, only the tests that called the mutated
+# function in its stats run. A module-scoped fixture is computed in the first
+# test that asks for it, so the other tests reading it are not run for that
+# function's mutants: a listed survivor may be one such a test would kill.
+# Tests meant to guard a module compute their own results.
+#
 # CAGE_VENV=/path/to/.venv uses that venv (a git worktree sharing the main
 # tree's venv) instead of this tree's .venv, and skips scripts/setup.sh; the
 # copied tree's own package is still what is tested (the tests run from it).

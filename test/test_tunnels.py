@@ -108,7 +108,8 @@ def test_enumeration_drops_false_immobilizing_grasps(bracket):
     free = find_immobilizing_grasps(bracket)
     apexes = {vertex_at(bracket, APEX_LOW), vertex_at(bracket, APEX_HIGH)}
     as_pair = lambda r: set(r.grasp.feature_ids)  # noqa: E731
-    assert any(as_pair(r) == apexes for r in contact)
+    # contact space alone: the apex grasp once (a plateau or a node yields one grasp)
+    assert sum(as_pair(r) == apexes for r in contact) == 1
     assert not any(as_pair(r) == apexes for r in free)
 
 
