@@ -86,6 +86,15 @@ def test_mesh_round_trip():
     np.testing.assert_array_equal(bare_faces, faces)
 
 
+def test_mesh_message_without_header_or_id_has_the_defaults():
+    # a single triangle: no id (''), a default header (no frame, stamp 0)
+    msg = conversions.arrays_to_mesh_msg([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    assert msg.id == '' and msg.header == Header()
+    assert [_xyz(p) for p in msg.mesh.vertices] == [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0],
+                                                    [0.0, 1.0, 0.0]]
+    assert [list(t.vertex_indices) for t in msg.mesh.triangles] == [[0, 1, 2]]
+
+
 def test_mesh_from_hand_built_message():
     mesh = Mesh(vertices=[Point(x=0.0), Point(x=1.0), Point(y=1.0), Point(z=1.0)],
                 triangles=[MeshTriangle(vertex_indices=idx)
