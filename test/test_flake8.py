@@ -36,6 +36,7 @@ AMENT_STYLE = [
     'test/test_flake8.py', 'test/test_pep257.py', 'test/test_xmllint.py',
     'test/test_action.py', 'test/test_escape_path.py', 'test/support/node_harness.py',
     'cage_planner/app/plotting.py',
+    'test/test_caging_sets.py',
 ]
 
 

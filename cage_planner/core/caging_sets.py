@@ -255,9 +255,13 @@ def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> list[Gras
 
 def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> np.ndarray:
     """Return the closed list's finger points ``(k, 2, 3)``, finger 1 nearer q0's finger 1."""
-    x, y = np.divmod(trace.nodes, graph.n_features)
-    batch = evaluate_pairs(graph.poly, x, y)
-    points = np.stack([batch.p1, batch.p2], axis=1)
+    if isinstance(graph, CagingGraph):  # one vectorised batch of closed forms
+        x, y = np.divmod(trace.nodes, graph.n_features)
+        batch = evaluate_pairs(graph.poly, x, y)
+        points = np.stack([batch.p1, batch.p2], axis=1)
+    else:  # any graph of the protocol (graph_protocol.SqueezeGraph): node by node
+        records = [graph.record(int(k)) for k in trace.nodes]
+        points = np.array([[r.p1, r.p2] for r in records], dtype=float).reshape(-1, 2, 3)
     direct = (np.linalg.norm(points[:, 0] - q0.p1, axis=1)
               + np.linalg.norm(points[:, 1] - q0.p2, axis=1))
     crossed = (np.linalg.norm(points[:, 1] - q0.p1, axis=1)
