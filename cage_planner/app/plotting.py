@@ -47,15 +47,10 @@ def plot_closed_list(result: CagingResult, path, title: str = '') -> Path:
     for caging_set in {id(s): s for s in sets}.values():
         ax.axhline(caging_set.sigma, ls='--', lw=0.8, color='tab:red', alpha=0.6)
     ax.set_xlabel('exploration step')
-    ax.set_ylabel('interfinger distance d')
+    ax.set_ylabel('opening (m)')
     ax.set_title(title or 'Closed list of the caging-graph search')
     ax.legend(loc='best', fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_escape_3d(result: CagingResult, poly: Polyhedron, path, title: str = '') -> Path:
@@ -113,6 +108,12 @@ def plot_escape_3d(result: CagingResult, poly: Polyhedron, path, title: str = ''
     ax.set_zlabel('z (m)')
     ax.set_title(title or 'Escape path and explored contacts')
     ax.legend(loc='upper left', fontsize=7)
+    return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    """Write ``fig`` to ``path`` (folders made as needed), close it, return the path."""
+    import matplotlib.pyplot as plt
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
