@@ -644,7 +644,9 @@ def test_console_script_serves_another_process_and_stops_on_sigint():
             process.kill()
             output, _ = process.communicate()
     assert process.returncode == 0, output
-    assert 'ready' in output and "stored object 'pocket_block'" in output
+    # the answer's log line: written before the response, so always there (the
+    # "stored object" line of the background validation may lose the race to SIGINT)
+    assert 'ready' in output and "compute_caging_sets 'pocket_block': caged" in output
 
 
 # --------------------------------------------------------------- the end
