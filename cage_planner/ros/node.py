@@ -849,36 +849,36 @@ class CagePlannerNode(Node):
             self._marker_pub.publish(marker_builder.replace_markers(markers, header))
 
 
+#: Domain errors by kind, first match wins: (class, the reason counted on
+#: /diagnostics, the prefix of the response message; None: the time limit's).
+_REFUSALS = (
+    (QueryCancelledError, 'canceled', 'canceled: '),
+    (SearchLimitError, 'time limit', None),
+    (GraspRequestError, 'invalid finger points', 'invalid finger points: '),
+    (MeshValidationError, 'invalid mesh', 'invalid object mesh: '),
+    (UnknownObjectError, 'unknown object', ''),
+    (RequestRangeError, 'invalid request', ''),
+    (WorkerCrashedError, 'worker died', ''),
+)
+
+
+def _refusal(exc):
+    """Return ``(reason, message prefix)`` of a domain error (:data:`_REFUSALS`)."""
+    return next(((reason, prefix) for kind, reason, prefix in _REFUSALS
+                 if isinstance(exc, kind)), ('other', ''))
+
+
 def _failure_message(exc, config):
     """Word a domain error for the response message."""
-    if isinstance(exc, SearchLimitError):
+    prefix = _refusal(exc)[1]
+    if prefix is None:
         return f'time limit exceeded (parameter time_limit = {config.time_limit:g} s): {exc}'
-    if isinstance(exc, GraspRequestError):
-        return f'invalid finger points: {exc}'
-    if isinstance(exc, MeshValidationError):
-        return f'invalid object mesh: {exc}'
-    if isinstance(exc, QueryCancelledError):
-        return f'canceled: {exc}'
-    return str(exc)  # unknown id, rejected mesh, out-of-range field, dead worker
+    return f'{prefix}{exc}'  # unknown id, rejected mesh, out-of-range field, dead worker: as is
 
 
 def _refusal_reason(exc):
     """Name the kind of a domain error for the refusal counts of /diagnostics."""
-    if isinstance(exc, QueryCancelledError):
-        return 'canceled'
-    if isinstance(exc, SearchLimitError):
-        return 'time limit'
-    if isinstance(exc, GraspRequestError):
-        return 'invalid finger points'
-    if isinstance(exc, MeshValidationError):
-        return 'invalid mesh'
-    if isinstance(exc, UnknownObjectError):
-        return 'unknown object'
-    if isinstance(exc, RequestRangeError):
-        return 'invalid request'
-    if isinstance(exc, WorkerCrashedError):
-        return 'worker died'
-    return 'other'
+    return _refusal(exc)[0]
 
 
 def _wait_canceling(goal_handle):
