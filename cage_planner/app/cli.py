@@ -18,7 +18,7 @@ import numpy as np
 
 from . import report
 from .loading import add_object_options, load_object
-from ..core import CagePlannerError, CagingResult, plan_cage, Polyhedron, TOL
+from ..core import CagePlannerError, plan_cage, Polyhedron, TOL
 from ..core.immobilizing import find_grasps_on_bodies
 from ..core.object_pipeline import body_of_grasp
 from ..core.planner import cage_depth
@@ -236,12 +236,6 @@ def _demo(args) -> int:
                                          units=None, scale=1.0, save_mesh=None))
     from ..ros.demo import run  # imports rclpy: only on this path
     return run(plot=args.plot)
-
-
-def format_result(result: CagingResult, name: str, poly: Polyhedron) -> str:
-    """Human-readable summary of a result (not a parsing contract: use --json)."""
-    return report.format_result(
-        result.to_dict(), f'object: {name} ({poly.n_vertices} vertices, {poly.n_faces} faces)')
 
 
 if __name__ == '__main__':
