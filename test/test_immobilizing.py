@@ -33,10 +33,11 @@ def test_crossed_grooves_has_exactly_the_valley_grasp():
 
 
 def test_pocket_block_has_the_apex_grasp():
+    # the two pit apexes (bundled POCKET_BLOCK) form its only immobilizing grasp
     ranked = find_immobilizing_grasps(poly_of("pocket_block"))
     apexes = {(0.0, 0.0, 0.010), (0.0, 0.0, -0.014)}
-    assert any({tuple(np.round(r.grasp.p1, 9)), tuple(np.round(r.grasp.p2, 9))} == apexes
-               for r in ranked)
+    assert [{tuple(np.round(r.grasp.p1, 9)), tuple(np.round(r.grasp.p2, 9))}
+            for r in ranked] == [apexes]
 
 
 def test_convex_object_has_none():

@@ -230,7 +230,8 @@ def test_an_open_cup_rim_is_filled():
     assert report['holes'] == report['filled'] == 1
     assert report['cap_faces'] == 48  # a fan from the rim's centroid, one face per rim edge
     assert volumes(prepared) == pytest.approx([closed.volume], rel=VOLUME_RTOL)
-    assert any('centroid' in m for m in prepared.report.step('holes').messages)
+    (message,) = prepared.report.step('holes').messages  # the one hole, named
+    assert message.startswith('filled a planar hole in shell 0: boundary of 48 edges')
 
 
 def test_a_ragged_non_planar_hole_is_refused_naming_it():
