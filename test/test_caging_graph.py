@@ -42,7 +42,7 @@ def reference_adjacency(full):
     poly = full.poly
     members = {}  # (i, j) -> nodes on P_ij
     faces_holding = {}  # feature -> faces whose closure holds it
-    for i, closure in enumerate(poly.face_closure.tolist()):
+    for i, closure in enumerate(poly.closure([f]).tolist() for f in range(poly.n_faces)):
         for feature in closure:
             faces_holding.setdefault(feature, []).append(i)
     for key in full.keys.tolist():

@@ -191,13 +191,28 @@ def edge_between(poly, a, b):
 
 
 def face_at(poly, point):
-    """Global id of the face holding ``point`` strictly inside."""
+    """Global id of the face holding ``point`` strictly inside (it may lie on a flat diagonal)."""
     tri = poly.vertices[poly.faces]
     bary = trimesh.triangles.points_to_barycentric(tri, np.repeat([point], len(tri), axis=0))
-    off = np.abs(np.einsum("ij,ij->i", np.asarray(point) - tri[:, 0], poly.face_normals))
-    hit = np.flatnonzero((bary > 1e-6).all(axis=1) & (off < 1e-12))
+    normal = poly.face_normals[poly.triangle_face]
+    off = np.abs(np.einsum("ij,ij->i", np.asarray(point) - tri[:, 0], normal))
+    hit = np.unique(poly.triangle_face[(bary > -1e-9).all(axis=1) & (off < 1e-12)])
     assert hit.size == 1, point
     return poly.n_vertices + poly.n_edges + int(hit[0])
+
+
+def triangles_at(poly, fid, p):
+    """The triangles of ``poly.faces`` holding contact point p of feature fid (geometry only)."""
+    kind = int(poly.feature_kind(fid))
+    if kind == VERTEX:
+        return np.flatnonzero((poly.faces == fid).any(axis=1))
+    if kind == EDGE:
+        a, b = poly.edges[poly.local_index(fid)]
+        return np.flatnonzero((poly.faces == a).any(axis=1) & (poly.faces == b).any(axis=1))
+    mine = np.flatnonzero(poly.triangle_face == poly.local_index(fid))
+    tri = poly.vertices[poly.faces[mine]]
+    bary = trimesh.triangles.points_to_barycentric(tri, np.repeat([p], len(tri), axis=0))
+    return mine[(bary > -1e-9).all(axis=1)]
 
 
 def node_points(poly, x, y):
@@ -624,11 +639,11 @@ class LocalSolid:
     """
 
     def __init__(self, poly, fid, p):
-        self.faces = poly.incident_faces(fid)
-        self.tri = poly.vertices[poly.faces[self.faces]]
         self.p = np.asarray(p, float)
+        self.faces = triangles_at(poly, fid, self.p)       # triangles: geometry only
+        self.tri = poly.vertices[poly.faces[self.faces]]
         # delta: far below the distance from p to every feature not containing p
-        others = np.flatnonzero(~np.isin(np.arange(poly.n_faces), self.faces))
+        others = np.flatnonzero(~np.isin(np.arange(len(poly.faces)), self.faces))
         far = trimesh.triangles.closest_point(
             poly.vertices[poly.faces[others]], np.repeat([self.p], len(others), axis=0))
         gaps = [np.linalg.norm(far - self.p, axis=1).min()]
@@ -645,7 +660,9 @@ class LocalSolid:
         if np.linalg.norm(target - self.p) < 1e-3 * poly.scale:      # a foot at the centroid
             target = 0.5 * (target + self.tri[0][0])
         towards = (target - self.p) / np.linalg.norm(target - self.p)
-        normal = poly.face_normals[self.faces[0]]
+        t = self.tri[0]
+        normal = np.cross(t[1] - t[0], t[2] - t[0])
+        normal /= np.linalg.norm(normal)
         reference = self.p + self.delta * (towards + 1e-3 * normal)
         self.free_value = _winding(self.tri, reference[None])[0]
 
@@ -693,7 +710,7 @@ def sampled_surface_components(poly, fid, p, z, cap, per_face=400):
     """
     dirs = []
     kind = int(poly.feature_kind(fid))
-    for face in poly.incident_faces(fid):
+    for face in triangles_at(poly, fid, p):
         tri = poly.vertices[poly.faces[face]]
         if kind == VERTEX:
             corner = np.flatnonzero(poly.faces[face] == fid)[0]
@@ -704,7 +721,8 @@ def sampled_surface_components(poly, fid, p, z, cap, per_face=400):
             d = (np.sin((1 - s) * theta) * a + np.sin(s * theta) * b) / np.sin(theta)  # slerp
         else:
             # every direction in the face plane from p, kept if p + eps d is in the face
-            normal = poly.face_normals[face]
+            normal = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+            normal /= np.linalg.norm(normal)
             t1 = tri[1] - tri[0]
             t1 /= np.linalg.norm(t1)
             t2 = np.cross(normal, t1)
@@ -733,7 +751,7 @@ def structural_heights(poly, fid, p, z):
         n = poly.face_normals[poly.local_index(fid)]
         return np.array([np.linalg.norm(np.cross(n, z))])
     if kind == VERTEX:
-        nbr = {int(w) for face in poly.incident_faces(fid) for w in poly.faces[face]} - {fid}
+        nbr = {int(w) for edge in poly.edges if fid in edge for w in edge} - {fid}
         d = poly.vertices[sorted(nbr)] - p
         return d @ z / np.linalg.norm(d, axis=1)
     a, b = poly.vertices[poly.edges[poly.local_index(fid)]]

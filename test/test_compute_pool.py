@@ -284,7 +284,7 @@ def test_validation_runs_in_the_worker_and_its_error_comes_back(pool):
         pool.validate(cup).result(timeout=TIMEOUT)
     poly = bundled('crossed_grooves')
     raw = mesh_job(np.array(poly.vertices), np.array(poly.faces), poly.tol)
-    assert pool.validate(raw).result(timeout=TIMEOUT) == (poly.n_vertices, poly.n_faces)
+    assert pool.validate(raw).result(timeout=TIMEOUT) == (poly.n_vertices, len(poly.faces))
     p1, p2 = bundled_meshes.BUNDLED['crossed_grooves'].demo_grasp
     assert summary(pool.plan(raw, p1, p2).result(timeout=TIMEOUT)) == \
         summary(plan_cage(poly, p1, p2))

@@ -172,7 +172,8 @@ def test_caged_result_to_msg(grooves):
     assert result.request_in == 'initial' and msg.request_in == CagingResultMsg.REQUEST_IN_INITIAL
     assert msg.pairs_evaluated == result.pairs_evaluated > 0
     assert list(msg.immobilizing_steps) == result.minima_steps == [0]
-    assert list(msg.puncture_steps) == result.puncture_steps == [12]
+    # the puncture is popped at step 3 (12 in the triangle model: its flat diagonals are gone)
+    assert list(msg.puncture_steps) == result.puncture_steps == [3]
     assert msg.tunnels == [] and result.tunnels == []
     # the message goes through the C type support unchanged
     again = deserialize_message(serialize_message(msg), type(msg))
@@ -206,7 +207,7 @@ def test_tunnel_that_hits_the_object(pit):
         [0.0, 0.0, -0.006], [0.0, 0.0, 0.016])
     assert (tunnel.start.feature1_kind, tunnel.start.feature1_index) == ('vertex', 80)
     assert tunnel.end.opening == 0.006 and tunnel.end.contact_type == 'edge-vertex'
-    assert (tunnel.end.feature1_kind, tunnel.end.feature1_index) == ('edge', 88)
+    assert (tunnel.end.feature1_kind, tunnel.end.feature1_index) == ('edge', 63)  # polygon model
     assert tunnel.moved_finger == 1 and tunnel.fingers_meet is False
     assert [_xyz(p) for p in tunnel.hit] == [[0.0, 0.0, 0.01]]
     again = deserialize_message(serialize_message(msg), type(msg))

@@ -7,6 +7,10 @@ closed list, openings, parents, lower-neighbour openings, escape flag and
 the node and pair counts must be equal (floats compared exactly). The hand
 over of ``engine='auto'`` from Python to the compiled loop mid-search is
 checked the same way, and the set-order port against CPython's sets.
+
+The compiled kernels take triangle faces, so these meshes are built in the
+triangle model (``merge_coplanar=False``); a mesh with polygon faces runs
+the Python loop under every engine setting (last test).
 """
 
 import numpy as np
@@ -69,7 +73,7 @@ def _assert_same(a, b):
 @pytest.mark.parametrize('name', sorted(CASES))
 def test_engines_agree(name):
     vertices, faces, grasp = CASES[name]
-    poly = Polyhedron.from_arrays(vertices, faces)
+    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
     for lookahead in (None, 1, 4):
         for tunnels in (True, False):
             reference = _trace(poly, grasp, 'python', lookahead, tunnels)
@@ -80,7 +84,7 @@ def test_engines_agree(name):
                                   'crossed_grooves_perturbed'])
 def test_auto_hands_over_mid_search(name, monkeypatch):
     vertices, faces, grasp = CASES[name]
-    poly = Polyhedron.from_arrays(vertices, faces)
+    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
     reference = _trace(poly, grasp, 'python', None, True)
     for handoff in (1, 3, 10):
         monkeypatch.setattr(search, '_handoff', lambda engine, graph, pops=handoff: pops)
@@ -91,7 +95,7 @@ def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
     # all_tunnels: tunnel edges exist before the search (the loop's EXTRA return)
     for name in ('c_bracket', 'pit_bracket', 'dimpled_dumbbell'):
         vertices, faces, grasp = CASES[name]
-        poly = Polyhedron.from_arrays(vertices, faces)
+        poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
         answers = []
         for engine in ('python', 'compiled'):
             monkeypatch.setenv('CAGE_PLANNER_ENGINE', engine)
@@ -103,7 +107,7 @@ def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
 
 def test_step_limit_in_both_engines():
     vertices, faces, grasp = CASES['dimpled_dumbbell']
-    poly = Polyhedron.from_arrays(vertices, faces)
+    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
     for engine in ('python', 'compiled'):
         graph = CagingGraph(poly)
         s1, s2 = (locate_on_surface(poly, p) for p in grasp)
@@ -114,7 +118,7 @@ def test_step_limit_in_both_engines():
 
 
 def test_engine_choice_is_checked():
-    poly = Polyhedron.from_arrays(*test_solids.c_bracket())
+    poly = Polyhedron.from_arrays(*test_solids.c_bracket(), merge_coplanar=False)
     graph = CagingGraph(poly)
     with pytest.raises(ValueError, match='engine'):
         search.best_first_search(graph, 0, 1.0, engine='fast')
@@ -137,3 +141,13 @@ def test_set_order_is_cpythons(seed):
         out = np.empty(count, dtype=np.int64)
         m = kernels.set_order(values, count, out)
         assert out[:m].tolist() == list(set(values.tolist()))
+
+
+def test_polygon_faces_run_the_reference_loop_under_every_engine(monkeypatch):
+    vertices, faces, grasp = CASES['crossed_grooves']
+    poly = Polyhedron.from_arrays(vertices, faces)
+    assert not poly.is_triangulated
+    reference = _trace(poly, grasp, 'python', None, True)
+    monkeypatch.setattr(kernels, 'run', None)   # the compiled loop must not be entered
+    for engine in ('compiled', 'auto'):
+        _assert_same(reference, _trace(poly, grasp, engine, None, True))

@@ -70,7 +70,7 @@ def test_object_marker_is_the_mesh(caged):
     poly, _ = caged
     marker = markers.object_marker(_header(), poly.vertices, poly.faces)
     assert marker.type == Marker.TRIANGLE_LIST and (marker.ns, marker.id) == ('object', 0)
-    assert len(marker.points) == 3 * poly.n_faces
+    assert len(marker.points) == 3 * len(poly.faces)   # the triangles
     points = np.array([[p.x, p.y, p.z] for p in marker.points])
     np.testing.assert_array_equal(points, poly.vertices[poly.faces].reshape(-1, 3))
     assert (marker.scale.x, marker.scale.y, marker.scale.z) == (1.0, 1.0, 1.0)

@@ -656,7 +656,7 @@ def test_node_alive_after_everything(shared):
     response = shared.call(shared.compute, compute_request('crossed_grooves'))
     assert response.success, response.message
     _, expected = core_result('crossed_grooves')
-    assert response.result.steps == expected.steps == 14
+    assert response.result.steps == expected.steps == 5   # 16 polygon faces (14 as 36 triangles)
     assert 0.0 < response.result.planning_time < TIMEOUT_SEC
     missing = compute_request('crossed_grooves', object_id='missing')
     assert not shared.call(shared.compute, missing).success

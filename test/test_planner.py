@@ -169,13 +169,22 @@ def test_request_at_the_immobilizing_grasp_is_accepted(results):
 
 def test_request_above_sigma_max_is_not_in_a_set():
     poly, _, _ = bundled("pocket_block")
-    # fingers on opposite rim corners of the two pits (top pit half-side
-    # b1 = 0.012 at z = c, bottom b2 = 0.015 at z = -c): the opening is
-    # sqrt(0.027^2 + 0.027^2 + 0.04^2) = 0.0553 m, above the block's
-    # sigma_max = 2c = 0.040 m. Squeezing still ends in the apex grasp, but the
-    # requested grasp itself lies in no caging set.
-    r = plan_cage(poly, [0.012, 0.012, 0.02], [-0.015, -0.015, -0.02])
-    assert r.requested["distance"] == pytest.approx(np.sqrt(2 * 0.027 ** 2 + 0.04 ** 2))
+    # fingers on the pit walls near opposite rim corners (top pit half-side
+    # b1 = 0.012 and depth h1 = 0.010 below z = c = 0.02, bottom b2 = 0.015 and
+    # h2 = 0.006: a wall point at m = max(|x|, |y|) has z = c - h1 + m h1 / b1,
+    # resp. -c + h2 - m h2 / b2): the opening, sqrt(0.025^2 + 0.024^2 +
+    # 0.0387667^2) = 0.0520 m, is above the block's sigma_max = 2c = 0.040 m.
+    # Squeezing on the two walls still ends in the apex grasp, but the
+    # requested grasp itself lies in no caging set. (Not at the rim corners
+    # themselves: a vertex lies on several faces, and from the flat top and
+    # bottom faces, parallel at 2c, the squeeze may slide out to the side.)
+    k1, k2 = 0.010 / 0.012, 0.006 / 0.015
+    p1 = [0.011, 0.0105, 0.01 + k1 * 0.011]
+    p2 = [-0.014, -0.0135, -0.014 - k2 * 0.014]
+    r = plan_cage(poly, p1, p2)
+    assert r.requested["distance"] == pytest.approx(
+        np.sqrt(0.025 ** 2 + 0.024 ** 2 + (p1[2] - p2[2]) ** 2))
+    assert r.requested["distance"] > 0.040
     assert r.caged and r.immobilizing.distance == pytest.approx(0.024)
     assert r.maximal.sigma == pytest.approx(0.040, abs=1e-12)
     assert r.request_in is None

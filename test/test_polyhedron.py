@@ -13,8 +13,9 @@ def box():
     return trimesh.creation.box((2.0, 1.0, 0.5))
 
 
-def test_box_feature_tables(box):
-    poly = Polyhedron.from_trimesh(box)
+def test_box_feature_tables_triangle_model(box):
+    poly = Polyhedron.from_arrays(box.vertices, box.faces, merge_coplanar=False)
+    assert poly.is_triangulated
     # Euler: a triangulated box has 8 vertices, 12 faces, 18 edges (8 - 18 + 12 = 2).
     assert (poly.n_vertices, poly.n_edges, poly.n_faces) == (8, 18, 12)
     assert poly.n_features == 38
@@ -38,11 +39,54 @@ def test_box_feature_tables(box):
     assert poly.feature_label(8) == "edge 0"
 
 
-def test_star_closure_of_vertex_contains_its_faces_closures(box):
+def test_box_feature_tables_polygon_model(box):
+    # the 12 triangles are 6 square faces: 8 - 12 + 6 = 2, the box's own Euler count
     poly = Polyhedron.from_trimesh(box)
-    star = poly.star_closure(0)
-    for f in poly.incident_faces(0):
-        assert set(poly.face_closure[f]) <= set(star.tolist())
+    assert not poly.is_triangulated
+    assert (poly.n_vertices, poly.n_edges, poly.n_faces) == (8, 12, 6)
+    assert len(poly.faces) == 12                       # the triangles stay for geometry
+    assert poly.face_sizes.tolist() == [4] * 6
+    for f in range(6):
+        corners = poly.corners_of(f)
+        assert corners[0] == corners.min()              # each face starts at its lowest corner
+        x = poly.vertices[corners]
+        # counter-clockwise seen from outside: every turn is to the left of the outward normal
+        turns = np.cross(np.roll(x, -1, 0) - x, np.roll(x, -2, 0) - np.roll(x, -1, 0))
+        assert (turns @ poly.face_normals[f] > 0).all()
+        assert np.abs((x - x[0]) @ poly.face_normals[f]).max() == 0.0   # planar
+        # its edges are the sides from corner k to corner k + 1
+        ends = poly.edges[poly.face_edge_ids[poly.face_ptr[f]:poly.face_ptr[f + 1]]]
+        assert [set(e) for e in ends.tolist()] == [
+            {int(corners[k]), int(corners[(k + 1) % 4])} for k in range(4)]
+    # every triangle belongs to the face of its plane
+    for t, f in enumerate(poly.triangle_face):
+        assert set(poly.faces[t]) <= set(poly.corners_of(int(f)).tolist())
+    for e, (a, b) in enumerate(poly.edges):
+        assert poly.edge_faces[e, 0] < poly.edge_faces[e, 1]
+        for f in poly.edge_faces[e]:
+            assert {a, b} <= set(poly.corners_of(int(f)).tolist())
+    indptr, indices = poly.vertex_faces
+    assert np.diff(indptr).tolist() == [3] * 8          # a box corner is on 3 faces
+    closure = poly.closure([0])
+    assert np.bincount(poly.feature_kind(closure)).tolist() == [4, 4, 1]
+    assert np.allclose(np.linalg.norm(poly.face_normals, axis=1), 1.0)
+    centroid = np.array([poly.vertices[poly.corners_of(f)].mean(axis=0) for f in range(6)])
+    assert np.allclose(np.abs(poly.face_normals @ np.ones(3)), 1.0)
+    assert (np.einsum("ij,ij->i", poly.face_normals, centroid) > 0).all()  # outward
+    with pytest.raises(ValueError, match='triangle model'):
+        poly.face_closure
+
+
+def test_star_closure_of_vertex_contains_its_faces_closures(box):
+    for merge in (False, True):
+        poly = Polyhedron.from_arrays(box.vertices, box.faces, merge_coplanar=merge)
+        star = poly.star_closure(0)
+        for f in poly.incident_faces(0):
+            assert set(poly.closure([f]).tolist()) <= set(star.tolist())
+        k = len(poly.incident_faces(0))
+        # triangle fan of k faces: k + 1 vertices, 2k edges, k faces; three squares
+        # at a cube corner: 7 vertices, 9 edges (3 shared), 3 faces
+        assert len(star) == (4 * k + 1 if not merge else 7 + 9 + 3)
 
 
 def test_triangle_soup_vertices_are_merged(box):
@@ -57,7 +101,7 @@ def test_load_every_format(box, tmp_path, ext):
     path = tmp_path / f"box.{ext}"
     box.export(path)
     poly = Polyhedron.load(path)
-    assert (poly.n_vertices, poly.n_faces) == (8, 12)
+    assert (poly.n_vertices, len(poly.faces), poly.n_faces) == (8, 12, 6)
 
 
 def test_load_errors(tmp_path):

@@ -189,7 +189,8 @@ def solve_object(path, *, units=None, scale=1.0, time_limit=None, top=None) -> d
         record['report'] = prepared.report.to_dict()
         deadline = None if time_limit is None else time.perf_counter() + time_limit
         for i, body in enumerate(prepared.bodies):
-            entry = {'body': i, 'vertices': body.n_vertices, 'faces': body.n_faces,
+            entry = {'body': i, 'vertices': body.n_vertices, 'triangles': len(body.faces),
+                     'faces': body.n_faces,
                      'partial': False, 'grasps': [], 'error': None}
             remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
             try:

@@ -196,10 +196,7 @@ def _worker_bodies(job):
     if job.vertices is None:
         raise RuntimeError(f'worker has no polyhedron {job.key} and the job carries no arrays')
     if job.validated:
-        vertices, faces = job.vertices, job.faces
-        vertices.setflags(write=False)
-        faces.setflags(write=False)
-        bodies = [Polyhedron(vertices, faces, job.tol)]
+        bodies = [Polyhedron.prevalidated(job.vertices, job.faces, job.tol)]
     else:
         bodies = prepare_object(job.vertices, job.faces, tol=job.tol).bodies
     with _worker_lock:
@@ -207,7 +204,7 @@ def _worker_bodies(job):
         _worker_polyhedra.move_to_end(job.key)
         while len(_worker_polyhedra) > 1 and (
                 len(_worker_polyhedra) > WORKER_CACHE_SIZE
-                or sum(b.n_faces for held in _worker_polyhedra.values() for b in held)
+                or sum(len(b.faces) for held in _worker_polyhedra.values() for b in held)
                 > WORKER_CACHE_FACES):
             _worker_polyhedra.popitem(last=False)
     return bodies
@@ -301,7 +298,7 @@ def run_find(job, max_results, options, deadline=None):
 def run_validate(job, deadline=None):
     """Worker side of :meth:`ComputePool.validate`: (vertices, faces) counts once valid."""
     bodies = _worker_bodies(job)
-    return sum(b.n_vertices for b in bodies), sum(b.n_faces for b in bodies)
+    return sum(b.n_vertices for b in bodies), sum(len(b.faces) for b in bodies)
 
 
 def _worker_main(conn):

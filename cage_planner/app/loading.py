@@ -46,7 +46,8 @@ class LoadedObject:
 
     def describe(self) -> str:
         """Return one line: name, bodies, their sizes, the unit."""
-        sizes = ', '.join(f'{b.n_vertices} vertices, {b.n_faces} faces' for b in self.bodies)
+        sizes = ', '.join(f'{b.n_vertices} vertices, {len(b.faces)} triangles, '
+                          f'{b.n_faces} faces' for b in self.bodies)
         unit = self.prepared.input_unit
         scaled = '' if unit == 'm' and self.prepared.factor == 1.0 else (
             f'; input in {unit}, x{self.prepared.factor:g} to metres')
@@ -57,7 +58,8 @@ class LoadedObject:
         """Return the JSON form: name, unit, bodies and the pipeline report."""
         return {'name': self.name, 'unit': 'm', 'input_unit': self.prepared.input_unit,
                 'factor': self.prepared.factor,
-                'bodies': [{'vertices': b.n_vertices, 'faces': b.n_faces}
+                'bodies': [{'vertices': b.n_vertices, 'triangles': len(b.faces),
+                            'faces': b.n_faces}
                            for b in self.bodies],
                 'pipeline': self.prepared.report.to_dict()}
 

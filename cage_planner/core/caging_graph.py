@@ -97,6 +97,7 @@ class CagingGraph:
         self.poly = poly
         self.n_features = poly.n_features
         self._stars: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._closures: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._incident: dict[int, tuple[tuple[int, ...], tuple[int, ...], int, int]] = {}
         self._face_tables: _FaceTables | None = None
         self._incidence: tuple[np.ndarray, np.ndarray] | None = None
@@ -320,6 +321,8 @@ class CagingGraph:
         Finger points and openings are computed for the valid pairs only.
         """
         ids = np.asarray(ids, dtype=np.int64)
+        if not self.poly.is_triangulated:
+            return self._polygon_polychoron_nodes(ids)
         self.face_tables()
         tol, n, m = self.poly.tol, self.n_features, len(ids)
         first, second = np.divmod(ids, self.poly.n_faces)
@@ -374,6 +377,34 @@ class CagingGraph:
         order = order[first_copy]
         bounds = np.searchsorted(combined[first_copy], np.arange(m + 1) * span)
         return key[order], d[order], bounds
+
+    def _polygon_polychoron_nodes(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """
+        :meth:`_polychoron_nodes` for polygon faces: the products of the two closures.
+
+        A polychoron of faces with p and q corners has p q VV, p q EE, 2 p q
+        VE and p + q VF candidate pairs (42 for two triangles); they are the
+        pairs of ``closure(i) x closure(j)``, evaluated by the star-product
+        path, whose arithmetic is the same (module doc).
+        """
+        first, second = np.divmod(ids, self.poly.n_faces)
+        result = self._nodes_in_products([self._face_closure(int(i)) for i in first],
+                                         [self._face_closure(int(j)) for j in second])
+        bounds = np.zeros(len(ids) + 1, dtype=np.int64)
+        np.cumsum([len(k) for k, _ in result], out=bounds[1:])
+        if not len(result):
+            return np.empty(0, dtype=np.int64), np.empty(0), bounds
+        return (np.concatenate([k for k, _ in result]), np.concatenate([d for _, d in result]),
+                bounds)
+
+    def _face_closure(self, face: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Kind-split closure of one face (cached with the stars, by its face feature id)."""
+        fid = self.poly.n_vertices + self.poly.n_edges + face
+        closure = self._closures.get(fid)
+        if closure is None:
+            closure = self._split(self.poly.closure([face]))
+            self._closures[fid] = closure
+        return closure
 
     def _evaluate_blocks(self, blocks, n_owners) -> list[tuple[np.ndarray, np.ndarray]]:
         """

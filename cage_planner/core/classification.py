@@ -375,11 +375,7 @@ def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
 def _vertex_link(poly: Polyhedron, v: int) -> tuple[np.ndarray, np.ndarray]:
     """Loop of incident edge directions, faces chained around the vertex."""
     incident = poly.incident_faces(v)
-    tri = poly.faces[incident]
-    corner = np.argmax(tri == v, axis=1)
-    rows = np.arange(len(incident))
-    after = tri[rows, (corner + 1) % 3]        # face (v, a, b): arc a -> b
-    before = tri[rows, (corner + 2) % 3]
+    after, before = _neighbour_corners(poly, incident, v)   # face (v, a, ..., b): arc a -> b
     by_start = {int(a): i for i, a in enumerate(after)}
     order = [0]
     for _ in range(len(incident) - 1):
@@ -394,6 +390,22 @@ def _vertex_link(poly: Polyhedron, v: int) -> tuple[np.ndarray, np.ndarray]:
     return _split_arcs(start, end, poly.face_normals[face], face)
 
 
+def _neighbour_corners(poly: Polyhedron, faces: np.ndarray, v: int):
+    """Return the corners after and before vertex ``v`` in each of ``faces`` (CCW)."""
+    if poly.is_triangulated:
+        tri = poly.faces[faces]
+        corner = np.argmax(tri == v, axis=1)
+        rows = np.arange(len(faces))
+        return tri[rows, (corner + 1) % 3], tri[rows, (corner + 2) % 3]
+    after, before = [], []
+    for f in faces.tolist():
+        corners = poly.corners_of(f)
+        k = int(np.flatnonzero(corners == v)[0])
+        after.append(corners[(k + 1) % len(corners)])
+        before.append(corners[k - 1])
+    return np.array(after, dtype=np.int64), np.array(before, dtype=np.int64)
+
+
 def _edge_link(poly: Polyhedron, e: int) -> tuple[np.ndarray, np.ndarray]:
     """+e, m1, -e, m2: two half great circles through the face planes."""
     a, b = poly.edges[e]
@@ -402,7 +414,7 @@ def _edge_link(poly: Polyhedron, e: int) -> tuple[np.ndarray, np.ndarray]:
     f1, f2 = (int(f) for f in poly.edge_faces[e])
     m = []
     for f in (f1, f2):
-        third = next(int(w) for w in poly.faces[f] if w != a and w != b)
+        third = next(int(w) for w in poly.corners_of(f) if w != a and w != b)
         offset = poly.vertices[third] - poly.vertices[a]
         offset -= (offset @ along) * along
         m.append(offset / np.linalg.norm(offset))
@@ -416,7 +428,7 @@ def _edge_link(poly: Polyhedron, e: int) -> tuple[np.ndarray, np.ndarray]:
 def _face_link(poly: Polyhedron, f: int) -> tuple[np.ndarray, np.ndarray]:
     """Return the great circle of the face plane, counter-clockwise about the normal."""
     normal = poly.face_normals[f]
-    tri = poly.vertices[poly.faces[f]]
+    tri = poly.vertices[poly.corners_of(f)]
     t1 = tri[1] - tri[0]
     t1 -= (t1 @ normal) * normal
     t1 /= np.linalg.norm(t1)
@@ -663,11 +675,11 @@ def _check_on_feature(poly: Polyhedron, kind: int, index: int, point: np.ndarray
         t = np.clip((point - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
         gap = np.linalg.norm(point - (a + t * (b - a)))
     else:
-        tri = poly.vertices[poly.faces[index]]
+        tri = poly.vertices[poly.corners_of(index)]
         normal = poly.face_normals[index]
         gap = abs((point - tri[0]) @ normal)
-        for i in range(3):       # outside an edge's line, within the plane
-            edge = tri[(i + 1) % 3] - tri[i]
+        for i in range(len(tri)):       # outside an edge's line, within the plane
+            edge = tri[(i + 1) % len(tri)] - tri[i]
             gap = max(gap, (point - tri[i]) @ _cross(edge, normal) / np.linalg.norm(edge))
     if not gap <= limit:
         kind_name = ('vertex', 'edge', 'face')[kind]

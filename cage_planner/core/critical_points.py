@@ -184,9 +184,9 @@ def edge_data(poly, e) -> EdgeData:
 
 
 def face_data(poly, f) -> FaceData:
-    """:class:`FaceData` of local face indices ``f`` (k,)."""
+    """:class:`FaceData` of local face indices ``f`` (k,) (a polygon's first three corners)."""
     geo = poly.geometry
-    corners = poly.faces[f]
+    corners = poly.faces[f] if poly.is_triangulated else poly.face_corners_padded[f, :3]
     return FaceData(geo.face_origin[f], poly.face_normals[f], geo.face_e0[f], geo.face_e1[f],
                     geo.face_g00[f], geo.face_g01[f], geo.face_g11[f], geo.face_inv_det[f],
                     corners[:, 0], corners[:, 1], corners[:, 2])
@@ -224,9 +224,45 @@ def vertex_face(poly, u, f):
     matrix (``Polyhedron.geometry``); the normal component drops out.
     """
     point = poly.vertices[u]
+    if not poly.is_triangulated:
+        ok, height = polygon_height(poly, point, u, f)
+        return ok, point, point - height[:, None] * poly.face_normals[f]
     face = face_data(poly, f)
     ok, height = face_height(poly.tol.interior, point, u, face)
     return ok, point, point - height[:, None] * face.normal
+
+
+def polygon_height(poly, point, u, f):
+    """
+    :func:`face_height` for polygon faces: ``(ok, h)`` of points (k, 3), vertex ids u, faces f.
+
+    A triangle face is tested as the triangle model tests it (barycentric
+    coordinates, :func:`face_height`); a larger convex polygon by its edge
+    lines: the foot is strictly inside when its distance from the line of
+    every edge k, ``(point - corner_k) . inward_k`` (the normal component
+    drops out), exceeds ``tol.interior`` times the face's width across edge
+    k (``GeometryTables.corner_width``), the barycentric test's meaning.
+    """
+    geo, tol = poly.geometry, poly.tol.interior
+    normal = poly.face_normals[f]
+    height = dot(point - geo.face_origin[f], normal)
+    sizes = poly.face_sizes[f]
+    ok = np.zeros(len(f), dtype=bool)
+    small = np.flatnonzero(sizes == 3)
+    if len(small):
+        ok[small] = face_height(tol, point[small], u[small], face_data(poly, f[small]))[0]
+    big = np.flatnonzero(sizes > 3)
+    if len(big):
+        first, size, p, v = poly.face_ptr[f[big]], sizes[big], point[big], u[big]
+        inside = np.ones(len(big), dtype=bool)
+        for k in range(int(size.max())):   # faces with fewer corners repeat their last edge
+            slot = first + np.minimum(k, size - 1)
+            corner = poly.face_corners[slot]
+            inside &= corner != v
+            inside &= (dot(p - poly.vertices[corner], geo.corner_inward[slot])
+                       > tol * geo.corner_width[slot])
+        ok[big] = inside
+    return ok, height
 
 
 def face_height(tol, point, u, face: FaceData):

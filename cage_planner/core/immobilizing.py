@@ -336,7 +336,7 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     slack = tol * poly.scale + FLOAT_SLACK * (reach + poly.scale)
     tables = {'vertex': (rates.pruning_directions(), np.arange(nv)[:, None]),
               'edge': (rates.edge_directions, poly.edges),
-              'face': (None, poly.faces)}
+              'face': (None, poly.face_corners_padded)}
     offsets = {'vertex': 0, 'edge': nv, 'face': nv + ne}
     exact_width = 2 * max(rates.vertex_directions.shape[1], 2) + 8  # floats held per pair
     jobs = ((VV, 'vertex', 'vertex'), (VE, 'vertex', 'edge'), (VF, 'vertex', 'face'),
@@ -457,9 +457,10 @@ class _RateTables:
         unit = geo.edge_vector / np.sqrt(geo.edge_length2)[:, None]
         third = np.empty((poly.n_edges, 2), dtype=np.int64)
         for side in range(2):
-            corners = poly.faces[poly.edge_faces[:, side]]
+            corners = poly.face_corners_padded[poly.edge_faces[:, side]]
             is_end = (corners == poly.edges[:, :1]) | (corners == poly.edges[:, 1:])
-            third[:, side] = corners[~is_end]
+            # any other corner of the (convex) face lies on its inner side
+            third[:, side] = corners[np.arange(len(corners)), np.argmax(~is_end, axis=1)]
         towards = poly.vertices[third] - geo.edge_start[:, None, :]
         towards -= (towards * unit[:, None, :]).sum(axis=2)[..., None] * unit[:, None, :]
         return cls(directions, towards)

@@ -2,8 +2,15 @@
 The polyhedron model: a validated closed triangle mesh and its feature tables.
 
 The paper (Section II) takes a polyhedron B with convex faces, no interior
-cavities, through-holes allowed. Here B is a closed, 2-manifold, consistently
-outward-wound triangle mesh; triangles are convex, so they are the faces.
+cavities, through-holes allowed. Here B is given as a closed, 2-manifold,
+consistently outward-wound triangle mesh, and its *faces* are convex
+polygons: edge-adjacent coplanar triangles are grouped into strictly convex
+polygons (:mod:`polygons`), so the edges inside a flat face and the face's
+triangulation are not features. A mesh without coplanar neighbours keeps
+the triangle model (each triangle a face; ``is_triangulated``). ``faces``
+always holds the triangles (geometry: validation, proximity, ray casts,
+markers); the feature tables (``n_faces``, ``edges``, ``face_corners``,
+``edge_faces``, ...) are the polygons'.
 
 Features get one global integer id each, so a pair of features is a pair of
 ints (see :mod:`cage_planner.core.critical_points`):
@@ -46,6 +53,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .exceptions import MeshValidationError
+from .polygons import INPUT_ULPS, merge_coplanar as merge_coplanar_faces, PolygonTable
 from .tolerances import TOL, Tolerances
 
 if TYPE_CHECKING:  # trimesh and scipy load lazily (start-up: README, performance)
@@ -77,28 +85,33 @@ class Polyhedron:
     ----------
     vertices : (nv, 3) float
         Vertex positions (the mesh's length unit, metres for ROS users).
-    faces : (nf, 3) int
+    faces : (nt, 3) int
         Vertex indices of each triangle, counter-clockwise seen from outside.
     tol : Tolerances
         Relative tolerances used with :attr:`scale`.
+    polygon_table : PolygonTable or None
+        The polygon faces (:mod:`polygons`); None: each triangle is a face.
 
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     tol: Tolerances = TOL
+    polygon_table: PolygonTable | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
     def from_arrays(cls, vertices, faces, tol: Tolerances = TOL,
-                    max_faces: int = MAX_FACES) -> 'Polyhedron':
+                    max_faces: int = MAX_FACES, merge_coplanar: bool = True) -> 'Polyhedron':
         """
         Validate ``(vertices, faces)`` and build the polyhedron.
 
         Exactly coincident vertices (within ``tol.merge`` of the size) are
         merged, as every STL needs, and unreferenced vertices are dropped;
         everything else that is wrong raises :class:`MeshValidationError`
-        naming the problem and where it is.
+        naming the problem and where it is. Coplanar triangles become
+        convex polygon faces (:mod:`polygons`) unless ``merge_coplanar`` is
+        False (the triangle model, e.g. to compare the two).
 
         Parameters
         ----------
@@ -111,6 +124,8 @@ class Polyhedron:
         max_faces : int
             Largest mesh accepted (default :data:`MAX_FACES`); more faces
             raise :class:`MeshValidationError`.
+        merge_coplanar : bool
+            Group coplanar triangles into polygon faces (default True).
 
         """
         vertices, faces = _as_arrays(vertices, faces, max_faces)
@@ -121,9 +136,30 @@ class Polyhedron:
         _validate_closed_manifold(faces, len(vertices))
         _validate_no_self_intersection(unit, faces, tol, unit_frame)
         _validate_volume(unit, faces, tol)
+        return cls.prevalidated(vertices, faces, tol, merge_coplanar=merge_coplanar)
+
+    @classmethod
+    def prevalidated(cls, vertices, faces, tol: Tolerances = TOL,
+                     merge_coplanar: bool = True) -> 'Polyhedron':
+        """
+        Build from arrays that :meth:`from_arrays` accepted before, without validating again.
+
+        The polygon faces are found again (the same ones: the grouping is a
+        function of the arrays). ``vertices`` and ``faces`` are made read-only.
+        """
+        vertices = np.asarray(vertices, dtype=np.float64)
+        faces = np.asarray(faces, dtype=np.int64)
+        table = None
+        if merge_coplanar:
+            frame = Frame.unit(vertices)
+            unit = frame.to_working(vertices)
+            ulp = np.spacing(np.abs(vertices).max())
+            noise = INPUT_ULPS * float(np.ldexp(ulp, frame.exponent))
+            edges, _, edge_faces = _triangle_edges(faces)
+            table = merge_coplanar_faces(unit, faces, edges, edge_faces, tol, noise)
         vertices.setflags(write=False)
         faces.setflags(write=False)
-        return cls(vertices, faces, tol)
+        return cls(vertices, faces, tol, table)
 
     @classmethod
     def from_trimesh(cls, mesh: Trimesh, tol: Tolerances = TOL,
@@ -157,7 +193,13 @@ class Polyhedron:
 
     @property
     def n_faces(self) -> int:
-        return len(self.faces)
+        """Return the number of (polygon) faces; ``len(faces)`` counts the triangles."""
+        return self.polygons.n_faces
+
+    @property
+    def is_triangulated(self) -> bool:
+        """Tell whether every face is a triangle of ``faces`` (the triangle model)."""
+        return self.polygon_table is None
 
     @property
     def n_edges(self) -> int:
@@ -189,7 +231,7 @@ class Polyhedron:
             return self
         vertices = self.frame.to_working(self.vertices)
         vertices.setflags(write=False)
-        return Polyhedron(vertices, self.faces, self.tol)
+        return Polyhedron(vertices, self.faces, self.tol, self.polygon_table)
 
     @cached_property
     def plateau_eps(self) -> float:
@@ -223,12 +265,63 @@ class Polyhedron:
 
     # ---------------------------------------------------------- feature tables
     @cached_property
+    def polygons(self) -> PolygonTable:
+        """Return the faces as CSR corner lists (the triangles themselves when triangulated)."""
+        if self.polygon_table is None:
+            return PolygonTable.of_triangles(self.faces)
+        return self.polygon_table
+
+    @property
+    def face_ptr(self) -> np.ndarray:
+        """(nf + 1,) int: face f's corners are ``face_corners[face_ptr[f]:face_ptr[f + 1]]``."""
+        return self.polygons.ptr
+
+    @property
+    def face_corners(self) -> np.ndarray:
+        """(s,) int: corner vertex ids of every face, counter-clockwise seen from outside."""
+        return self.polygons.corners
+
+    @cached_property
+    def face_sizes(self) -> np.ndarray:
+        """(nf,) int: number of corners (and of edges) of each face."""
+        return self.polygons.sizes
+
+    @property
+    def triangle_face(self) -> np.ndarray:
+        """(nt,) int: the face each triangle of ``faces`` belongs to."""
+        return self.polygons.triangle_face
+
+    def corners_of(self, f: int) -> np.ndarray:
+        """Corner vertex ids of face ``f``, counter-clockwise seen from outside."""
+        ptr = self.face_ptr
+        return self.face_corners[ptr[f]:ptr[f + 1]]
+
+    @cached_property
+    def face_corners_padded(self) -> np.ndarray:
+        """(nf, k) int: corners per face, short faces padded with their first corner."""
+        sizes, ptr = self.face_sizes, self.face_ptr
+        width = int(sizes.max())
+        slot = np.minimum(np.arange(width)[None, :], sizes[:, None] - 1)
+        return self.face_corners[ptr[:-1, None] + slot]
+
+    @cached_property
     def _edge_table(self):
-        sorted_edges = np.sort(self.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-        edges, inverse = np.unique(sorted_edges, axis=0, return_inverse=True)
-        face_edges = inverse.reshape(-1, 3)
-        order = np.argsort(inverse, kind='stable')
-        edge_faces = (order // 3).reshape(-1, 2)
+        edges, face_edges, edge_faces = _triangle_edges(self.faces)
+        if self.polygon_table is None:
+            return edges, face_edges.ravel(), edge_faces
+        # the polygon model's edges: the triangle edges between two faces
+        side = self.triangle_face[edge_faces]
+        real = side[:, 0] != side[:, 1]
+        edges = edges[real]
+        edge_faces = np.sort(side[real], axis=1)
+        nv = self.n_vertices
+        key = edges[:, 0] * nv + edges[:, 1]      # ascending (edges are sorted)
+        a = self.face_corners
+        b = np.roll(a, -1)
+        ptr = self.face_ptr
+        b[ptr[1:] - 1] = a[ptr[:-1]]              # each face's last corner closes to its first
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        face_edges = np.searchsorted(key, lo * nv + hi)
         return edges, face_edges, edge_faces
 
     @property
@@ -237,46 +330,87 @@ class Polyhedron:
         return self._edge_table[0]
 
     @property
-    def face_edges(self) -> np.ndarray:
-        """(nf, 3) int: edge index of face edges (v0v1, v1v2, v2v0)."""
+    def face_edge_ids(self) -> np.ndarray:
+        """(s,) int: edge index of each face's side from corner k to k + 1 (CSR, as corners)."""
         return self._edge_table[1]
 
     @property
+    def face_edges(self) -> np.ndarray:
+        """(nf, 3) int: edge index of face edges (v0v1, v1v2, v2v0); triangle model only."""
+        self._require_triangles('face_edges')
+        return self._edge_table[1].reshape(-1, 3)
+
+    @property
     def edge_faces(self) -> np.ndarray:
-        """(ne, 2) int: the two faces sharing each edge."""
+        """(ne, 2) int: the two faces sharing each edge, lower index first."""
         return self._edge_table[2]
 
     @cached_property
     def vertex_faces(self) -> tuple[np.ndarray, np.ndarray]:
-        """CSR incidence vertex -> faces: ``(indptr (nv+1,), indices)``."""
-        corner_vertex = self.faces.ravel()
+        """CSR incidence vertex -> faces (ascending): ``(indptr (nv+1,), indices)``."""
+        corner_vertex = self.face_corners
         order = np.argsort(corner_vertex, kind='stable')
         indptr = np.zeros(self.n_vertices + 1, dtype=np.int64)
         np.cumsum(np.bincount(corner_vertex, minlength=self.n_vertices), out=indptr[1:])
-        return indptr, order // 3
+        if self.polygon_table is None:
+            return indptr, order // 3
+        owner = np.repeat(np.arange(self.n_faces), self.face_sizes)
+        return indptr, owner[order]
 
     @cached_property
     def face_normals(self) -> np.ndarray:
-        """(nf, 3) float: outward unit normals."""
-        tri = self.vertices[self.faces]
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        """(nf, 3) float: outward unit normals (of a polygon: its fan's area-weighted normal)."""
+        if self.polygon_table is None:
+            tri = self.vertices[self.faces]
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            return normal / np.linalg.norm(normal, axis=1, keepdims=True)
+        # the fan from corner 0: one cross product per corner k = 1 .. size - 2
+        ptr, corners, x = self.face_ptr, self.face_corners, self.vertices
+        owner = np.repeat(np.arange(self.n_faces), self.face_sizes)
+        slot = np.arange(len(corners))
+        inner = (slot > ptr[owner]) & (slot < ptr[owner + 1] - 1)
+        first = x[corners[ptr[owner[inner]]]]
+        fan = np.cross(x[corners[slot[inner]]] - first, x[corners[slot[inner] + 1]] - first)
+        normal = np.add.reduceat(fan, ptr[:-1] - 2 * np.arange(self.n_faces), axis=0)
         return normal / np.linalg.norm(normal, axis=1, keepdims=True)
 
     @cached_property
     def face_closure(self) -> np.ndarray:
         """
-        (nf, 7) int: global ids of each face's closure.
+        (nf, 7) int: global ids of each face's closure (triangle model only).
 
         Its three vertices, its three edges and the face itself: the features
         whose products make up the boundary cells of a polychoron P_ij
-        (Definition 3; DESIGN.md section 2).
+        (Definition 3; DESIGN.md section 2). :meth:`closure` serves any model.
         """
+        self._require_triangles('face_closure')
         nv, ne = self.n_vertices, self.n_edges
         return np.hstack([
             self.faces,
             self.face_edges + nv,
             (np.arange(self.n_faces) + nv + ne)[:, None],
         ]).astype(np.int64)
+
+    def closure(self, faces) -> np.ndarray:
+        """
+        Sorted global ids of every feature in the closure of ``faces``.
+
+        A face's closure is its corners, its edges and itself: the features
+        whose products make up the boundary cells of a polychoron P_ij
+        (Definition 3; DESIGN.md section 2).
+        """
+        faces = np.atleast_1d(np.asarray(faces, dtype=np.int64))
+        if self.polygon_table is None:
+            return np.unique(self.face_closure[faces])
+        ptr, nv = self.face_ptr, self.n_vertices
+        slots = np.concatenate([np.arange(ptr[f], ptr[f + 1]) for f in faces.tolist()])
+        return np.unique(np.concatenate([self.face_corners[slots], self.face_edge_ids[slots] + nv,
+                                         faces + nv + self.n_edges]))
+
+    def _require_triangles(self, name: str) -> None:
+        if self.polygon_table is not None:
+            raise ValueError(f'{name} is a table of the triangle model; this polyhedron has '
+                             'polygon faces (use face_corners / face_edge_ids / closure)')
 
     def incident_faces(self, fid: int) -> np.ndarray:
         """Face indices whose closure contains global feature ``fid``."""
@@ -297,7 +431,7 @@ class Polyhedron:
         so its neighbours are the nodes built from ``star_closure(a) x
         star_closure(b)`` (Definition 9, EDGES).
         """
-        return np.unique(self.face_closure[self.incident_faces(fid)])
+        return self.closure(self.incident_faces(fid))
 
     @cached_property
     def geometry(self) -> 'GeometryTables':
@@ -314,7 +448,8 @@ class Polyhedron:
         """Return this polyhedron moved by a 4x4 similarity transform (no mirroring)."""
         matrix = np.asarray(matrix, dtype=np.float64)
         points = self.vertices @ matrix[:3, :3].T + matrix[:3, 3]
-        return Polyhedron.from_arrays(points, self.faces, tol=self.tol)
+        return Polyhedron.from_arrays(points, self.faces, tol=self.tol,
+                                      merge_coplanar=self.polygon_table is not None)
 
 
 @dataclass(frozen=True)
@@ -385,7 +520,17 @@ class GeometryTables:
     face_origin, face_e0, face_e1 : (nf, 3) float
         ``v0``, ``v1 - v0``, ``v2 - v0`` of each face.
     face_g00, face_g01, face_g11, face_inv_det : (nf,) float
-        Gram matrix entries of (e0, e1) and ``1 / (g00 g11 - g01^2)``.
+        Gram matrix entries of (e0, e1) and ``1 / (g00 g11 - g01^2)``
+        (v0, v1, v2: a face's first three corners).
+    corner_inward : (s,) float or None
+        Polygon faces only (None for the triangle model): per face edge k
+        (corner k to k + 1, CSR as ``Polyhedron.face_corners``), the unit
+        in-plane normal pointing into the face, shape (s, 3).
+    corner_width : (s,) float or None
+        ... and the face's width across that edge (its farthest corner's
+        distance from the edge line): a point is strictly inside the face
+        when its distance from every edge line exceeds ``tol.interior``
+        times the width there (for a triangle: every barycentric coordinate).
 
     """
 
@@ -400,21 +545,61 @@ class GeometryTables:
     face_g01: np.ndarray
     face_g11: np.ndarray
     face_inv_det: np.ndarray
+    corner_inward: np.ndarray | None = None
+    corner_width: np.ndarray | None = None
 
     @classmethod
     def of(cls, poly: 'Polyhedron') -> 'GeometryTables':
         start = poly.vertices[poly.edges[:, 0]]
         vector = poly.vertices[poly.edges[:, 1]] - start
         length2 = (vector * vector).sum(axis=1)
-        tri = poly.vertices[poly.faces]
+        corners = poly.faces if poly.is_triangulated else poly.face_corners_padded[:, :3]
+        tri = poly.vertices[corners]
         e0 = tri[:, 1] - tri[:, 0]
         e1 = tri[:, 2] - tri[:, 0]
         g00 = (e0 * e0).sum(axis=1)
         g01 = (e0 * e1).sum(axis=1)
         g11 = (e1 * e1).sum(axis=1)
+        inward = width = None
+        if not poly.is_triangulated:
+            inward, width = _inward_normals(poly)
         # faces are validated non-degenerate, so the determinant is positive
         return cls(start, vector, length2, 1.0 / length2, tri[:, 0].copy(), e0, e1,
-                   g00, g01, g11, 1.0 / (g00 * g11 - g01 * g01))
+                   g00, g01, g11, 1.0 / (g00 * g11 - g01 * g01), inward, width)
+
+
+def _inward_normals(poly: 'Polyhedron') -> tuple[np.ndarray, np.ndarray]:
+    """Per face edge: unit in-plane normal into the face, and the face's width across it."""
+    ptr, corners, sizes = poly.face_ptr, poly.face_corners, poly.face_sizes
+    owner = np.repeat(np.arange(poly.n_faces), sizes)
+    a = poly.vertices[corners]
+    following = np.arange(len(corners)) + 1
+    following[ptr[1:] - 1] = ptr[:-1]
+    along = poly.vertices[corners[following]] - a
+    inward = np.cross(poly.face_normals[owner], along)
+    inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+    width = np.zeros(len(corners))
+    first, size = ptr[owner], sizes[owner]
+    for j in range(int(sizes.max())):       # O(s) memory: one corner of every face at a time
+        other = poly.vertices[corners[first + np.minimum(j, size - 1)]]
+        np.maximum(width, ((other - a) * inward).sum(axis=1), out=width)
+    return inward, width
+
+
+def _triangle_edges(faces):
+    """
+    Edge table of a triangle mesh: ``(edges (ne, 2), face_edges (nt, 3), edge_faces (ne, 2))``.
+
+    Edges are sorted vertex pairs in sorted order; face edges are (v0v1,
+    v1v2, v2v0); the two triangles of an edge come in ascending order.
+    """
+    sorted_edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    edges, inverse = np.unique(sorted_edges, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    face_edges = inverse.reshape(-1, 3)
+    order = np.argsort(inverse, kind='stable')
+    edge_faces = (order // 3).reshape(-1, 2)
+    return edges, face_edges, edge_faces
 
 
 # ---------------------------------------------------------------- validation

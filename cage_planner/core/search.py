@@ -239,6 +239,8 @@ def _handoff(engine: str | None, graph) -> int | None:
         return None
     if not compilable:
         raise TypeError(f'the compiled engine searches a CagingGraph, not {type(graph).__name__}')
+    if not graph.poly.is_triangulated:
+        return None  # the compiled kernels take triangle faces: polygon faces run the Python loop
     if engine == 'compiled' or f'{__package__}.kernels' in sys.modules:
         return 0
     if importlib.util.find_spec('numba') is None:  # auto: numba is optional; not imported here

@@ -114,7 +114,7 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
         raise GraspRequestError(
             f'finger point {p.tolist()} is off the surface: {offset:.6g} from the surface '
             f'(nearest face {face}); the limit is {limit:.3g}')
-    return SurfacePoint(frame.to_user(nearest[face]), face)
+    return SurfacePoint(frame.to_user(nearest[face]), int(poly.triangle_face[face]))
 
 
 def finger_point(point) -> np.ndarray:
@@ -159,8 +159,8 @@ def squeeze(graph: SqueezeGraph, f1: int, f2: int, p1=None, at_minimum=None) -> 
     """
     poly = graph.poly
     eps = poly.plateau_eps
-    closure1 = poly.face_closure[f1]
-    closure2 = poly.face_closure[f2]
+    closure1 = poly.closure([f1])
+    closure2 = poly.closure([f2])
     keys, d = graph.nodes_among(closure1, closure2)
     lowest = _first_lowest(keys, d, eps)
     current, level = int(keys[lowest]), float(d[lowest])

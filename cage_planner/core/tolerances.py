@@ -67,6 +67,12 @@ class Tolerances:
         ``intersect * scale`` of another face's plane is on it, and two faces
         cross only when their chords on the common line overlap by more than
         that (touching is not crossing).
+    coplanar : float
+        Face model (:mod:`polygons`): two triangles are one polygon face when
+        each one's corners lie within ``coplanar * size`` of the other's
+        plane, and a polygon corner is a real corner when the boundary turns
+        there by more than this (the sine of the turn). Well above float
+        noise, far below every other length tolerance but ``zero``.
 
     """
 
@@ -83,6 +89,7 @@ class Tolerances:
     ray: float = 1e-9
     volume: float = 1e-12
     intersect: float = 1e-9
+    coplanar: float = 1e-9
 
 
 TOL = Tolerances()

@@ -163,7 +163,7 @@ def tunnel_from(graph: CagingGraph, key: int, finger: int) -> Tunnel:
     if reach is None or reach[0] >= d0 - near_fixed:
         # the fingers meet at the fixed finger's point: an escape of P_{f, f}
         # for a face f at the fixed feature; its node is (u, u), u a vertex of f
-        corners = np.unique(poly.faces[fixed_faces])
+        corners = np.unique(np.concatenate([poly.corners_of(f) for f in fixed_faces.tolist()]))
         u = int(corners[np.argmin(np.linalg.norm(poly.vertices[corners] - fixed, axis=1))])
         return Tunnel(int(key), graph.key(u, u), 0.0, finger, None, True)
     t, face = reach
@@ -171,8 +171,8 @@ def tunnel_from(graph: CagingGraph, key: int, finger: int) -> Tunnel:
     # squeeze on every polychoron P_{face, f}, f at the fixed feature: (hit,
     # fixed) lies in each, so the straight move to its lowest node never
     # raises d (Lemma 9.1); take the lowest of them
-    fixed_closure = np.unique(poly.face_closure[fixed_faces])
-    keys, d = graph.nodes_among(poly.face_closure[face], fixed_closure)
+    fixed_closure = poly.closure(fixed_faces)
+    keys, d = graph.nodes_among(poly.closure([face]), fixed_closure)
     lowest = int(np.argmin(d))
     return Tunnel(int(key), int(keys[lowest]), float(d[lowest]), finger, hit, False)
 
@@ -188,4 +188,4 @@ def _first_hit(poly, origin, direction):
     if not beyond.any():
         return None
     k = np.flatnonzero(beyond)[np.argmin(t[beyond])]
-    return float(t[k]), int(faces[k])
+    return float(t[k]), int(poly.triangle_face[faces[k]])
