@@ -8,9 +8,9 @@ the node and pair counts must be equal (floats compared exactly). The hand
 over of ``engine='auto'`` from Python to the compiled loop mid-search is
 checked the same way, and the set-order port against CPython's sets.
 
-The compiled kernels take triangle faces, so these meshes are built in the
-triangle model (``merge_coplanar=False``); a mesh with polygon faces runs
-the Python loop under every engine setting (last test).
+Every case runs in the polygon face model (the default: coplanar triangles
+merged, ``kernels.polygon_nodes``) and in the triangle model
+(``merge_coplanar=False``, ``kernels.polychoron_nodes``).
 """
 
 import numpy as np
@@ -70,10 +70,11 @@ def _assert_same(a, b):
     assert a.pairs_evaluated == b.pairs_evaluated
 
 
+@pytest.mark.parametrize('merge', [True, False], ids=['polygons', 'triangles'])
 @pytest.mark.parametrize('name', sorted(CASES))
-def test_engines_agree(name):
+def test_engines_agree(name, merge):
     vertices, faces, grasp = CASES[name]
-    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
+    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=merge)
     for lookahead in (None, 1, 4):
         for tunnels in (True, False):
             reference = _trace(poly, grasp, 'python', lookahead, tunnels)
@@ -84,7 +85,7 @@ def test_engines_agree(name):
                                   'crossed_grooves_perturbed'])
 def test_auto_hands_over_mid_search(name, monkeypatch):
     vertices, faces, grasp = CASES[name]
-    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
+    poly = Polyhedron.from_arrays(vertices, faces)
     reference = _trace(poly, grasp, 'python', None, True)
     for handoff in (1, 3, 10):
         monkeypatch.setattr(search, '_handoff', lambda engine, graph, pops=handoff: pops)
@@ -95,7 +96,7 @@ def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
     # all_tunnels: tunnel edges exist before the search (the loop's EXTRA return)
     for name in ('c_bracket', 'pit_bracket', 'dimpled_dumbbell'):
         vertices, faces, grasp = CASES[name]
-        poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
+        poly = Polyhedron.from_arrays(vertices, faces)
         answers = []
         for engine in ('python', 'compiled'):
             monkeypatch.setenv('CAGE_PLANNER_ENGINE', engine)
@@ -107,7 +108,7 @@ def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
 
 def test_step_limit_in_both_engines():
     vertices, faces, grasp = CASES['dimpled_dumbbell']
-    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
+    poly = Polyhedron.from_arrays(vertices, faces)
     for engine in ('python', 'compiled'):
         graph = CagingGraph(poly)
         s1, s2 = (locate_on_surface(poly, p) for p in grasp)
@@ -118,7 +119,7 @@ def test_step_limit_in_both_engines():
 
 
 def test_engine_choice_is_checked():
-    poly = Polyhedron.from_arrays(*test_solids.c_bracket(), merge_coplanar=False)
+    poly = Polyhedron.from_arrays(*test_solids.c_bracket())
     graph = CagingGraph(poly)
     with pytest.raises(ValueError, match='engine'):
         search.best_first_search(graph, 0, 1.0, engine='fast')
@@ -143,11 +144,22 @@ def test_set_order_is_cpythons(seed):
         assert out[:m].tolist() == list(set(values.tolist()))
 
 
-def test_polygon_faces_run_the_reference_loop_under_every_engine(monkeypatch):
-    vertices, faces, grasp = CASES['crossed_grooves']
+
+
+@pytest.mark.parametrize('name', ['crossed_grooves', 'pocket_block', 'c_bracket'])
+def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
+    # every polychoron of a polygon-face mesh (faces of up to 4-6 corners here)
+    vertices, faces, _ = CASES[name]
     poly = Polyhedron.from_arrays(vertices, faces)
-    assert not poly.is_triangulated
-    reference = _trace(poly, grasp, 'python', None, True)
-    monkeypatch.setattr(kernels, 'run', None)   # the compiled loop must not be entered
-    for engine in ('compiled', 'auto'):
-        _assert_same(reference, _trace(poly, grasp, engine, None, True))
+    assert not poly.is_triangulated and poly.face_sizes.max() > 3
+    tables = kernels.polygon_tables(poly)
+    k = int(poly.face_sizes.max())
+    keys, d = np.empty(4 * k * k + 2 * k, dtype=np.int64), np.empty(4 * k * k + 2 * k)
+    nf = poly.n_faces
+    ids = [i * nf + j for i in range(nf) for j in range(i, nf)]
+    expected = CagingGraph(poly).polychoron_node_lists(ids)
+    for pid, (expected_keys, expected_d) in zip(ids, expected):
+        m = kernels.polygon_nodes(pid, nf, poly.n_features, poly.n_vertices, poly.n_edges,
+                                  *tables, poly.tol.interior, poly.tol.parallel ** 2, keys, d)
+        assert keys[:m].tolist() == expected_keys
+        assert d[:m].tobytes() == np.array(expected_d).tobytes()

@@ -9,9 +9,10 @@ lowest neighbour's opening. Its answers are those of the Python engine, bit
 for bit and in the same order (test/test_engines.py, bench/parity.py), so
 the Python engine stays the reference and either may be used:
 
-* the closed forms (:func:`polychoron_nodes`) are those of
-  :mod:`critical_points` written per pair, the same IEEE operations in the
-  same order as the numpy kernels (no fastmath: numba's default keeps
+* the closed forms (:func:`polychoron_nodes` for triangle faces,
+  :func:`polygon_nodes` for convex polygon faces, :mod:`polygons`) are those
+  of :mod:`critical_points` written per pair, the same IEEE operations in
+  the same order as the numpy kernels (no fastmath: numba's default keeps
   LLVM from contracting a multiply and an add into an FMA);
 * the open list is an array port of CPython's ``heapq`` (the same sift
   steps on ``(d, counter)``), so its array layout, and with it the
@@ -21,7 +22,8 @@ the Python engine stays the reference and either may be used:
   insertion and resize rules of CPython's set of small ints), which fixes
   the push order;
 * ``pairs_evaluated`` is the reference schedule's count: 42 candidate
-  pairs for every polychoron the batcher would evaluate (those at the
+  pairs (4 p q + p + q for faces of p and q corners) for every polychoron
+  the batcher would evaluate (those at the
   popped node and at the look-ahead nodes, once each), and for each
   neighbourhood query the pairs of the product of stars. The compiled loop
   itself evaluates a polychoron when it pushes it (and again for a
@@ -197,6 +199,143 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
     return m
 
 
+@njit(cache=True)
+def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parallel2, keys, d):
+    """
+    :func:`polychoron_nodes` for polygon faces (``CagingGraph._polygon_polychoron_nodes``).
+
+    The candidate pairs of ``closure(i) x closure(j)`` (p q VV, p q EE,
+    2 p q VE, p + q VF for faces of p and q corners), each computed as the
+    numpy closed forms compute it (``critical_points``; VF on a face of more
+    than three corners as ``polygon_height``); keys come out sorted and
+    unique. A pair met twice has the same value both times (the closed
+    forms are symmetric bit for bit), so either copy will do.
+
+    Parameters
+    ----------
+    pid : int
+        Polychoron id ``i * nf + j``, ``i <= j``.
+    nf, n, nv, ne : int
+        Numbers of faces, features, vertices and edges.
+    fptr : (nf + 1,) int64
+        Face f's corner slots are ``fptr[f]:fptr[f + 1]``.
+    pf : (s, 7) float
+        Per corner slot: the corner's coordinates, the inward normal of the
+        face's side from it and the face's width across that side.
+    pi : (s, 2) int64
+        Per corner slot: the corner's vertex id and the side's edge index.
+    ef : (ne, 8) float
+        Per edge: start, vector, ``|b - a|^2`` and its inverse.
+    ei : (ne, 2) int64
+        Per edge: its end vertex ids.
+    ff : (nf, 16) float
+        Per face: origin, normal, e0, e1, g00, g01, g11, inv_det (first three corners).
+    interior, parallel2 : float
+        ``tol.interior`` and ``tol.parallel ** 2``.
+    keys, d : arrays
+        Output node keys and openings (room for every candidate).
+
+    """
+    i = pid // nf
+    j = pid - i * nf
+    c = 0
+    upper = 1.0 - interior
+    for a in range(fptr[i], fptr[i + 1]):       # VV: corners of face i against those of j
+        for b in range(fptr[j], fptr[j + 1]):
+            dx = pf[a, 0] - pf[b, 0]
+            dy = pf[a, 1] - pf[b, 1]
+            dz = pf[a, 2] - pf[b, 2]
+            keys[c] = _key(pi[a, 0], pi[b, 0], n)
+            d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+            c += 1
+    for a in range(fptr[i], fptr[i + 1]):       # EE: a side of face i (first) against one of j
+        e1 = pi[a, 1]
+        ax, ay, az = ef[e1, 0], ef[e1, 1], ef[e1, 2]
+        ux, uy, uz = ef[e1, 3], ef[e1, 4], ef[e1, 5]
+        big_a = ef[e1, 6]
+        a0, a1 = ei[e1, 0], ei[e1, 1]
+        for b in range(fptr[j], fptr[j + 1]):
+            e2 = pi[b, 1]
+            cx, cy, cz = ef[e2, 0], ef[e2, 1], ef[e2, 2]
+            vx, vy, vz = ef[e2, 3], ef[e2, 4], ef[e2, 5]
+            big_c = ef[e2, 6]
+            b0, b1 = ei[e2, 0], ei[e2, 1]
+            wx, wy, wz = ax - cx, ay - cy, az - cz
+            big_b = _dot(ux, uy, uz, vx, vy, vz)
+            big_d = _dot(ux, uy, uz, wx, wy, wz)
+            big_e = _dot(vx, vy, vz, wx, wy, wz)
+            den = big_a * big_c - big_b * big_b
+            shared = a0 == b0 or a0 == b1 or a1 == b0 or a1 == b1
+            not_parallel = den > parallel2 * big_a * big_c
+            safe = den if not_parallel else 1.0
+            s = (big_b * big_e - big_c * big_d) / safe
+            t = (big_a * big_e - big_b * big_d) / safe
+            if (not shared and not_parallel and s > interior and s < upper
+                    and t > interior and t < upper):
+                dx = (ax + s * ux) - (cx + t * vx)
+                dy = (ay + s * uy) - (cy + t * vy)
+                dz = (az + s * uz) - (cz + t * vz)
+                keys[c] = _key(nv + e1, nv + e2, n)
+                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                c += 1
+    for side in range(2):
+        fa, fb = (i, j) if side == 0 else (j, i)
+        for a in range(fptr[fa], fptr[fa + 1]):  # VE: a corner of fa against a side of fb
+            u = pi[a, 0]
+            px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
+            for b in range(fptr[fb], fptr[fb + 1]):
+                e = pi[b, 1]
+                sx, sy, sz = ef[e, 0], ef[e, 1], ef[e, 2]
+                vx, vy, vz = ef[e, 3], ef[e, 4], ef[e, 5]
+                t = _dot(px - sx, py - sy, pz - sz, vx, vy, vz) * ef[e, 7]
+                if u != ei[e, 0] and u != ei[e, 1] and t > interior and t < upper:
+                    dx = px - (sx + t * vx)
+                    dy = py - (sy + t * vy)
+                    dz = pz - (sz + t * vz)
+                    keys[c] = u * n + nv + e
+                    d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                    c += 1
+        ox, oy, oz = ff[fb, 0], ff[fb, 1], ff[fb, 2]   # VF: a corner of fa against fb
+        nx, ny, nz = ff[fb, 3], ff[fb, 4], ff[fb, 5]
+        first, last = fptr[fb], fptr[fb + 1]
+        for a in range(fptr[fa], fptr[fa + 1]):
+            u = pi[a, 0]
+            px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
+            rx, ry, rz = px - ox, py - oy, pz - oz
+            height = _dot(rx, ry, rz, nx, ny, nz)
+            if last - first == 3:   # a triangle: barycentric (critical_points.face_height)
+                d20 = _dot(rx, ry, rz, ff[fb, 6], ff[fb, 7], ff[fb, 8])
+                d21 = _dot(rx, ry, rz, ff[fb, 9], ff[fb, 10], ff[fb, 11])
+                beta = (ff[fb, 14] * d20 - ff[fb, 13] * d21) * ff[fb, 15]
+                gamma = (ff[fb, 12] * d21 - ff[fb, 13] * d20) * ff[fb, 15]
+                ok = (beta > interior and gamma > interior and 1.0 - beta - gamma > interior
+                      and pi[first, 0] != u and pi[first + 1, 0] != u and pi[first + 2, 0] != u)
+            else:                   # the edge lines (critical_points.polygon_height)
+                ok = True
+                for b in range(first, last):
+                    if pi[b, 0] == u or not (_dot(px - pf[b, 0], py - pf[b, 1], pz - pf[b, 2],
+                                                  pf[b, 3], pf[b, 4], pf[b, 5])
+                                             > interior * pf[b, 6]):
+                        ok = False
+                        break
+            if ok:
+                dx = px - (px - height * nx)
+                dy = py - (py - height * ny)
+                dz = pz - (pz - height * nz)
+                keys[c] = u * n + nv + ne + fb
+                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                c += 1
+    order = np.argsort(keys[:c])
+    sorted_keys = keys[:c][order]
+    sorted_d = d[:c][order]
+    m = 0
+    for a in range(c):
+        if m == 0 or sorted_keys[a] != keys[m - 1]:
+            keys[m], d[m] = sorted_keys[a], sorted_d[a]
+            m += 1
+    return m
+
+
 # ----------------------------------------------------- CPython's set order
 @njit(cache=True)
 def _set_insert(table, mask, value, check):
@@ -285,6 +424,32 @@ def _star_counts(fid, nv, ne, inc_ptr, inc_faces, ints):
         f = inc_faces[inc_ptr[fid] + a]
         for b in range(7):
             ids[7 * a + b] = ints[f, b]
+    ids.sort()
+    counts = np.zeros(3, dtype=np.int64)
+    for a in range(len(ids)):
+        if a == 0 or ids[a] != ids[a - 1]:
+            kind = 0 if ids[a] < nv else (1 if ids[a] < nv + ne else 2)
+            counts[kind] += 1
+    return counts
+
+
+@njit(cache=True)
+def _polygon_star_counts(fid, nv, ne, inc_ptr, inc_faces, fptr, pi):
+    """:func:`_star_counts` for polygon faces (closures from the corner slots)."""
+    total = 0
+    for a in range(inc_ptr[fid], inc_ptr[fid + 1]):
+        f = inc_faces[a]
+        total += 2 * (fptr[f + 1] - fptr[f]) + 1
+    ids = np.empty(total, dtype=np.int64)
+    c = 0
+    for a in range(inc_ptr[fid], inc_ptr[fid + 1]):
+        f = inc_faces[a]
+        for b in range(fptr[f], fptr[f + 1]):
+            ids[c] = pi[b, 0]
+            ids[c + 1] = nv + pi[b, 1]
+            c += 2
+        ids[c] = nv + ne + f
+        c += 1
     ids.sort()
     counts = np.zeros(3, dtype=np.int64)
     for a in range(len(ids)):
@@ -453,36 +618,46 @@ def _pslot(table, pid):
 
 
 @njit(cache=True)
-def _mark(pid, ptab, st):
-    """Count polychoron ``pid`` as evaluated (42 pairs) unless it was."""
+def _mark(pid, ptab, st, nf, fptr):
+    """Count polychoron ``pid`` as evaluated unless it was (42 pairs, or 4 p q + p + q)."""
     s = _pslot(ptab, pid)
     if ptab[s] != EMPTY:
         return
     ptab[s] = pid
     st[S_POLY] += 1
-    st[S_PAIRS] += 42
+    if len(fptr) <= 1:
+        st[S_PAIRS] += 42
+    else:
+        i = pid // nf
+        j = pid - i * nf
+        p, q = fptr[i + 1] - fptr[i], fptr[j + 1] - fptr[j]
+        st[S_PAIRS] += 4 * p * q + p + q
 
 
 @njit(cache=True)
-def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, ptab,
-        x_nodes, x_d, x_parent, x_min):
+def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, geo, cfg, h,
+        st, seen, ptab, x_nodes, x_d, x_parent, x_min):
     """
     Run Section V's loop until an escape or an event Python must handle; return the status.
 
     Parameters
     ----------
     floats, ints : (nf, 49) float, (nf, 13) int64
-        ``_FaceTables`` rows.
+        ``_FaceTables`` rows (triangle faces; empty for polygon faces).
+    fptr, pf, pi, ef, ei, ff : arrays
+        The polygon faces' tables (:func:`polygon_nodes`; ``fptr`` of length
+        1 or less and the others empty for triangle faces).
     inc_ptr, inc_faces : (n + 1,) int64, (k,) int64
         Faces at each feature (``Polyhedron.incident_faces`` order), CSR.
     extra_keys : (e,) int64
         Sorted keys of the nodes with tunnel edges (EXTRA returns there).
     geo : (4,) float
         ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level (metres).
-    cfg : (9,) int64
+    cfg : (10,) int64
         n_features, n_faces, n_vertices, n_edges, look-ahead (0: the default
         schedule), max_steps (-1: none), yield_every (0: never), whether an
-        ``at_minimum`` hook is set (0 or 1), the most polychora at a node.
+        ``at_minimum`` hook is set (0 or 1), the most polychora at a node,
+        the most candidate pairs on one polychoron.
     h : tuple of arrays
         The open list: d, counter, key, parent, covered (2 spare slots at the end).
     st : (N_SCALARS,) int64
@@ -509,8 +684,9 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
     per_node = cfg[8]
     scratch = np.empty(per_node, dtype=np.int64)
     plist = np.empty(per_node, dtype=np.int64)
-    keys = np.empty(48, dtype=np.int64)
-    values = np.empty(48)
+    polygons = len(fptr) > 1
+    keys = np.empty(max(48, cfg[9]), dtype=np.int64)
+    values = np.empty(max(48, cfg[9]))
     hk, hv = h[2], h[4]
     pops = 0
     status = DONE
@@ -541,7 +717,7 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
             while 2 * (st[S_POLY] + m) > len(ptab):
                 ptab = rehash_polychora(ptab, 2 * len(ptab))
             for a in range(m):
-                _mark(plist[a], ptab, st)
+                _mark(plist[a], ptab, st, nf, fptr)
             for e in range(min(window - 1, st[S_HEAP])):
                 if hv[e]:
                     continue
@@ -555,14 +731,18 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
                     i = inc_faces[ia]
                     for ja in range(inc_ptr[y], inc_ptr[y + 1]):
                         j = inc_faces[ja]
-                        _mark(i * nf + j if i <= j else j * nf + i, ptab, st)
+                        _mark(i * nf + j if i <= j else j * nf + i, ptab, st, nf, fptr)
         for a in range(m):  # Definition 9 edges, in the Python engine's order
             s = _pslot(ptab, plist[a])
             if ptab[s] & PUSHED:
                 continue
             ptab[s] = plist[a] | PUSHED
-            c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
-                                 keys, values)
+            if polygons:
+                c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
+                                  parallel2, keys, values)
+            else:
+                c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
+                                     keys, values)
             if st[S_HEAP] + c + 2 > len(h[0]) - 2:
                 h = _heap_grown(h, st[S_HEAP])
                 hk, hv = h[2], h[4]
@@ -581,15 +761,23 @@ def run(floats, ints, inc_ptr, inc_faces, extra_keys, geo, cfg, h, st, seen, pta
         else:  # the lowest neighbour, over the polychora at the node
             lowest = np.inf  # the nodes on the polychora at the node, re-evaluated
             for a in range(m):
-                c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
-                                     keys, values)
+                if polygons:
+                    c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
+                                      interior, parallel2, keys, values)
+                else:
+                    c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
+                                         keys, values)
                 for b in range(c):
                     if keys[b] != node and values[b] < lowest:
                         lowest = values[b]
             x = node // n
             y = node - x * n
-            first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
-            second = _star_counts(y, nv, ne, inc_ptr, inc_faces, ints)
+            if polygons:
+                first = _polygon_star_counts(x, nv, ne, inc_ptr, inc_faces, fptr, pi)
+                second = _polygon_star_counts(y, nv, ne, inc_ptr, inc_faces, fptr, pi)
+            else:
+                first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
+                second = _star_counts(y, nv, ne, inc_ptr, inc_faces, ints)
             st[S_PAIRS] += (first[0] * second[0] + first[1] * second[1]
                             + first[0] * second[1] + second[0] * first[1]
                             + first[0] * second[2] + second[0] * first[2])
@@ -620,9 +808,20 @@ class LoopState:
     """
 
     def __init__(self, graph):
-        tables = graph.face_tables()
-        self.floats = np.ascontiguousarray(tables.floats, dtype=np.float64)
-        self.ints = np.ascontiguousarray(tables.ints, dtype=np.int64)
+        poly = graph.poly
+        if poly.is_triangulated:
+            tables = graph.face_tables()
+            self.floats = np.ascontiguousarray(tables.floats, dtype=np.float64)
+            self.ints = np.ascontiguousarray(tables.ints, dtype=np.int64)
+            self.polygon = (np.zeros(1, dtype=np.int64), np.empty((0, 7)),
+                            np.empty((0, 2), dtype=np.int64), np.empty((0, 8)),
+                            np.empty((0, 2), dtype=np.int64), np.empty((0, 16)))
+            self.max_pairs = 42
+        else:
+            self.floats, self.ints = np.empty((0, 49)), np.empty((0, 13), dtype=np.int64)
+            self.polygon = polygon_tables(poly)
+            k = int(poly.face_sizes.max())
+            self.max_pairs = 4 * k * k + 2 * k
         self.inc_ptr, self.inc_faces = graph.incidence()
         self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
         self.st = np.zeros(N_SCALARS, dtype=np.int64)
@@ -694,6 +893,28 @@ class LoopState:
             self.ensure_room(len(keys))
             push_many(self.h, self.st, self.seen, np.asarray(keys, dtype=np.int64),
                       np.asarray(values, dtype=np.float64), parent)
+
+
+def polygon_tables(poly):
+    """
+    Return the tables :func:`polygon_nodes` reads: ``(fptr, pf, pi, ef, ei, ff)``.
+
+    Built from ``Polyhedron``'s corner CSR and ``GeometryTables`` (the same
+    numbers the numpy closed forms use).
+    """
+    geo = poly.geometry
+    corners = poly.face_corners
+    inward = geo.corner_inward
+    pf = np.ascontiguousarray(np.column_stack([poly.vertices[corners], inward,
+                                               geo.corner_width]), dtype=np.float64)
+    pi = np.ascontiguousarray(np.column_stack([corners, poly.face_edge_ids]), dtype=np.int64)
+    ef = np.ascontiguousarray(np.column_stack([geo.edge_start, geo.edge_vector, geo.edge_length2,
+                                               geo.edge_inv_length2]), dtype=np.float64)
+    ei = np.ascontiguousarray(poly.edges, dtype=np.int64)
+    ff = np.ascontiguousarray(np.column_stack([
+        geo.face_origin, poly.face_normals, geo.face_e0, geo.face_e1,
+        geo.face_g00, geo.face_g01, geo.face_g11, geo.face_inv_det]), dtype=np.float64)
+    return np.ascontiguousarray(poly.face_ptr, dtype=np.int64), pf, pi, ef, ei, ff
 
 
 def _heap(size, old=None, used=0):

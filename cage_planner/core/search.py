@@ -239,8 +239,6 @@ def _handoff(engine: str | None, graph) -> int | None:
         return None
     if not compilable:
         raise TypeError(f'the compiled engine searches a CagingGraph, not {type(graph).__name__}')
-    if not graph.poly.is_triangulated:
-        return None  # the compiled kernels take triangle faces: polygon faces run the Python loop
     if engine == 'compiled' or f'{__package__}.kernels' in sys.modules:
         return 0
     if importlib.util.find_spec('numba') is None:  # auto: numba is optional; not imported here
@@ -267,12 +265,13 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     -1 if max_steps is None else max_steps,
                     0 if deadline is None and progress is None else YIELD_EVERY,
                     at_minimum is not None,
-                    state.per_node], dtype=np.int64)
+                    state.per_node, state.max_pairs], dtype=np.int64)
     geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
     reported, peak = 0, 0.0  # for progress: pops already scanned for their largest opening
     while True:
         status, state.h, state.seen, state.ptab, *x = kernels.run(
-            state.floats, state.ints, state.inc_ptr, state.inc_faces, graph.tunnel_nodes(), geo,
+            state.floats, state.ints, *state.polygon, state.inc_ptr, state.inc_faces,
+            graph.tunnel_nodes(), geo,
             cfg, state.h, st, state.seen, state.ptab, *state.x)
         state.x = x_nodes, x_d, x_parent, x_min = tuple(x)
         if status in (kernels.DONE, kernels.ESCAPED):
