@@ -40,6 +40,7 @@ neighbours has exactly the triangle model (``merge_coplanar`` returns None).
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -159,11 +160,19 @@ def merge_coplanar(unit, faces, edges, edge_faces, tol, noise=0.0) -> PolygonTab
         heights = unit[corners] @ normal[t] - offset[t]
         return bool(np.abs(heights).max() <= near)
 
-    def turns_left(a: int, b: int, c: int, n: np.ndarray) -> bool:
-        u, v = unit[b] - unit[a], unit[c] - unit[b]
-        lu, lv = np.linalg.norm(u), np.linalg.norm(v)
-        return bool(np.cross(u, v) @ n > eps * lu * lv + noise * (lu + lv))
+    points = unit.tolist()     # scalar arithmetic: np.cross on single vectors is slow
 
+    def turns_left(a: int, b: int, c: int, n) -> bool:
+        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = points[a], points[b], points[c]
+        ux, uy, uz = bx - ax, by - ay, bz - az
+        vx, vy, vz = cx - bx, cy - by, cz - bz
+        lu = math.sqrt(ux * ux + uy * uy + uz * uz)
+        lv = math.sqrt(vx * vx + vy * vy + vz * vz)
+        turn = ((uy * vz - uz * vy) * n[0] + (uz * vx - ux * vz) * n[1]
+                + (ux * vy - uy * vx) * n[2])
+        return turn > eps * lu * lv + noise * (lu + lv)
+
+    normal_list = normal.tolist()
     merged_any = False
     for e in candidates.tolist():
         p, q = root(int(t1[e])), root(int(t2[e]))
@@ -185,7 +194,7 @@ def merge_coplanar(unit, faces, edges, edge_faces, tol, noise=0.0) -> PolygonTab
         ref_p, ref_q = reference.get(p, p), reference.get(q, q)
         if not (on_plane(cq, ref_p) and on_plane(cp, ref_q)):
             continue
-        n = normal[min(ref_p, ref_q)]
+        n = normal_list[min(ref_p, ref_q)]
         k = len(merged)
         ix = len(from_p) - 1                  # x's place in merged; y is at 0
         if not (turns_left(merged[ix - 1], x, merged[(ix + 1) % k], n)
