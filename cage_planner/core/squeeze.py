@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .closest_point import closest_point
 from .exceptions import GraspRequestError
 from .graph_protocol import SearchGraph, SqueezeGraph
 from .polyhedron import Polyhedron
@@ -98,23 +99,16 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
         raise GraspRequestError(
             f'finger point {p.tolist()} is off the surface: at least {gap:.6g} from the '
             f"surface (outside the object's bounding box); the limit is {limit:.3g}")
-    from trimesh.triangles import closest_point  # trimesh loads lazily (README, performance)
     work, frame = poly.working, poly.frame
     p_work = frame.to_working(p)
-    triangles = work.vertices[work.faces]
-    with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
-        nearest = closest_point(triangles, np.broadcast_to(p_work, (len(triangles), 3)))
-        distance = np.linalg.norm(nearest - p_work, axis=1)
-    distance[~np.isfinite(distance)] = np.inf
-    closest = float(distance.min())
-    tie = work.plateau_eps
-    face = int(np.flatnonzero(distance <= closest + tie)[0]) if np.isfinite(closest) else 0
-    offset = float(frame.length_to_user(distance[face]))
+    nearest, distance, face = closest_point(work.vertices[work.faces], p_work,
+                                            tie=work.plateau_eps)
+    offset = float(frame.length_to_user(distance))
     if not offset <= limit:
         raise GraspRequestError(
             f'finger point {p.tolist()} is off the surface: {offset:.6g} from the surface '
             f'(nearest face {face}); the limit is {limit:.3g}')
-    return SurfacePoint(frame.to_user(nearest[face]), face)
+    return SurfacePoint(frame.to_user(nearest), face)
 
 
 def finger_point(point) -> np.ndarray:
