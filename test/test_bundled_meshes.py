@@ -11,6 +11,12 @@ that the documented grasps are local minima of the finger distance.
 
 from __future__ import annotations
 
+import hashlib
+from pathlib import Path
+import subprocess
+import sys
+import textwrap
+
 import numpy as np
 import pytest
 import trimesh
@@ -138,6 +144,80 @@ def test_load_is_cached_but_returns_copies():
     b = bm.load("pocket_block")
     assert b is not a
     assert np.array_equal(b.vertices, bm.BUNDLED["pocket_block"].build().vertices)
+
+
+# Digest (dtype, shape, bytes of vertices then faces, as compute_pool.mesh_digest) and
+# demo grasp of each bundled mesh as built before the numpy-only arrays path existed
+# (main at bf7f83e, trimesh.Trimesh(process=False) of the generators' arrays).
+PINNED = {
+    "crossed_grooves": ("1e2d62e2d5ae2cddcb8451dd94bff08b",
+                        ((0.005, 0.0, 0.01), (0.0, -0.005, -0.012))),
+    "convex_generic": ("15efa309ac31917fcfb85250afb9e3d2",
+                       ((-0.0422449053332514, 0.012939451240832288, 0.006263774400581649),
+                        (0.04105183869423338, -0.0005695489024996161, -0.0015865807178078678))),
+    "pocket_block": ("137e79002ae890cb0f498308939718a6",
+                     ((-8.049116928532384e-20, 0.0023999999999999994, 0.012),
+                      (0.002999999999999999, -1.387778780781447e-20, -0.015200000000000002))),
+    "ring": ("e1606b69a970a55956b20062ff279e2e",
+             ((0.056755908292634806, 0.021964882920502714, -0.0025168301636066693),
+              (0.03337870383302344, 0.012957362520157754, 0.0028379184984861547))),
+    "dimpled_dumbbell": ("0849ba03fd85a2e0c62b1574bacb3033",
+                         ((0.016396324043806365, -1.8992138906996993e-05, -0.0016778874408451907),
+                          (-0.016379291314420445, -9.533786226601715e-06, 0.0016442108667487246))),
+    "grooved_pieces": ("1549f77ac1563a21b40d2648693199e9",
+                       ((0.005, 0.0, 0.01), (0.0, -0.005, -0.012))),
+}
+
+
+def _digest(vertices, faces):
+    digest = hashlib.blake2b(digest_size=16)
+    for array in (np.asarray(vertices), np.asarray(faces)):
+        digest.update(str(array.dtype).encode() + str(array.shape).encode())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+@pytest.mark.parametrize("name", sorted(PINNED))
+def test_arrays_are_bit_identical_to_the_trimesh_build_and_pinned(name):
+    digest, grasp = PINNED[name]
+    vertices, faces = bm.arrays(name)
+    mesh = bm.load(name)
+    assert vertices.dtype == np.float64 and faces.dtype == np.int64
+    assert vertices.flags.c_contiguous and faces.flags.c_contiguous
+    assert np.array_equal(vertices.view(np.int64), np.asarray(mesh.vertices).view(np.int64))
+    assert np.array_equal(faces, mesh.faces)
+    assert _digest(vertices, faces) == _digest(mesh.vertices, mesh.faces) == digest
+    assert bm.entry(name).demo_grasp == grasp
+    # the numpy-only builders give the generators' arrays, the trimesh build validates them
+    entry = bm.entry(name)
+    if entry.build_arrays is not None:
+        fresh = entry.build_arrays()
+        assert _digest(*fresh) == digest
+
+
+def test_arrays_returns_copies():
+    a = bm.arrays("ring")
+    a.vertices[0] += 1.0
+    assert not np.array_equal(bm.arrays("ring").vertices, a.vertices)
+    with pytest.raises(ValueError, match="unknown bundled mesh"):
+        bm.arrays("teapot")
+
+
+def test_numpy_only_objects_need_no_trimesh():
+    # in a fresh process: the registry, the arrays and the demo grasps of every object
+    # with a numpy builder, without importing trimesh or scipy
+    code = textwrap.dedent("""
+        import sys
+        from cage_planner.objects import bundled
+        names = [n for n in bundled.names() if bundled.entry(n).build_arrays is not None]
+        for name in names:
+            bundled.arrays(name), bundled.entry(name).demo_grasp
+        print(sorted(names), sorted(m for m in ('trimesh', 'scipy') if m in sys.modules))
+        """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=Path(__file__).resolve().parents[1]).stdout
+    assert out.split("\n")[0] == ("['crossed_grooves', 'dimpled_dumbbell', 'pocket_block', "
+                                   "'ring'] []")
 
 
 @pytest.mark.parametrize("name", NAMES)

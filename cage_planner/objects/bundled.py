@@ -8,12 +8,20 @@ duplicate or unreferenced faces/vertices. Each object comes with a demo grasp
 what a correct planner must report for it.
 
 Only numpy and trimesh are used; all randomness (the ``convex_generic``
-points, the ``ring`` and grid jitter) comes from fixed seeds.
+points, the ``ring`` and grid jitter) comes from fixed seeds. trimesh loads
+on first use: :func:`arrays` gives a bundled mesh's vertex and face arrays,
+and its registry entry the demo grasp, with numpy alone for every object
+but the two built from convex hulls (``convex_generic``,
+``grooved_pieces``), so ``cage-planner solve dimpled_dumbbell`` does not
+import trimesh (README, performance). :func:`load` and the ``build_*``
+functions return validated :class:`trimesh.Trimesh` meshes of the same
+arrays, bit for bit.
 
 Registry::
 
     from cage_planner.objects.bundled import load, names, BUNDLED
     mesh = load("crossed_grooves")          # cached build, returns a copy
+    vertices, faces = arrays("crossed_grooves")   # the same arrays, no trimesh
     p1, p2 = BUNDLED["crossed_grooves"].demo_grasp
 
 The bodies of revolution (``dimpled_dumbbell`` here, the benchmark families
@@ -27,20 +35,46 @@ from __future__ import annotations
 from dataclasses import dataclass
 import functools
 import math
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence, TYPE_CHECKING
 
 import numpy as np
-import trimesh
+
+if TYPE_CHECKING:  # trimesh loads on first use (module doc)
+    import trimesh
 
 __all__ = [
     'BUNDLED', 'BundledMesh', 'CrossedGrooves', 'Dimple', 'DimpledRevolution',
-    'PocketBlock', 'RevolutionProfile', 'build_convex_generic', 'build_dimpled_dumbbell',
+    'MeshArrays', 'PocketBlock', 'RevolutionProfile', 'arrays', 'build_convex_generic',
+    'build_dimpled_dumbbell',
     'build_dimpled_revolution', 'build_revolution', 'build_ring', 'default_name',
     'load', 'names', 'CROSSED_GROOVES', 'POCKET_BLOCK', 'DIMPLED_DUMBBELL',
 ]
 
 Point = tuple[float, float, float]
 Grasp = tuple[Point, Point]
+
+
+class MeshArrays(NamedTuple):
+    """
+    A mesh as plain arrays, as :class:`trimesh.Trimesh` stores them.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 array, metres
+        C-contiguous vertex positions.
+    faces : (m, 3) int64 array
+        Vertex indices per triangle, outward.
+
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def _mesh_arrays(vertices, faces) -> MeshArrays:
+    """Return the arrays with trimesh's dtypes and layout (its setters' conversions)."""
+    return MeshArrays(np.asanyarray(vertices, order='C', dtype=np.float64),
+                      np.asanyarray(faces, dtype=np.int64))
 
 
 # ---------------------------------------------------------------------------
@@ -97,9 +131,13 @@ class _MeshBuilder:
             tri = (order[0], a, b) if normal @ outward > 0.0 else (order[0], b, a)
             self._faces.append(tuple(self.vertex(pts[i]) for i in tri))
 
+    def arrays(self) -> MeshArrays:
+        """Return the vertex and face arrays, not validated (:meth:`mesh` validates)."""
+        return _mesh_arrays(np.array(self._vertices), np.array(self._faces, dtype=np.int64))
+
     def mesh(self) -> trimesh.Trimesh:
         """Return the assembled mesh, validated by :func:`_validated`."""
-        return _validated(np.array(self._vertices), np.array(self._faces, dtype=np.int64))
+        return _validated(*self.arrays())
 
 
 def _validated(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
@@ -125,6 +163,7 @@ def _validated(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
         degenerate or duplicated mesh (never expected for the fixed inputs).
 
     """
+    import trimesh  # loads on first use (module doc)
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
     # Relative area floor: far below any triangle a generator here produces.
     min_area = 1e-9 * float(np.sum(mesh.extents ** 2))
@@ -146,7 +185,7 @@ def _validated(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
     return mesh
 
 
-def _barycentric_point(mesh: trimesh.Trimesh, face: int,
+def _barycentric_point(mesh: trimesh.Trimesh | MeshArrays, face: int,
                        weights: Sequence[float]) -> Point:
     """Point of ``face`` with barycentric ``weights`` (sum 1), as floats (m)."""
     corners = mesh.vertices[mesh.faces[face]]
@@ -224,6 +263,13 @@ class CrossedGrooves:
 
     def build(self) -> trimesh.Trimesh:
         """Build the mesh: 20 vertices, 36 faces."""
+        return self._builder().mesh()
+
+    def arrays(self) -> MeshArrays:
+        """Return the arrays of :meth:`build` (numpy only, not validated)."""
+        return self._builder().arrays()
+
+    def _builder(self) -> _MeshBuilder:
         a, c = self.a, self.c
         w1, h1 = self.top_half_width, self.top_depth
         w2, h2 = self.bottom_half_width, self.bottom_depth
@@ -248,7 +294,7 @@ class CrossedGrooves:
                    (s * a, a, -c), (s * a, a, c), (s * a, w1, c)], (s, 0, 0))
             b.fan([(0.0, s * a, zb), (-w2, s * a, -c), (-a, s * a, -c), (-a, s * a, c),
                    (a, s * a, c), (a, s * a, -c), (w2, s * a, -c)], (0, s, 0))
-        return b.mesh()
+        return b
 
     def demo_grasp(self) -> Grasp:
         """Points on the two valley edges, 5 mm from the EE closest points."""
@@ -351,6 +397,13 @@ class PocketBlock:
 
     def build(self) -> trimesh.Trimesh:
         """Build the mesh: 18 vertices, 32 faces."""
+        return self._builder().mesh()
+
+    def arrays(self) -> MeshArrays:
+        """Return the arrays of :meth:`build` (numpy only, not validated)."""
+        return self._builder().arrays()
+
+    def _builder(self) -> _MeshBuilder:
         b = _MeshBuilder()
         a, c = self.a, self.c
         # Square corners counter-clockwise seen from +z; (sx, sy) unit signs.
@@ -378,9 +431,9 @@ class PocketBlock:
             outward = (sx0 + sx1, sy0 + sy1, 0.0)
             b.fan([(sx0 * a, sy0 * a, -c), (sx1 * a, sy1 * a, -c),
                    (sx1 * a, sy1 * a, c), (sx0 * a, sy0 * a, c)], outward)
-        return b.mesh()
+        return b
 
-    def demo_grasp(self, mesh: trimesh.Trimesh) -> Grasp:
+    def demo_grasp(self, mesh: trimesh.Trimesh | MeshArrays) -> Grasp:
         """Points on one wall of each pit, near the apexes (~10% of the way)."""
         apex_ids = [_vertex_id(mesh, self.top_apex), _vertex_id(mesh, self.bottom_apex)]
         return tuple(_near_vertex_point(mesh, v, pick) for v, pick in zip(apex_ids, (0, -1)))
@@ -470,6 +523,7 @@ def _is_generic_convex(mesh: trimesh.Trimesh) -> bool:
 
 def _convex_hull_of(points: np.ndarray) -> trimesh.Trimesh:
     """Clean, outward-wound convex hull of ``points`` (n, 3), metres."""
+    import trimesh  # loads on first use (module doc)
     hull = trimesh.convex.convex_hull(points)
     # Re-index so only hull vertices remain, in a deterministic order.
     used, inverse = np.unique(hull.faces, return_inverse=True)
@@ -574,6 +628,11 @@ def build_ring() -> trimesh.Trimesh:
         72 vertices, 144 faces, genus 1; about 13 x 13 x 3 cm.
 
     """
+    return _validated(*ring_arrays())
+
+
+def ring_arrays() -> MeshArrays:
+    """Return the arrays of :func:`build_ring` (numpy only, not validated)."""
     theta, phi = _ring_angles()
     n, m = _RING_N_AROUND, _RING_N_TUBE
     radial = _RING_MAJOR + _RING_MINOR * np.cos(phi)
@@ -588,10 +647,10 @@ def build_ring() -> trimesh.Trimesh:
     # of the tube for phi measured from the outer equator towards +z.
     faces = np.concatenate([np.stack([v00, v10, v11], -1).reshape(-1, 3),
                             np.stack([v00, v11, v01], -1).reshape(-1, 3)])
-    return _validated(vertices, faces)
+    return _mesh_arrays(vertices, faces)
 
 
-def _ring_demo(mesh: trimesh.Trimesh) -> Grasp:
+def _ring_demo(mesh: trimesh.Trimesh | MeshArrays) -> Grasp:
     """Centroids of the outermost and innermost triangles of the i = 0 band."""
     m = _RING_N_TUBE
     # Quad (0, j) has first triangle index j; phi_0j spans [(j+.5), (j+1.5)]
@@ -1142,6 +1201,18 @@ def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
         would not apply).
 
     """
+    arrays, bottoms = dimpled_revolution_arrays(body, n_theta, n_rings)
+    return _validated(*arrays), bottoms
+
+
+def dimpled_revolution_arrays(body: DimpledRevolution, n_theta: int,
+                              n_rings: int) -> tuple[MeshArrays, tuple[int, int]]:
+    """
+    Return the arrays of :func:`build_dimpled_revolution` and the bottoms (numpy only).
+
+    Not validated as a mesh (the build does that); the dimple-star check
+    runs here, raising ValueError as the build does.
+    """
     theta = _theta_grid(body, n_theta)
     t, waist = _ring_params(body, n_rings)
     bottom_slots = [(waist, 0), (waist, n_theta // 2)]         # theta = 0 and pi
@@ -1150,25 +1221,27 @@ def build_dimpled_revolution(body: DimpledRevolution, n_theta: int,
     carved = _carve(vertices, body.ball_centres(), body.ball_radii())
     bottoms = (1 + waist * n_theta, 1 + waist * n_theta + n_theta // 2)
     carved[list(bottoms)] = body.bottoms()      # exact, free of cos/sin rounding
-    mesh = _validated(carved, _revolution_faces(n_rings, n_theta, waist))
+    mesh = _mesh_arrays(carved, _revolution_faces(n_rings, n_theta, waist))
     _check_dimple_stars(mesh, vertices, bottoms)
     return mesh, bottoms
 
 
-def _check_dimple_stars(mesh: trimesh.Trimesh, uncarved: np.ndarray,
+def _check_dimple_stars(mesh: MeshArrays, uncarved: np.ndarray,
                         bottoms: tuple[int, int]) -> None:
     """
     Check that every neighbour of a dimple bottom has been carved.
 
     Carved means moved onto the ball, so the bottom's star lies in the ball.
+    A neighbour shares an edge, that is a face, with the bottom.
     """
     moved = np.linalg.norm(mesh.vertices - uncarved, axis=1) > 0.0
     for b in bottoms:
-        if not np.all(moved[mesh.vertex_neighbors[b]]):
+        neighbours = np.setdiff1d(mesh.faces[np.any(mesh.faces == b, axis=1)], [b])
+        if not np.all(moved[neighbours]):
             raise ValueError('grid too coarse: a dimple bottom has a neighbour outside the dimple')
 
 
-def _grasp_near(mesh: trimesh.Trimesh, bottoms: tuple[int, int]) -> Grasp:
+def _grasp_near(mesh: trimesh.Trimesh | MeshArrays, bottoms: tuple[int, int]) -> Grasp:
     """Demo grasp: on a dimple-wall triangle next to each bottom (10% out)."""
     return tuple(_near_vertex_point(mesh, v, pick) for v, pick in zip(bottoms, (0, -1)))
 
@@ -1204,7 +1277,12 @@ def build_dimpled_dumbbell() -> trimesh.Trimesh:
     return build_dimpled_revolution(DIMPLED_DUMBBELL, _DB_N_THETA, _DB_N_RINGS)[0]
 
 
-def _dumbbell_demo(mesh: trimesh.Trimesh) -> Grasp:
+def dimpled_dumbbell_arrays() -> MeshArrays:
+    """Return the arrays of :func:`build_dimpled_dumbbell` (numpy only, not validated)."""
+    return dimpled_revolution_arrays(DIMPLED_DUMBBELL, _DB_N_THETA, _DB_N_RINGS)[0]
+
+
+def _dumbbell_demo(mesh: trimesh.Trimesh | MeshArrays) -> Grasp:
     """Demo grasp of the bundled dumbbell (near the two dimple bottoms)."""
     bottoms = tuple(_vertex_id(mesh, p) for p in DIMPLED_DUMBBELL.bottoms())
     return _grasp_near(mesh, bottoms)
@@ -1243,7 +1321,7 @@ bottom vertex; the squeeze must end at the bottom-bottom VV node."""
 # Shared helpers for demo grasps near a vertex
 # ---------------------------------------------------------------------------
 
-def _vertex_id(mesh: trimesh.Trimesh, point: Sequence[float]) -> int:
+def _vertex_id(mesh: trimesh.Trimesh | MeshArrays, point: Sequence[float]) -> int:
     """Index of the mesh vertex exactly at ``point`` (3,), metres."""
     hits = np.flatnonzero(np.all(mesh.vertices == np.asarray(point, float), axis=1))
     if hits.size != 1:
@@ -1254,13 +1332,13 @@ def _vertex_id(mesh: trimesh.Trimesh, point: Sequence[float]) -> int:
 _NEAR_VERTEX_WEIGHT = 0.8   # barycentric weight of the vertex: 10% towards each other corner
 
 
-def _near_vertex_point(mesh: trimesh.Trimesh, vertex: int, pick: int) -> Point:
+def _near_vertex_point(mesh: trimesh.Trimesh | MeshArrays, vertex: int, pick: int) -> Point:
     """
     Return a point on a face incident to ``vertex``, close to it.
 
     Parameters
     ----------
-    mesh : trimesh.Trimesh
+    mesh : trimesh.Trimesh or MeshArrays
         The mesh ``vertex`` belongs to.
     vertex : int
         Index of the vertex.
@@ -1293,42 +1371,55 @@ class BundledMesh:
     description : str
     build : callable () -> trimesh.Trimesh
         Deterministic generator (a fresh mesh each call).
-    demo_grasp : ((3,), (3,)) tuple of floats
-        Two points on the surface (within 1e-9 m), metres.
+    demo : callable () -> ((3,), (3,))
+        Computes :attr:`demo_grasp` (once, on first use).
     notes : str
         What is known about its caging (hand derivations, expected results).
+    build_arrays : callable () -> MeshArrays, optional
+        The arrays of ``build()`` with numpy alone; None when only trimesh
+        builds the object (convex hulls).
 
     """
 
     name: str
     description: str
     build: Callable[[], trimesh.Trimesh]
-    demo_grasp: Grasp
+    demo: Callable[[], Grasp]
     notes: str
+    build_arrays: Callable[[], MeshArrays] | None = None
+
+    @functools.cached_property
+    def demo_grasp(self) -> Grasp:
+        """Two points on the surface (within 1e-9 m), metres; derived on first use."""
+        return self.demo()
 
 
 def _registry() -> dict[str, BundledMesh]:
     """
     Build the registry.
 
-    Demo grasps that depend on the mesh are derived from one build of it (a
-    few milliseconds in all).
+    Demo grasps that depend on the mesh are derived from one build of its
+    arrays on first use of :attr:`BundledMesh.demo_grasp` (a few
+    milliseconds), not here: importing this module builds no mesh.
     """
     entries = [
         BundledMesh('crossed_grooves', 'block with perpendicular V-grooves on top and bottom '
                     '(edge-edge immobilizing grasp)', CROSSED_GROOVES.build,
-                    CROSSED_GROOVES.demo_grasp(), _CROSSED_GROOVES_NOTES),
+                    CROSSED_GROOVES.demo_grasp, _CROSSED_GROOVES_NOTES, CROSSED_GROOVES.arrays),
         BundledMesh('convex_generic', 'generic convex polyhedron, no parallel faces or edges '
                     '(no cage)', build_convex_generic,
-                    _convex_demo(build_convex_generic()), _CONVEX_NOTES),
+                    lambda: _convex_demo(_cached('convex_generic')), _CONVEX_NOTES),
         BundledMesh('pocket_block', 'block with opposite pyramidal pits '
                     '(vertex-vertex immobilizing grasp)', POCKET_BLOCK.build,
-                    POCKET_BLOCK.demo_grasp(POCKET_BLOCK.build()), _POCKET_BLOCK_NOTES),
+                    lambda: POCKET_BLOCK.demo_grasp(_cached_arrays('pocket_block')),
+                    _POCKET_BLOCK_NOTES, POCKET_BLOCK.arrays),
         BundledMesh('ring', 'polyhedral torus, 12 x 6 segments (genus 1, no squeezing cage)',
-                    build_ring, _ring_demo(build_ring()), _RING_NOTES),
+                    build_ring, lambda: _ring_demo(_cached_arrays('ring')), _RING_NOTES,
+                    ring_arrays),
         BundledMesh('dimpled_dumbbell', 'dumbbell with two opposite dimples on its neck '
                     '(paper-sized, ~340 vertices)', build_dimpled_dumbbell,
-                    _dumbbell_demo(build_dimpled_dumbbell()), _DUMBBELL_NOTES),
+                    lambda: _dumbbell_demo(_cached_arrays('dimpled_dumbbell')), _DUMBBELL_NOTES,
+                    dimpled_dumbbell_arrays),
     ]
     return {e.name: e for e in entries}
 
@@ -1363,6 +1454,7 @@ def build_grooved_pieces(shape: CrossedGrooves = CROSSED_GROOVES) -> trimesh.Tri
         pieces.append([(x, y, z) for x in (-a, a) for y, z in section])
         section = [(s * a, overlap), (0.0, overlap), (0.0, zb), (s * w2, -c), (s * a, -c)]
         pieces.append([(x, y, z) for y in (-a, a) for x, z in section])
+    import trimesh  # loads on first use (module doc)
     hulls = [trimesh.convex.convex_hull(np.array(p)) for p in pieces]
     return trimesh.util.concatenate(hulls)  # each piece keeps its own vertices
 
@@ -1382,7 +1474,7 @@ BUNDLED_PIECES: dict[str, BundledMesh] = {
     'grooved_pieces': BundledMesh(
         'grooved_pieces', 'crossed_grooves as four overlapping convex pieces (a convex '
         'decomposition; the pipeline unions them)', build_grooved_pieces,
-        CROSSED_GROOVES.demo_grasp(), _GROOVED_PIECES_NOTES),
+        CROSSED_GROOVES.demo_grasp, _GROOVED_PIECES_NOTES),
 }
 
 
@@ -1423,6 +1515,15 @@ def _cached(name: str) -> trimesh.Trimesh:
     return entry(name).build()
 
 
+@functools.lru_cache(maxsize=None)
+def _cached_arrays(name: str) -> MeshArrays:
+    found = entry(name)
+    if found.build_arrays is None:
+        mesh = _cached(name)
+        return _mesh_arrays(mesh.vertices.view(np.ndarray), mesh.faces.view(np.ndarray))
+    return found.build_arrays()
+
+
 def load(name: str) -> trimesh.Trimesh:
     """
     Return a copy of the (cached) bundled mesh ``name`` (a multi-piece soup for
@@ -1436,3 +1537,22 @@ def load(name: str) -> trimesh.Trimesh:
     """
     entry(name)  # raises for an unknown name
     return _cached(name).copy()
+
+
+def arrays(name: str) -> MeshArrays:
+    """
+    Return copies of the vertex and face arrays of bundled mesh ``name``.
+
+    Bit for bit ``load(name).vertices`` and ``.faces`` (test/test_bundled_meshes.py),
+    built with numpy alone (no trimesh import) for every object with a
+    ``build_arrays``; cached.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+
+    """
+    entry(name)  # raises for an unknown name
+    cached = _cached_arrays(name)
+    return MeshArrays(cached.vertices.copy(), cached.faces.copy())
