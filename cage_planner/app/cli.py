@@ -41,7 +41,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='cage-planner',
         description='Two-finger squeezing caging sets of a polyhedron by contact-space search.')
-    sub = parser.add_subparsers(dest='command', required=True)
+    sub = parser.add_subparsers(dest='command', required=True, parser_class=_Subparser)
 
     solve = sub.add_parser('solve', help='caging sets for a requested two-finger grasp')
     add_object_options(solve)
@@ -89,11 +89,8 @@ def _parser() -> argparse.ArgumentParser:
                              % TOL.min_depth)
     grasps.set_defaults(func=_grasps)
 
-    batch = sub.add_parser('batch', help='immobilizing grasps of many objects on a dask '
-                           'cluster, one JSON line each (resumable)')
-    from . import batch as batch_command  # dask itself is imported only when batch runs
-    batch_command.add_arguments(batch)
-    batch.set_defaults(func=batch_command.main)
+    sub.add_parser('batch', help='immobilizing grasps of many objects on a dask '
+                   'cluster, one JSON line each (resumable)', deferred=_batch_arguments)
 
     prepare = sub.add_parser('prepare', help='write the solid(s) the planner uses for a mesh '
                              '(weld, union of pieces, holes, units) and report each step')
@@ -113,6 +110,31 @@ def _parser() -> argparse.ArgumentParser:
                       help='solve with the caging core only (no ROS node)')
     demo.set_defaults(func=_demo)
     return parser
+
+
+class _Subparser(argparse.ArgumentParser):
+    """
+    A subcommand's parser; ``deferred(parser)`` adds its arguments when it parses.
+
+    So ``cage-planner solve`` does not import what only another subcommand's
+    arguments need (``batch`` lists the suffixes trimesh reads).
+    """
+
+    def __init__(self, *args, deferred=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._deferred = deferred
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._deferred is not None:
+            deferred, self._deferred = self._deferred, None
+            deferred(self)
+        return super().parse_known_args(args, namespace)
+
+
+def _batch_arguments(parser: argparse.ArgumentParser) -> None:
+    from . import batch as batch_command  # trimesh, and dask when batch runs
+    batch_command.add_arguments(parser)
+    parser.set_defaults(func=batch_command.main)
 
 
 def load_mesh(name_or_path: str) -> tuple[Polyhedron, str]:

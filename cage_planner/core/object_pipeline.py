@@ -53,14 +53,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order, connected_components
-from scipy.spatial import cKDTree
-import trimesh
 
 from .exceptions import GraspRequestError, MeshValidationError
+from .lazy_imports import lazy_function, lazy_module
 from .polyhedron import Polyhedron
 from .tolerances import TOL, Tolerances
+
+# scipy and trimesh load on first use: a valid mesh passes through without them
+trimesh = lazy_module('trimesh')
+coo_matrix = lazy_function('scipy.sparse', 'coo_matrix')
+breadth_first_order = lazy_function('scipy.sparse.csgraph', 'breadth_first_order')
+connected_components = lazy_function('scipy.sparse.csgraph', 'connected_components')
+cKDTree = lazy_function('scipy.spatial', 'cKDTree')
 
 #: Metres per unit of each accepted ``units`` name.
 UNITS = {'m': 1.0, 'cm': 0.01, 'mm': 0.001, 'in': 0.0254}
