@@ -243,7 +243,7 @@ def _min_depth(args, poly: Polyhedron) -> float:
 def _meshes(args) -> int:
     for name in bundled_meshes.names() + bundled_meshes.piece_names():
         entry = bundled_meshes.entry(name)
-        mesh = bundled_meshes.load(name)
+        mesh = bundled_meshes.arrays(name)
         print(f'{name:20s} {len(mesh.vertices):6d} vertices {len(mesh.faces):6d} faces  '
               f'{entry.description}')
     return 0

@@ -7,6 +7,12 @@ object pipeline (:mod:`cage_planner.core.object_pipeline`: units, weld,
 pieces, holes, orientation, union, clean, validation), so a multi-piece,
 seamed or millimetre mesh is planned on as the solid it describes. A mesh
 that already is one valid polyhedron passes through unchanged.
+
+A bundled single solid in metres skips the pipeline's validation, which
+needs scipy (0.3 s of a 0.4 s ``solve``): its arrays are fixed, and
+test/test_cli_objects.py checks that :func:`load_object` gives exactly what
+``prepare_object`` gives for each (the same arrays, the same report), as a
+worker trusts a validated polyhedron (``compute_pool.polyhedron_job``).
 """
 
 from __future__ import annotations
@@ -15,10 +21,9 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from ..core import CagePlannerError, Polyhedron
-from ..core.object_pipeline import prepare_mesh_file, prepare_object, PreparedObject, UNITS
+from ..core import CagePlannerError, Polyhedron, TOL
+from ..core.object_pipeline import (convert_units, PipelineReport, prepare_mesh_file,
+                                    prepare_object, PreparedObject, StepReport, UNITS)
 from ..objects import bundled
 
 
@@ -93,10 +98,11 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     path = Path(name)
     if path.is_file():
         prepared = prepare_mesh_file(path, units=args.units, scale=args.scale)
+    elif name in bundled.names() and args.units in (None, 'm') and args.scale == 1.0:
+        prepared = bundled_solid(name)
     elif name in bundled.names() + bundled.piece_names():
-        mesh = bundled.load(name)
-        prepared = prepare_object(np.array(mesh.vertices), np.array(mesh.faces),
-                                  units=args.units or 'm', scale=args.scale)
+        vertices, faces = bundled.arrays(name)  # numpy alone for most (no trimesh import)
+        prepared = prepare_object(vertices, faces, units=args.units or 'm', scale=args.scale)
     else:
         known = ', '.join(bundled.names() + bundled.piece_names())
         raise CagePlannerError(
@@ -105,3 +111,20 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     if getattr(args, 'save_mesh', None):
         prepared.write(args.save_mesh)
     return loaded
+
+
+def bundled_solid(name: str) -> PreparedObject:
+    """
+    Return what ``prepare_object`` gives for bundled single solid ``name``, in metres.
+
+    Its pass-through (one valid closed polyhedron, unchanged), without
+    validating again (module doc): no scipy, no trimesh import.
+    """
+    vertices, faces = bundled.arrays(name)
+    vertices.setflags(write=False)
+    faces.setflags(write=False)
+    _, units = convert_units('m', 1.0)
+    validate = StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
+        'already one closed polyhedron: passed through unchanged',))
+    return PreparedObject([Polyhedron(vertices, faces, TOL)], PipelineReport((units, validate)),
+                          'm', 1.0)

@@ -1,0 +1,90 @@
+"""
+Start-up: what ``cage-planner solve`` imports, and that its shortcuts change no answer.
+
+Each case runs the CLI's ``main`` in a fresh interpreter and lists the heavy
+third-party modules it left in ``sys.modules``: a bundled mesh's ``solve``
+needs numpy only (README, performance); the convex-hull objects need trimesh
+(and through it scipy) to be built, ``--plot`` needs matplotlib. The bundled
+single solids skip the pipeline's validation (app/loading.py): checked here
+to give exactly what the pipeline gives.
+"""
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+import textwrap
+
+from cage_planner.app import loading
+from cage_planner.core import prepare_object
+from cage_planner.objects import bundled
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Third-party modules that cost a tenth of a second or more to import.
+HEAVY = ('dask', 'distributed', 'llvmlite', 'manifold3d', 'matplotlib', 'networkx', 'numba',
+         'PIL', 'rclpy', 'rtree', 'scipy', 'shapely', 'trimesh')
+
+
+def heavy_imports(argv, engine=None):
+    """Run ``cage-planner ARGV`` in a fresh interpreter; return the heavy modules it loaded."""
+    code = textwrap.dedent(f"""
+        import contextlib, io, sys
+        from cage_planner.app import cli
+        with contextlib.redirect_stdout(io.StringIO()):
+            status = cli.main({list(argv)!r})
+        loaded = sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r}))
+        print(status, ' '.join(loaded))
+        """)
+    env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
+    if engine is not None:
+        env['CAGE_PLANNER_ENGINE'] = engine
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    status, _, loaded = proc.stdout.strip().splitlines()[-1].partition(' ')
+    assert status == '0', proc.stdout
+    return loaded.split()
+
+
+@pytest.mark.parametrize('name', ['dimpled_dumbbell', 'crossed_grooves', 'pocket_block',
+                                  'ring'])
+def test_solve_of_a_bundled_mesh_imports_no_heavy_module(name):
+    assert heavy_imports(['solve', name, '--json']) == []
+
+
+def test_solve_loads_what_it_needs_only(tmp_path):
+    # a convex hull needs trimesh (and scipy's qhull); a plot needs matplotlib
+    hull = heavy_imports(['solve', 'convex_generic'])
+    assert {'trimesh', 'scipy'} <= set(hull) and 'numba' not in hull
+    assert 'matplotlib' in heavy_imports(
+        ['solve', 'crossed_grooves', '--plot', str(tmp_path / 'plot.png')])
+    # with the compiled engine asked for, numba is needed
+    assert 'numba' in heavy_imports(['solve', 'crossed_grooves'], engine='compiled')
+
+
+@pytest.mark.parametrize('name', bundled.names())
+def test_bundled_solid_is_exactly_the_pipeline_pass_through(name):
+    trusted = loading.bundled_solid(name)
+    piped = prepare_object(*bundled.arrays(name))
+    assert trusted.report == piped.report
+    assert (trusted.input_unit, trusted.factor, trusted.unit) == (
+        piped.input_unit, piped.factor, piped.unit)
+    assert len(trusted.bodies) == len(piped.bodies) == 1
+    a, b = trusted.bodies[0], piped.bodies[0]
+    for x, y in ((a.vertices, b.vertices), (a.faces, b.faces)):
+        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+        assert not x.flags.writeable and not y.flags.writeable
+    assert a.tol == b.tol
+
+
+def test_bundled_solid_answers_like_the_pipeline():
+    from cage_planner.core import plan_cage
+    name = 'dimpled_dumbbell'
+    p1, p2 = map(np.array, bundled.entry(name).demo_grasp)
+    trusted = plan_cage(loading.bundled_solid(name).bodies[0], p1, p2).to_dict()
+    piped = plan_cage(prepare_object(*bundled.arrays(name)).bodies[0], p1, p2).to_dict()
+    trusted.pop('seconds'), piped.pop('seconds')
+    assert trusted == piped
