@@ -16,6 +16,7 @@ import sys
 import textwrap
 
 from cage_planner.app import loading
+from cage_planner.app.compute_pool import HEAVY_MODULES
 from cage_planner.core import prepare_object
 from cage_planner.objects import bundled
 import numpy as np
@@ -24,8 +25,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 #: Third-party modules that cost a tenth of a second or more to import.
-HEAVY = ('dask', 'distributed', 'llvmlite', 'manifold3d', 'matplotlib', 'networkx', 'numba',
-         'PIL', 'rclpy', 'rtree', 'scipy', 'shapely', 'trimesh')
+HEAVY = HEAVY_MODULES
 
 
 def heavy_imports(argv, engine=None):
@@ -88,3 +88,64 @@ def test_bundled_solid_answers_like_the_pipeline():
     piped = plan_cage(prepare_object(*bundled.arrays(name)).bodies[0], p1, p2).to_dict()
     trusted.pop('seconds'), piped.pop('seconds')
     assert trusted == piped
+
+
+def run_fresh(code, **env_changes):
+    """Run ``code`` in a fresh interpreter (the default engine unless given); return stdout."""
+    env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
+    env.update(env_changes)
+    proc = subprocess.run([sys.executable, '-c', textwrap.dedent(code)], capture_output=True,
+                          text=True, cwd=ROOT, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.strip().splitlines()[-1]
+
+
+def test_importing_the_pool_loads_no_heavy_module():
+    # the node imports it; the forkserver alone imports worker_preload
+    assert run_fresh("""
+        from cage_planner.app import compute_pool
+        print(compute_pool.loaded_modules())
+        """) == '[]'
+
+
+def test_pool_workers_start_with_what_they_use():
+    out = run_fresh("""
+        from cage_planner.core import search
+        search.warm_up()        # numba's cache holds the kernels now
+        from cage_planner.app import compute_pool
+        pool = compute_pool.ComputePool(1)
+        try:
+            print(pool.submit(compute_pool.loaded_modules).result(timeout=120))
+        finally:
+            pool.shutdown(terminate=True)
+        """)
+    for name in ('kernels', 'numba', 'rtree', 'scipy', 'trimesh'):
+        assert f"'{name}'" in out, out
+
+
+def test_uncached_kernels_are_not_compiled_and_auto_still_hands_over(tmp_path):
+    out = run_fresh("""
+        import sys
+        from cage_planner.core import search
+        from cage_planner.core.caging_graph import CagingGraph
+        from cage_planner.core.polyhedron import Polyhedron
+        from cage_planner.objects import bundled
+        loaded = search.load_cached_kernels()
+        poly = Polyhedron.from_arrays(*bundled.arrays('crossed_grooves'))
+        print(loaded, 'cage_planner.core.kernels' in sys.modules,
+              search._handoff('auto', CagingGraph(poly)) == search.HANDOFF)
+        """, NUMBA_CACHE_DIR=str(tmp_path))
+    assert out == 'False False True'
+
+
+def test_cached_kernels_make_auto_compiled_from_the_start():
+    out = run_fresh("""
+        from cage_planner.core import search
+        from cage_planner.core.caging_graph import CagingGraph
+        from cage_planner.core.polyhedron import Polyhedron
+        from cage_planner.objects import bundled
+        search.warm_up()
+        print(search.load_cached_kernels(), search._handoff(
+            'auto', CagingGraph(Polyhedron.from_arrays(*bundled.arrays('crossed_grooves')))))
+        """)
+    assert out == 'True 0'

@@ -79,8 +79,11 @@ from ..core import Tolerances
 from ..core.immobilizing import find_grasps_on_bodies
 from ..core.object_pipeline import body_of_grasp
 
-#: Modules the forkserver imports once, before it forks any worker.
-PRELOAD = ['cage_planner.core', 'cage_planner.app.compute_pool']
+#: Modules the forkserver imports once, before it forks any worker: what a worker uses
+#: (:mod:`cage_planner.app.worker_preload`: the core, this module, scipy, rtree, trimesh's
+#: ray casts, the compiled kernels when numba's cache holds them), so a first query pays no
+#: import.
+PRELOAD = ['cage_planner.app.worker_preload']
 
 #: Polyhedra a worker keeps by key (feature tables and ray index warm),
 #: at most WORKER_CACHE_SIZE of them and WORKER_CACHE_FACES faces in all
@@ -231,6 +234,26 @@ def _time_left(deadline):
 def _ready():
     """Do nothing: a job that shows a worker is up."""
     return True
+
+
+#: Modules that cost a tenth of a second or more to import (test/test_startup.py).
+HEAVY_MODULES = ('dask', 'distributed', 'llvmlite', 'manifold3d', 'matplotlib', 'networkx',
+                 'numba', 'PIL', 'rclpy', 'rtree', 'scipy', 'shapely', 'trimesh')
+
+
+def loaded_modules():
+    """
+    Return the heavy top-level modules imported in this process, sorted.
+
+    :data:`HEAVY_MODULES`, and ``'kernels'`` when the compiled search
+    kernels are loaded. A job (``pool.submit(loaded_modules)``) shows what a
+    worker starts with.
+    """
+    import sys
+    names = {m.split('.')[0] for m in sys.modules} & set(HEAVY_MODULES)
+    if 'cage_planner.core.kernels' in sys.modules:
+        names.add('kernels')
+    return sorted(names)
 
 
 class _Channel:

@@ -338,6 +338,34 @@ def warm_up() -> None:
                       at_minimum=lambda key, d: [])
 
 
+def load_cached_kernels() -> bool:
+    """
+    Load the compiled engine when numba's cache holds it, without compiling; True if loaded.
+
+    For processes that fork workers (``app/worker_preload.py``): with the
+    kernels loaded, ``engine='auto'`` searches compiled from the first pop
+    and no worker pays numba's import. When the cache lacks the main loop
+    (or numba is missing) nothing is compiled (about 10 s) and the kernels
+    module is unloaded again, so ``'auto'`` still hands over after
+    :data:`HANDOFF` pops; numba itself may stay imported.
+    """
+    if importlib.util.find_spec('numba') is None:
+        return False
+    name = f'{__package__}.kernels'
+    loaded = name in sys.modules
+    from . import kernels
+    try:  # numba's own check: its index for this source (a stale one reads as empty)
+        cached = bool(kernels.run._cache._cache_file._load_index())
+    except Exception:  # noqa: B902  numba internals of another version: do not guess
+        cached = False
+    if not cached and not loaded:
+        del sys.modules[name]
+        delattr(sys.modules[__package__], 'kernels')
+        return False
+    warm_up()
+    return True
+
+
 def _lowest_neighbour(graph: SearchGraph, node: int, d: float, eps: float, at_minimum,
                       push) -> float:
     """
