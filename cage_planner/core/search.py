@@ -359,8 +359,8 @@ def load_cached_kernels() -> bool:
     except Exception:  # noqa: B902  numba internals of another version: do not guess
         cached = False
     if not cached and not loaded:
-        del sys.modules[name]
-        delattr(sys.modules[__package__], 'kernels')
+        sys.modules.pop(name, None)
+        vars(sys.modules[__package__]).pop('kernels', None)
         return False
     warm_up()
     return True
