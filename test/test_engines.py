@@ -7,6 +7,10 @@ closed list, openings, parents, lower-neighbour openings, escape flag and
 the node and pair counts must be equal (floats compared exactly). The hand
 over of ``engine='auto'`` from Python to the compiled loop mid-search is
 checked the same way, and the set-order port against CPython's sets.
+
+Every case runs in the polygon face model (the default: coplanar triangles
+merged, ``kernels.polygon_nodes``) and in the triangle model
+(``merge_coplanar=False``, ``kernels.polychoron_nodes``).
 """
 
 import numpy as np
@@ -66,10 +70,11 @@ def _assert_same(a, b):
     assert a.pairs_evaluated == b.pairs_evaluated
 
 
+@pytest.mark.parametrize('merge', [True, False], ids=['polygons', 'triangles'])
 @pytest.mark.parametrize('name', sorted(CASES))
-def test_engines_agree(name):
+def test_engines_agree(name, merge):
     vertices, faces, grasp = CASES[name]
-    poly = Polyhedron.from_arrays(vertices, faces)
+    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=merge)
     for lookahead in (None, 1, 4):
         for tunnels in (True, False):
             reference = _trace(poly, grasp, 'python', lookahead, tunnels)
@@ -137,3 +142,24 @@ def test_set_order_is_cpythons(seed):
         out = np.empty(count, dtype=np.int64)
         m = kernels.set_order(values, count, out)
         assert out[:m].tolist() == list(set(values.tolist()))
+
+
+
+
+@pytest.mark.parametrize('name', ['crossed_grooves', 'pocket_block', 'c_bracket'])
+def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
+    # every polychoron of a polygon-face mesh (faces of up to 4-6 corners here)
+    vertices, faces, _ = CASES[name]
+    poly = Polyhedron.from_arrays(vertices, faces)
+    assert not poly.is_triangulated and poly.face_sizes.max() > 3
+    tables = kernels.polygon_tables(poly)
+    k = int(poly.face_sizes.max())
+    keys, d = np.empty(4 * k * k + 2 * k, dtype=np.int64), np.empty(4 * k * k + 2 * k)
+    nf = poly.n_faces
+    ids = [i * nf + j for i in range(nf) for j in range(i, nf)]
+    expected = CagingGraph(poly).polychoron_node_lists(ids)
+    for pid, (expected_keys, expected_d) in zip(ids, expected):
+        m = kernels.polygon_nodes(pid, nf, poly.n_features, poly.n_vertices, poly.n_edges,
+                                  *tables, poly.tol.interior, poly.tol.parallel ** 2, keys, d)
+        assert keys[:m].tolist() == expected_keys
+        assert d[:m].tobytes() == np.array(expected_d).tobytes()

@@ -78,6 +78,12 @@ def test_bundled_solid_is_exactly_the_pipeline_pass_through(name):
         assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
         assert not x.flags.writeable and not y.flags.writeable
     assert a.tol == b.tol
+    assert (a.polygon_table is None) == (b.polygon_table is None)
+    if a.polygon_table is not None:   # the polygon faces (coplanar triangles) found alike
+        for field in ('ptr', 'corners', 'triangle_face'):
+            x, y = getattr(a.polygon_table, field), getattr(b.polygon_table, field)
+            assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+    assert a.n_faces == b.n_faces
 
 
 def test_bundled_solid_answers_like_the_pipeline():

@@ -12,7 +12,7 @@ A bundled single solid in metres skips the pipeline's validation, which
 needs scipy (0.3 s of a 0.4 s ``solve``): its arrays are fixed, and
 test/test_cli_objects.py checks that :func:`load_object` gives exactly what
 ``prepare_object`` gives for each (the same arrays, the same report), as a
-worker trusts a validated polyhedron (``compute_pool.polyhedron_job``).
+worker trusts a validated polyhedron (``Polyhedron.prevalidated``).
 """
 
 from __future__ import annotations
@@ -51,7 +51,8 @@ class LoadedObject:
 
     def describe(self) -> str:
         """Return one line: name, bodies, their sizes, the unit."""
-        sizes = ', '.join(f'{b.n_vertices} vertices, {b.n_faces} faces' for b in self.bodies)
+        sizes = ', '.join(f'{b.n_vertices} vertices, {len(b.faces)} triangles, '
+                          f'{b.n_faces} faces' for b in self.bodies)
         unit = self.prepared.input_unit
         scaled = '' if unit == 'm' and self.prepared.factor == 1.0 else (
             f'; input in {unit}, x{self.prepared.factor:g} to metres')
@@ -62,7 +63,8 @@ class LoadedObject:
         """Return the JSON form: name, unit, bodies and the pipeline report."""
         return {'name': self.name, 'unit': 'm', 'input_unit': self.prepared.input_unit,
                 'factor': self.prepared.factor,
-                'bodies': [{'vertices': b.n_vertices, 'faces': b.n_faces}
+                'bodies': [{'vertices': b.n_vertices, 'triangles': len(b.faces),
+                            'faces': b.n_faces}
                            for b in self.bodies],
                 'pipeline': self.prepared.report.to_dict()}
 
@@ -121,10 +123,8 @@ def bundled_solid(name: str) -> PreparedObject:
     validating again (module doc): no scipy, no trimesh import.
     """
     vertices, faces = bundled.arrays(name)
-    vertices.setflags(write=False)
-    faces.setflags(write=False)
     _, units = convert_units('m', 1.0)
     validate = StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
         'already one closed polyhedron: passed through unchanged',))
-    return PreparedObject([Polyhedron(vertices, faces, TOL)], PipelineReport((units, validate)),
-                          'm', 1.0)
+    return PreparedObject([Polyhedron.prevalidated(vertices, faces, TOL)],
+                          PipelineReport((units, validate)), 'm', 1.0)
