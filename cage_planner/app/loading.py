@@ -9,10 +9,11 @@ seamed or millimetre mesh is planned on as the solid it describes. A mesh
 that already is one valid polyhedron passes through unchanged.
 
 A bundled single solid in metres skips the pipeline's validation, which
-needs scipy (0.3 s of a 0.4 s ``solve``): its arrays are fixed, and
-test/test_cli_objects.py checks that :func:`load_object` gives exactly what
-``prepare_object`` gives for each (the same arrays, the same report), as a
-worker trusts a validated polyhedron (``Polyhedron.prevalidated``).
+needs scipy (its import alone is 0.3 s, most of what ``solve`` took): its
+arrays are fixed, and test/test_startup.py checks that :func:`bundled_solid`
+gives exactly what ``prepare_object`` gives for each (the same arrays and
+polygon faces, the same report), as a worker trusts a validated polyhedron
+(``Polyhedron.prevalidated``).
 """
 
 from __future__ import annotations

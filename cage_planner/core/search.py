@@ -359,9 +359,10 @@ def load_cached_kernels() -> bool:
         cached = bool(kernels.run._cache._cache_file._load_index())
     except Exception:  # noqa: B902  numba internals of another version: do not guess
         cached = False
-    if not cached and not loaded:
-        sys.modules.pop(name, None)
-        vars(sys.modules[__package__]).pop('kernels', None)
+    if not cached:
+        if not loaded:
+            sys.modules.pop(name, None)
+            vars(sys.modules[__package__]).pop('kernels', None)
         return False
     warm_up()
     return True
