@@ -711,8 +711,14 @@ class CagePlannerNode(Node):
         ranked = await self._query(request.object_id, stored, self._pool.find(
             job, max_results, deadline=deadline, min_depth=min_depth))
         response.grasps, response.max_openings = conversions.ranked_cages_to_msgs(ranked)
-        response.success = True
+        # out of time (the core's own check, before the pool's): the grasps found so
+        # far, said to be partial; none found is a failure like any other time limit
+        response.success = bool(ranked) or not ranked.partial
         response.message = _find_summary(ranked)
+        if ranked.partial:
+            response.message = (f'time limit exceeded (parameter time_limit = '
+                                f'{config.time_limit:g} s): partial answer, '
+                                + ('no grasp found yet' if not ranked else response.message))
         header = self._header(stored, config)
         results = [conversions.result_to_msg(r.result, header, stored.object_id)
                    for r in ranked]
