@@ -10,7 +10,7 @@ reads the closed list (:mod:`analysis`, Definitions 11-13) and assembles a
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import time
 
 import numpy as np
@@ -169,8 +169,18 @@ def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None 
     Caging sets of the grasp at graph node ``key`` taken as v0 (no squeeze).
 
     For callers that already hold an immobilizing grasp (the enumeration of
-    :mod:`immobilizing`). Finger 1 is the node's feature x.
+    :mod:`immobilizing`). Finger 1 is the node's feature x. At an extreme
+    size or far from the origin (``graph.poly.working`` is not
+    ``graph.poly``) the search runs on a graph of the working polyhedron
+    (the same features, so the same key) and every point and length is
+    mapped back (:func:`to_user_frame`); tunnel edges are then added to that
+    graph, not to ``graph``.
     """
+    poly = graph.poly
+    if isinstance(graph, CagingGraph) and poly.working is not poly:
+        result = plan_cage_at_node(CagingGraph(poly.working), key, time_limit=time_limit,
+                                   max_steps=max_steps, tunnels=tunnels)
+        return to_user_frame(result, poly.frame)
     t0 = time.perf_counter()
     record = graph.record(key)
     requested = {'p1': record.p1.tolist(), 'p2': record.p2.tolist(), 'distance': record.d}
@@ -181,6 +191,56 @@ def plan_cage_at_node(graph: CagingGraph, key: int, *, time_limit: float | None 
         at_minimum=curves)
     return assemble_result(graph, squeezed, trace, requested, None, time.perf_counter() - t0,
                            () if curves is None else curves.found)
+
+
+def to_user_frame(result: CagingResult, frame) -> CagingResult:
+    """
+    Map a result planned in a working frame (:class:`polyhedron.Frame`) back to the user's.
+
+    Every point (grasps, sets, tunnels, the escape path, the closed list's
+    finger points) goes through ``frame.to_user`` and every length
+    (openings, sigmas) through ``frame.length_to_user`` (exact: a power of
+    two); counts, steps and node keys are frame-free.
+    """
+    length = frame.length_to_user
+    return replace(
+        result, requested=grasp_dict_to_user(result.requested, frame),
+        immobilizing=grasp_to_user(result.immobilizing, frame),
+        initial=_set_to_user(result.initial, frame),
+        intermediate=[_set_to_user(s, frame) for s in result.intermediate],
+        maximal=_set_to_user(result.maximal, frame),
+        escape=grasp_to_user(result.escape, frame),
+        closed_list_openings=length(result.closed_list_openings),
+        squeeze_path=[grasp_to_user(g, frame) for g in result.squeeze_path],
+        tunnels=[dict(t, start=grasp_dict_to_user(t['start'], frame),
+                      end=grasp_dict_to_user(t['end'], frame),
+                      hit=None if t['hit'] is None else frame.to_user(t['hit']).tolist())
+                 for t in result.tunnels],
+        escape_path=[grasp_to_user(g, frame) for g in result.escape_path],
+        closed_list_points=frame.to_user(result.closed_list_points))
+
+
+def grasp_to_user(grasp: Grasp | None, frame) -> Grasp | None:
+    """A working-frame grasp in the user's frame (None stays None)."""
+    return None if grasp is None else replace(
+        grasp, p1=frame.to_user(grasp.p1), p2=frame.to_user(grasp.p2),
+        distance=float(frame.length_to_user(grasp.distance)))
+
+
+def grasp_dict_to_user(grasp: dict, frame) -> dict:
+    """A grasp's JSON form (``p1``, ``p2``, ``distance``, ...) in the user's frame."""
+    return dict(grasp, p1=frame.to_user(grasp['p1']).tolist(),
+                p2=frame.to_user(grasp['p2']).tolist(),
+                distance=float(frame.length_to_user(grasp['distance'])))
+
+
+def _set_to_user(caging_set: CagingSet | None, frame) -> CagingSet | None:
+    length = frame.length_to_user
+    return None if caging_set is None else replace(
+        caging_set, sigma_0=float(length(caging_set.sigma_0)),
+        sigma=float(length(caging_set.sigma)),
+        puncture=grasp_to_user(caging_set.puncture, frame),
+        immobilizing=[grasp_to_user(g, frame) for g in caging_set.immobilizing])
 
 
 def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTrace | None,

@@ -53,17 +53,22 @@ such (1M, 32, 3) arrays alive at once.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import importlib.util
+import os
 import time
 
 import numpy as np
 
+from .analysis import _punctures
 from .caging_graph import CagingGraph
-from .caging_sets import CagingResult, Grasp, plan_cage_at_node
+from .caging_sets import _grasp, assemble_result, CagingResult, Grasp, plan_cage_at_node
 from .classification import classify_node
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
-from .squeeze import plateau_exit
+from .search import best_first_search
+from .squeeze import plateau_exit, SqueezeResult
+from .tunnels import TunnelSet
 
 
 #: Elements (candidate pairs x extreme directions x corners) per vectorised
@@ -78,6 +83,10 @@ FLOAT_SLACK = 1e-12
 
 #: Edge directions per vertex the pruning uses (a subset: see :func:`iter_screened`).
 PRUNE_DIRECTIONS = 6
+
+#: Searches from which an enumeration loads the compiled engine up front
+#: (:func:`_load_compiled_engine`).
+COMPILED_FROM = 64
 
 
 @dataclass(frozen=True)
@@ -118,7 +127,7 @@ class RankedCage:
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
-                             prune: bool = True,
+                             prune: bool = True, fast: bool = True,
                              chunk: int = BLOCK_ELEMENTS) -> 'RankedCages':
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
@@ -166,11 +175,14 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
+    if fast:
+        _memoise_records(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
-                           'duplicates'), 0)
-    ranked: list[RankedCage] = []
+                           'duplicates', 'assembled'), 0)
+    clear: set[int] = set()   # nodes classified as no false immobilizing grasp (no tunnel)
     partial = False
+    found: list[_Found] = []
     try:
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune)
         stats['screened'] = len(keys)
@@ -192,29 +204,231 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                     true_minima.append(key)
             stats['false'] = len(minima) - len(true_minima)
             minima = true_minima
+            clear.update(minima)
+        if fast:
+            _load_compiled_engine(len(minima))
+        search = _Searches(graph, tunnels, clear if fast else None,
+                           defer=fast and max_results is not None, stats=stats)
         for key in minima:
             remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
-            result = plan_cage_at_node(graph, key, time_limit=remaining, tunnels=tunnels)
+            if fast:
+                entry = search(key, remaining)
+            else:  # the reference: every cage searched and assembled in full
+                entry = search.reference(key, remaining)
             stats['searched'] += 1
-            if not result.caged:
+            if entry is None:
                 stats['not_caged'] += 1
                 continue  # a degenerate minimum whose cage is empty
-            robustness = result.maximal.sigma - result.immobilizing.distance
-            if robustness < min_depth:
+            if entry.robustness < min_depth:
                 stats['shallow'] += 1
                 continue  # too shallow to be a usable cage (Tolerances.min_depth)
-            ranked.append(RankedCage(result.immobilizing, result, robustness,
-                                     robustness / poly.scale))
+            search.keep(entry)
+            found.append(entry)
     except SearchLimitError:
         if deadline is None:
             raise  # not our time limit: a search bound of its own
         partial = True  # out of time: what was found so far, marked partial
-    ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
+    found.sort(key=lambda f: (-f.robustness, f.sigma_0))
     if dedupe_copies:
-        ranked = dedupe(ranked, eps)
-    stats['duplicates'] = sum(len(r.duplicates) for r in ranked)
+        groups = _groups([(f.sigma_0, f.sigma_max) for f in found], eps)
+    else:
+        groups = [[k] for k in range(len(found))]
+    stats['duplicates'] = len(found) - len(groups)
+    ranked = []
+    for group in groups[:max_results]:
+        first = found[group[0]]
+        result = search.result(first)
+        copies = tuple(search.grasp(found[k]) for k in group[1:])
+        ranked.append(RankedCage(result.immobilizing, result, first.robustness,
+                                 first.robustness / poly.scale, copies))
     stats['seconds'] = time.perf_counter() - t0
-    return RankedCages(ranked if max_results is None else ranked[:max_results], partial, stats)
+    return RankedCages(ranked, partial, stats)
+
+
+@dataclass
+class _Found:
+    """A searched minimum whose cage is deep enough: its search, assembled on demand."""
+
+    key: int
+    sigma_0: float
+    sigma_max: float
+    robustness: float
+    trace: object
+    tunnels: list
+    seconds: float
+    result: CagingResult | None = None
+
+
+class _Searches:
+    """
+    The searches of one enumeration (Section V from each minimum), and their results.
+
+    Each search is :func:`caging_sets.plan_cage_at_node`'s, step for step
+    (the same start, hook and engine, so the same trace), but its
+    :class:`CagingResult` is assembled only for a cage that is listed:
+    whether a cage is caged and deep enough is read off the trace's
+    punctures (:func:`analysis._punctures`, the rule ``assemble_result``
+    applies), a few microseconds against milliseconds for the whole result.
+
+    ``clear`` (the fast path; None: the reference path) holds nodes known
+    not to be false immobilizing grasps: every true minimum is classified
+    once up front, and the search's ``at_minimum`` hook returns no tunnel
+    for them without classifying them again. A ``TunnelSet`` of its own
+    still serves each search (tunnel curves are found and added to the
+    graph exactly as before; they cost ``pairs_evaluated``, a negative
+    classification does not, so skipping one changes no count).
+
+    ``defer``: results are assembled only when asked for (:meth:`result`);
+    an assembly reads the graph's neighbourhoods, which a tunnel edge
+    added later could change, so pending assemblies are done first
+    whenever a search is about to add one.
+    """
+
+    def __init__(self, graph, tunnels, clear, defer, stats):
+        self.graph, self.tunnels, self.clear = graph, tunnels, clear
+        self.defer, self.stats = defer, stats
+        self.pending: list[_Found] = []
+
+    def __call__(self, key: int, time_limit: float | None) -> _Found | None:
+        t0 = time.perf_counter()
+        graph = self.graph
+        d0 = graph.record(key).d
+        curves = TunnelSet(graph) if self.tunnels else None
+        hook = curves if curves is None or self.clear is None else self._hook(curves)
+        trace = None if graph.is_escape(d0) else best_first_search(
+            graph, int(key), d0, time_limit=time_limit, at_minimum=hook)
+        if trace is None:
+            return None
+        eps = graph.poly.plateau_eps
+        punctures = [p for p in _punctures(trace, eps) if p.sigma > d0 + eps]  # _caging_sets
+        if not punctures:
+            return None
+        sigma_max = punctures[-1].sigma
+        return _Found(int(key), d0, sigma_max, sigma_max - d0, trace,
+                      [] if curves is None else curves.found, time.perf_counter() - t0)
+
+    def reference(self, key: int, time_limit: float | None) -> _Found | None:
+        """The search and result as before this class: ``plan_cage_at_node``, assembled."""
+        result = plan_cage_at_node(self.graph, key, time_limit=time_limit,
+                                   tunnels=self.tunnels)
+        if not result.caged:
+            return None
+        sigma_0, sigma_max = result.immobilizing.distance, result.maximal.sigma
+        return _Found(int(key), sigma_0, sigma_max, sigma_max - sigma_0, None, [], 0.0,
+                      result)
+
+    def _hook(self, curves):
+        clear, graph = self.clear, self.graph
+
+        def at_minimum(key, d):
+            key = int(key)
+            if key in clear:
+                return []  # no tunnel from it, in this search's set or any other
+            if not classify_node(graph, key).false_immobilizing:
+                clear.add(key)
+                return []
+            self._flush()  # a tunnel edge is coming: assemble what read the graph before
+            return curves(key, d)
+        return at_minimum
+
+    def keep(self, entry: _Found) -> None:
+        """Assemble ``entry`` now, or when asked for (``defer``)."""
+        if self.defer:
+            self.pending.append(entry)
+        else:
+            self.result(entry)
+
+    def _flush(self) -> None:
+        if not self.pending:
+            return
+        graph = self.graph
+        pairs = graph.pairs_evaluated  # mid-search: keep the search's own count
+        for entry in self.pending:
+            self.result(entry)
+        graph.pairs_evaluated = pairs
+
+    def result(self, entry: _Found) -> CagingResult:
+        """The entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
+        if entry.result is None:
+            t0 = time.perf_counter()
+            graph = self.graph
+            record = graph.record(entry.key)
+            requested = {'p1': record.p1.tolist(), 'p2': record.p2.tolist(),
+                         'distance': record.d}
+            squeezed = SqueezeResult(entry.key, record.d, False, [entry.key])
+            entry.result = assemble_result(graph, squeezed, entry.trace, requested, None,
+                                           entry.seconds + time.perf_counter() - t0,
+                                           entry.tunnels)
+            entry.trace = None  # the result holds what is needed of it
+            self.stats['assembled'] += 1
+        if entry in self.pending:
+            self.pending.remove(entry)
+        return entry.result
+
+    def grasp(self, entry: _Found) -> Grasp:
+        """The entry's immobilizing grasp (``result.immobilizing``) without its result."""
+        if entry.result is not None:
+            return entry.result.immobilizing
+        return _grasp(self.graph, entry.key, False)
+
+
+def _memoise_records(graph: CagingGraph) -> None:
+    """
+    Make ``graph.record`` remember the nodes it returned (this enumeration's graph only).
+
+    A record is a pure function of its key (the closed forms of the two
+    features), read one node at a time by the classification, the tunnel
+    curves and above all the result assembly (every node of an escape path,
+    twice: ``caging_sets._grasp_near``), about 90 us a call; the minima's
+    searches and escape paths overlap. The finger points are made read-only,
+    so no caller can change a remembered one. (This belongs in
+    :class:`CagingGraph` itself; it is kept here, on the enumeration's own
+    graph, while that module is being rewritten.)
+    """
+    plain = graph.record
+    memo: dict[int, object] = {}
+
+    def record(key: int):
+        found = memo.get(key)
+        if found is None:
+            found = memo[key] = plain(key)
+            found.p1.setflags(write=False)
+            found.p2.setflags(write=False)
+        return found
+    graph.record = record
+
+
+def _load_compiled_engine(searches: int) -> None:
+    """
+    Load the compiled search engine up front when many searches will run.
+
+    ``engine='auto'`` (the default) runs a search in Python until
+    ``search.HANDOFF`` pops unless the kernels are loaded: right for one
+    request, but an enumeration runs one short search per minimum (about
+    25 pops each on a 5k-face scan), each 10-30x dearer in Python. Loading
+    costs about 0.7 s of CPU, so it is done from :data:`COMPILED_FROM`
+    searches on. Answers are the same on both engines (test_engines).
+    """
+    if searches < COMPILED_FROM or os.environ.get('CAGE_PLANNER_ENGINE', 'auto') != 'auto':
+        return
+    if importlib.util.find_spec('numba') is None:
+        return
+    from . import kernels  # noqa: F401  (search._handoff sees it loaded)
+
+
+def _groups(sigmas: list[tuple[float, float]], eps: float) -> list[list[int]]:
+    """Indices of near-duplicate cages grouped, the first of each group first (:func:`dedupe`)."""
+    kept: list[tuple[float, float]] = []
+    groups: list[list[int]] = []
+    for index, (sigma_0, sigma_max) in enumerate(sigmas):
+        for k, (other_0, other_max) in enumerate(kept):
+            if abs(other_0 - sigma_0) <= eps and abs(other_max - sigma_max) <= eps:
+                groups[k].append(index)
+                break
+        else:
+            kept.append((sigma_0, sigma_max))
+            groups.append([index])
+    return groups
 
 
 class RankedCages(list):

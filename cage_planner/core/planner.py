@@ -21,7 +21,7 @@ import numpy as np
 
 from .caging_graph import CagingGraph
 from .caging_sets import (assemble_result, CagingResult, CagingSet, Grasp, INITIAL,
-                          INTERMEDIATE, MAXIMAL, plan_cage_at_node)
+                          INTERMEDIATE, MAXIMAL, plan_cage_at_node, to_user_frame)
 from .critical_points import count_nodes
 from .exceptions import GraspRequestError
 from .immobilizing import screen_minima
@@ -136,32 +136,7 @@ def _in_working_frame(poly: Polyhedron, p1, p2, **options) -> CagingResult:
                 f'finger point {np.asarray(point).tolist()} is off the surface: farther from '
                 'the object than float64 can express in object sizes')
         request.append(mapped)
-    result = plan_cage(poly.working, *request, **options)
-    length = frame.length_to_user
-
-    def grasp(g):
-        return None if g is None else replace(
-            g, p1=frame.to_user(g.p1), p2=frame.to_user(g.p2), distance=float(length(g.distance)))
-
-    def caging_set(s):
-        return None if s is None else replace(
-            s, sigma_0=float(length(s.sigma_0)), sigma=float(length(s.sigma)),
-            puncture=grasp(s.puncture), immobilizing=[grasp(g) for g in s.immobilizing])
-
-    def grasp_dict(d):
-        return dict(d, p1=frame.to_user(d['p1']).tolist(), p2=frame.to_user(d['p2']).tolist(),
-                    distance=float(length(d['distance'])))
-
-    tunnels = [dict(t, start=grasp_dict(t['start']), end=grasp_dict(t['end']),
-                    hit=None if t['hit'] is None else frame.to_user(t['hit']).tolist())
-               for t in result.tunnels]
-    return replace(
-        result, requested=grasp_dict(result.requested), immobilizing=grasp(result.immobilizing),
-        initial=caging_set(result.initial),
-        intermediate=[caging_set(s) for s in result.intermediate],
-        maximal=caging_set(result.maximal), escape=grasp(result.escape),
-        closed_list_openings=length(result.closed_list_openings),
-        squeeze_path=[grasp(g) for g in result.squeeze_path], tunnels=tunnels)
+    return to_user_frame(plan_cage(poly.working, *request, **options), frame)
 
 
 def cage_depth(result: CagingResult, poly: Polyhedron, min_depth: float | None = None) -> dict:
