@@ -221,14 +221,14 @@ def to_user_frame(result: CagingResult, frame) -> CagingResult:
 
 
 def grasp_to_user(grasp: Grasp | None, frame) -> Grasp | None:
-    """A working-frame grasp in the user's frame (None stays None)."""
+    """Return a working-frame grasp in the user's frame (None stays None)."""
     return None if grasp is None else replace(
         grasp, p1=frame.to_user(grasp.p1), p2=frame.to_user(grasp.p2),
         distance=float(frame.length_to_user(grasp.distance)))
 
 
 def grasp_dict_to_user(grasp: dict, frame) -> dict:
-    """A grasp's JSON form (``p1``, ``p2``, ``distance``, ...) in the user's frame."""
+    """Return a grasp's JSON form (``p1``, ``p2``, ``distance``, ...) in the user's frame."""
     return dict(grasp, p1=frame.to_user(grasp['p1']).tolist(),
                 p2=frame.to_user(grasp['p2']).tolist(),
                 distance=float(frame.length_to_user(grasp['distance'])))

@@ -43,6 +43,22 @@ Cost: the screen considers O(nv^2 + nv ne + nv nf + ne^2) pairs (as
 ``count_nodes``) in bounded blocks (:func:`iter_screened`: memory O(n)
 tables plus ``BLOCK_ELEMENTS``), and a bound per block drops almost all of
 them before any closed form is evaluated; then one search per minimum.
+A noisy scan has thousands of minima (2,116 on a 5k-face blob), each
+searched in full (one search = a few dozen pops there), so what is around
+the searches counts: the search's JSON result (its escape path, the closed
+list's points, its minima; about 7 ms) is assembled only for a cage that
+is listed: caged and depth come from the trace's punctures, and with
+``max_results`` only the best are assembled (:class:`_Searches`); each true
+minimum is classified once, not again by its own search's tunnel hook;
+many searches run on the compiled engine (:func:`_load_compiled_engine`);
+node records are remembered (:func:`_memoise_records`). Every search still
+runs in full and in the same order, on the same graph, so tunnel edges a
+search adds serve the later ones as before and every answer is the same
+(``fast=False`` is the reference loop, test_grasps_fast.py). An early stop
+of the searches whose cage is shallow (below ``min_depth``), sharing known
+escape levels between searches, is not done: a search adds tunnel edges
+and its trace's exact puncture (not a bound) decides the depth filter, and
+a shallow search is as short as a few dozen pops, so little would be saved.
 Where the memory went before (1,792-face UV sphere, 4.8 GB peak, measured
 with getrusage on the screen alone, the searches added nothing): the
 screen gathered each pair's edge directions, padded to the largest vertex
@@ -61,7 +77,8 @@ import numpy as np
 
 from .analysis import _punctures
 from .caging_graph import CagingGraph
-from .caging_sets import _grasp, assemble_result, CagingResult, Grasp, plan_cage_at_node
+from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
+                          plan_cage_at_node, to_user_frame)
 from .classification import classify_node
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
@@ -159,6 +176,13 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         Drop pairs that cannot pass the screen before their closed forms
         (:func:`iter_screened`; changes no answer, only the work). False: the
         plain screen, kept as a reference.
+    fast : bool
+        The enumeration's shortcuts (default; module doc, *Cost*): a result
+        is assembled only for a listed cage, minima are classified once, the
+        compiled engine runs the searches when there are many, node records
+        are remembered. They change no answer, only the work. False: every
+        minimum through ``plan_cage_at_node`` as before, kept as the
+        reference (tested equal, bench/bench_grasps.py's baseline).
     chunk : int
         Elements (pairs x directions x corners) per screening block: the
         screen's memory is O(n) tables plus a few arrays of this size.
@@ -170,6 +194,10 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         ``stats``.
 
     """
+    if poly.working is not poly:   # an extreme size or a far frame (polyhedron module doc)
+        return _in_working_frame(poly, max_results, time_limit=time_limit, tunnels=tunnels,
+                                 min_depth=min_depth, dedupe_copies=dedupe_copies, prune=prune,
+                                 fast=fast, chunk=chunk)
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
     if min_depth is None:
@@ -245,6 +273,23 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     return RankedCages(ranked, partial, stats)
 
 
+def _in_working_frame(poly: Polyhedron, max_results, *, min_depth, **options) -> 'RankedCages':
+    """Enumerate on ``poly.working`` and map every grasp, result and length back."""
+    frame = poly.frame
+    if min_depth is not None:   # a length in the user's unit; a power of two: exact
+        min_depth = float(np.ldexp(min_depth, frame.exponent))
+    found = find_immobilizing_grasps(poly.working, max_results, min_depth=min_depth, **options)
+    ranked = []
+    for cage in found:
+        robustness = float(frame.length_to_user(cage.robustness))
+        ranked.append(replace(
+            cage, grasp=grasp_to_user(cage.grasp, frame),
+            result=to_user_frame(cage.result, frame), robustness=robustness,
+            relative_robustness=cage.relative_robustness,
+            duplicates=tuple(grasp_to_user(g, frame) for g in cage.duplicates)))
+    return RankedCages(ranked, found.partial, found.stats)
+
+
 @dataclass
 class _Found:
     """A searched minimum whose cage is deep enough: its search, assembled on demand."""
@@ -308,7 +353,7 @@ class _Searches:
                       [] if curves is None else curves.found, time.perf_counter() - t0)
 
     def reference(self, key: int, time_limit: float | None) -> _Found | None:
-        """The search and result as before this class: ``plan_cage_at_node``, assembled."""
+        """Search and assemble as before this class did: ``plan_cage_at_node``."""
         result = plan_cage_at_node(self.graph, key, time_limit=time_limit,
                                    tunnels=self.tunnels)
         if not result.caged:
@@ -348,7 +393,7 @@ class _Searches:
         graph.pairs_evaluated = pairs
 
     def result(self, entry: _Found) -> CagingResult:
-        """The entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
+        """Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
         if entry.result is None:
             t0 = time.perf_counter()
             graph = self.graph
@@ -366,7 +411,7 @@ class _Searches:
         return entry.result
 
     def grasp(self, entry: _Found) -> Grasp:
-        """The entry's immobilizing grasp (``result.immobilizing``) without its result."""
+        """Return the entry's immobilizing grasp, its result's, without assembling it."""
         if entry.result is not None:
             return entry.result.immobilizing
         return _grasp(self.graph, entry.key, False)
@@ -417,7 +462,7 @@ def _load_compiled_engine(searches: int) -> None:
 
 
 def _groups(sigmas: list[tuple[float, float]], eps: float) -> list[list[int]]:
-    """Indices of near-duplicate cages grouped, the first of each group first (:func:`dedupe`)."""
+    """Group the indices of near-duplicate cages, the first of each first (:func:`dedupe`)."""
     kept: list[tuple[float, float]] = []
     groups: list[list[int]] = []
     for index, (sigma_0, sigma_max) in enumerate(sigmas):

@@ -13,7 +13,6 @@ caging_sets -> tunnels).
 
 from __future__ import annotations
 
-from dataclasses import replace
 import time
 from typing import Callable
 
