@@ -182,3 +182,38 @@ def test_plan_cage_at_node_in_the_working_frame(scale):
                                                          rel=SCALE_RTOL)
     assert result.requested['distance'] / scale == pytest.approx(base.requested['distance'],
                                                                  rel=SCALE_RTOL)
+
+
+@pytest.mark.parametrize('poly', [
+    bumpy(2), Polyhedron.from_trimesh(trimesh.creation.uv_sphere(count=[8, 16])),
+    Polyhedron.from_arrays(*pit_bracket())], ids=['bumpy', 'uv_sphere', 'pit_bracket'])
+def test_tiled_screen_is_the_plain_screen(poly):
+    # the tile bound (spatial hierarchy) drops nothing the exact screen keeps:
+    # the same keys in the same order and the same openings, bit for bit
+    from cage_planner.core.immobilizing import screen_minima
+    tiled = screen_minima(poly)
+    plain = screen_minima(poly, prune=False)
+    assert np.array_equal(tiled[0], plain[0]) and np.array_equal(tiled[1], plain[1])
+    tiny = screen_minima(poly, chunk=64)   # one row, one pair piece at a time
+    assert np.array_equal(tiny[0], plain[0]) and np.array_equal(tiny[1], plain[1])
+
+
+def test_tiles_prune_before_the_pair_bounds():
+    # on a scan-like blob the tiles leave a small fraction of the candidate
+    # pairs to the per-pair bounds (the work the O(n^2) screen did before)
+    from cage_planner.core import immobilizing
+    poly = bumpy()
+    seen = []
+    original = immobilizing._support_pairs
+
+    def counting(x, t, *args):
+        seen.append(len(t))
+        return original(x, t, *args)
+    immobilizing._support_pairs = counting
+    try:
+        immobilizing.screen_minima(poly)
+    finally:
+        immobilizing._support_pairs = original
+    nv, ne = poly.n_vertices, poly.n_edges
+    row_side = nv * (nv - 1) // 2 + nv * ne + ne * (ne - 1) // 2   # VV, VE, EE
+    assert 0 < sum(seen) < 0.25 * row_side

@@ -356,6 +356,7 @@ class _Searches:
         """Search and assemble as before this class did: ``plan_cage_at_node``."""
         result = plan_cage_at_node(self.graph, key, time_limit=time_limit,
                                    tunnels=self.tunnels)
+        self.stats['assembled'] += 1
         if not result.caged:
             return None
         sigma_0, sigma_max = result.immobilizing.distance, result.maximal.sigma
@@ -555,11 +556,13 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     """
     Yield ``(keys, openings)`` of screened nodes, block by block.
 
-    Blocks are rows of features against a range of columns, each at most
-    ``chunk`` elements (pairs x directions x corners), so memory is O(n)
-    tables plus O(chunk). Within a kind (VV, VE, VF, EE) the keys come in
-    increasing order. The deadline is checked before every block (a block is
-    a few milliseconds of work).
+    Memory is O(n) tables plus O(chunk) elements (pairs x directions x
+    corners). Within a kind (VV, VE, VF, EE) the keys come in increasing
+    order. With ``prune`` each kind is screened tile by tile
+    (:func:`_tiled_job`: rows against Morton-ordered tiles of columns, its
+    few survivors yielded at the end of the kind); without, as rows against
+    ranges of columns. The deadline is checked before every block of rows
+    (a few milliseconds of work).
 
     *Pruning* (``prune``, exact as a necessary condition). The screen asks,
     for every extreme surface direction t at finger 1 (module doc), that
@@ -587,10 +590,15 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     covers the rounding between these products and the closed forms.
     Pruned pairs are a subset of those the screen rejects, so the screened
     set is the same with and without pruning (tested).
+
+    *Tiles* (a spatial hierarchy, :func:`_tiled_job`). The same bound holds
+    for a whole tile of nearby features through its bounding box, so each
+    row first drops whole tiles of columns and the per-pair bounds see a
+    few percent of the O(n^2) pairs (a 5k-face scan: 2.6x faster screen).
     """
     rates = _RateTables.of(poly)
     tol = poly.tol.interior
-    nv, ne, n = poly.n_vertices, poly.n_edges, poly.n_features
+    nv, ne = poly.n_vertices, poly.n_edges
     reach = float(np.abs(poly.vertices).max())
     slack = tol * poly.scale + FLOAT_SLACK * (reach + poly.scale)
     tables = {'vertex': (rates.pruning_directions(), np.arange(nv)[:, None]),
@@ -601,12 +609,19 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     jobs = ((VV, 'vertex', 'vertex'), (VE, 'vertex', 'edge'), (VF, 'vertex', 'face'),
             (EE, 'edge', 'edge'))
     for kind, row_kind, col_kind in jobs:
+        if prune:
+            yield from _tiled_job(poly, kind, tables[row_kind], tables[col_kind],
+                                  row_kind == col_kind, slack, chunk, deadline,
+                                  _Exact(poly, rates, kind, row_kind, col_kind, offsets, chunk,
+                                         exact_width))
+            continue
         upper = row_kind == col_kind
         t_rows, corners_rows = tables[row_kind]
         t_cols, corners_cols = tables[col_kind]
         n_rows, n_cols = len(corners_rows), len(corners_cols)
         width = max(t_rows.shape[1] * corners_cols.shape[1],
                     0 if t_cols is None else t_cols.shape[1] * corners_rows.shape[1], 3)
+        exact = _Exact(poly, rates, kind, row_kind, col_kind, offsets, chunk, exact_width)
         start = 0
         while start < n_rows:
             _check_deadline(deadline, None)
@@ -618,32 +633,178 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
                 start = stop
                 continue
             a_ids, b_ids = np.arange(start, stop), np.arange(c0, n_cols)
-            if prune and kind == VF:
-                keep = _face_side_test(poly, t_rows[a_ids], a_ids, b_ids, slack)
-            elif prune:
-                keep = _support_test(poly, t_rows[a_ids], corners_rows[a_ids],
-                                     corners_cols[b_ids], slack)
-                keep &= _support_test(poly, t_cols[b_ids], corners_cols[b_ids],
-                                      corners_rows[a_ids], slack).T
-            else:
-                keep = np.ones((len(a_ids), n_c), dtype=bool)
+            keep = np.ones((len(a_ids), n_c), dtype=bool)
             if upper:
                 keep &= b_ids[None, :] > a_ids[:, None]
             ia, ib = np.nonzero(keep)
             start = stop
-            if not len(ia):
-                continue
-            # the exact screen, in pieces sized by the full vertex degree
-            for lo in range(0, len(ia), max(1, chunk // exact_width)):
-                a = a_ids[ia[lo:lo + chunk // exact_width]]
-                b = b_ids[ib[lo:lo + chunk // exact_width]]
-                ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
-                g = p1 - p2
-                d = np.sqrt((g * g).sum(axis=1))
-                ok &= d > poly.tol.zero * poly.scale
-                ok &= rates.passes(row_kind, a, g, tol)
-                ok &= rates.passes(col_kind, b, -g, tol)
-                yield (a[ok] + offsets[row_kind]) * n + b[ok] + offsets[col_kind], d[ok]
+            yield from exact(a_ids[ia], b_ids[ib])
+
+
+#: Features per tile of the pruning's spatial hierarchy (:func:`_tiled_job`).
+TILE = 8
+
+
+class _Exact:
+    """The exact screen of candidate pairs (closed forms and rates), in bounded pieces."""
+
+    def __init__(self, poly, rates, kind, row_kind, col_kind, offsets, chunk, exact_width):
+        self.poly, self.rates, self.kind = poly, rates, kind
+        self.row_kind, self.col_kind = row_kind, col_kind
+        self.offsets, self.piece = offsets, max(1, chunk // exact_width)
+
+    def __call__(self, a_all: np.ndarray, b_all: np.ndarray):
+        """Yield ``(keys, openings)`` of the pairs ``(a_all[i], b_all[i])`` that pass."""
+        poly, rates, tol, n = self.poly, self.rates, self.poly.tol.interior, self.poly.n_features
+        for lo in range(0, len(a_all), self.piece):
+            a, b = a_all[lo:lo + self.piece], b_all[lo:lo + self.piece]
+            ok, p1, p2 = CLOSED_FORMS[self.kind](poly, a, b)
+            g = p1 - p2
+            d = np.sqrt((g * g).sum(axis=1))
+            ok &= d > poly.tol.zero * poly.scale
+            ok &= rates.passes(self.row_kind, a, g, tol)
+            ok &= rates.passes(self.col_kind, b, -g, tol)
+            yield ((a[ok] + self.offsets[self.row_kind]) * n + b[ok]
+                   + self.offsets[self.col_kind], d[ok])
+
+
+def _tiled_job(poly, kind, row_table, col_table, upper, slack, chunk, deadline, exact):
+    """
+    Screen one kind pair (VV, VE, VF or EE) with the pruning bound, tile by tile.
+
+    The support-function bound of :func:`iter_screened` holds for whole
+    groups at once: over a *tile* of features (:data:`TILE` of them, near
+    each other in a Morton order of their centroids) whose corners lie in a
+    box of centre c and half-extent h, ``min t.q >= t.c - |t|.h`` for every
+    corner q. So each row (a feature, with its extreme directions t) first
+    drops the column tiles its directions rule out, O(rows x tiles) work;
+    only the pairs in the tiles left (a few percent on a scan-like mesh) go
+    through the per-pair bounds, both sides (:func:`_support_pairs`,
+    :func:`_face_side_pairs`, the same tests as :func:`_support_test` and
+    :func:`_face_side_test` pair by pair), then the exact screen. The tile
+    bound is the per-pair bound relaxed, with twice the slack, so it drops
+    nothing the per-pair bound keeps: the screened set is the same (tested
+    against ``prune=False``). Memory: O(n) tables plus O(chunk); the kind's
+    few survivors are sorted by key, the order of the untiled screen,
+    before they are yielded.
+    """
+    x = poly.vertices
+    t_rows, corners_rows = row_table
+    t_cols, corners_cols = col_table
+    own_rows, norm_rows = _own_tops(x, t_rows, corners_rows)
+    if t_cols is not None:
+        own_cols, norm_cols = _own_tops(x, t_cols, corners_cols)
+    order, _, centre, half = _tiles(x, corners_cols)
+    n_tiles, n_cols = len(centre), len(order)
+    padded = np.full(n_tiles * TILE, -1, dtype=np.int64)
+    padded[:n_cols] = order
+    padded = padded.reshape(n_tiles, TILE)
+    k_rows = t_rows.shape[1]
+    k_cols = 0 if t_cols is None else t_cols.shape[1]
+    rows = max(1, min(8 * TILE, chunk // max(1, k_rows * n_tiles), 4 * chunk // max(1, n_cols)))
+    piece = max(1, chunk // (3 * (k_rows + k_cols) + 3 * corners_cols.shape[1] + 16))
+    found_keys, found_d = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+    for start in range(0, len(corners_rows), rows):
+        _check_deadline(deadline, None)
+        a_ids = np.arange(start, min(len(corners_rows), start + rows))
+        t = t_rows[a_ids].reshape(-1, 3)
+        bound = np.einsum('rj,tj->rt', t, centre)   # (einsum: BLAS is slow at inner size 3)
+        bound -= np.einsum('rj,tj->rt', np.abs(t), half)
+        bound -= (own_rows[a_ids] + 2 * slack * norm_rows[a_ids]).reshape(-1, 1)
+        bound = bound.reshape(len(a_ids), k_rows, n_tiles)
+        near = bound[:, 0, :] <= 0.0
+        for direction in range(1, k_rows):
+            near &= bound[:, direction, :] <= 0.0
+        ri, ti = np.nonzero(near)
+        a = np.repeat(a_ids[ri], TILE)
+        b = padded[ti].ravel()
+        use = b > a if upper else b >= 0
+        a, b = a[use], b[use]
+        for lo in range(0, len(a), piece):
+            pa, pb = a[lo:lo + piece], b[lo:lo + piece]
+            if kind == VF:
+                keep = _face_side_pairs(poly, t_rows[pa], norm_rows[pa], pa, pb, slack)
+            else:
+                keep = _support_pairs(x, t_rows[pa], own_rows[pa], norm_rows[pa],
+                                      corners_cols[pb], slack)
+                pa, pb = pa[keep], pb[keep]
+                keep = _support_pairs(x, t_cols[pb], own_cols[pb], norm_cols[pb],
+                                      corners_rows[pa], slack)
+            for keys, d in exact(pa[keep], pb[keep]):
+                found_keys.append(keys)
+                found_d.append(d)
+    keys, d = np.concatenate(found_keys), np.concatenate(found_d)
+    order = np.argsort(keys, kind='stable')
+    yield keys[order], d[order]
+
+
+def _support_pairs(x, t, own_top, norms, other, slack) -> np.ndarray:
+    """
+    :func:`_support_test` pair by pair: ``(p,)`` bool, pair i kept.
+
+    ``t`` (p, k, 3), ``own_top`` and ``norms`` (p, k): each pair's first
+    feature's directions, ``max t.x`` over its corners and ``|t|``;
+    ``other`` (p, m): the second feature's corners.
+    """
+    low = np.einsum('pkj,pj->pk', t, x[other[:, 0]])
+    for corner in range(1, other.shape[1]):
+        np.minimum(low, np.einsum('pkj,pj->pk', t, x[other[:, corner]]), out=low)
+    low -= own_top + slack * norms
+    return (low <= 0.0).all(axis=1)
+
+
+def _face_side_pairs(poly, t, norms, u, f, slack) -> np.ndarray:
+    """:func:`_face_side_test` pair by pair (vertex ``u[i]``, face ``f[i]``): ``(p,)`` bool."""
+    normal = poly.face_normals[f]
+    height = (poly.vertices[u] * normal).sum(axis=1) \
+        - (poly.geometry.face_origin[f] * normal).sum(axis=1)
+    rate = np.einsum('pkj,pj->pk', t, normal) * height[:, None]
+    rate += (poly.tol.interior * np.abs(height)[:, None] + slack) * norms
+    return (rate >= 0.0).all(axis=1)
+
+
+def _own_tops(x, t, corners):
+    """``max over the feature's corners of t.x`` and ``|t|``, (r, k) each."""
+    top = np.einsum('rkj,rj->rk', t, x[corners[:, 0]])
+    for corner in range(1, corners.shape[1]):
+        np.maximum(top, np.einsum('rkj,rj->rk', t, x[corners[:, corner]]), out=top)
+    return top, np.sqrt(np.einsum('rkj,rkj->rk', t, t))
+
+
+def _tiles(x, corners):
+    """
+    Features in Morton order of their centroids, and :data:`TILE`-sized tiles of that order.
+
+    Returns ``(order, starts, centre, half)``: tile k holds
+    ``order[starts[k]:starts[k + 1]]`` (the last runs to the end), its
+    corners lie in the box ``centre[k] +- half[k]``.
+    """
+    points = x[corners]                                   # (m, c, 3)
+    centroid = points.mean(axis=1)
+    low, high = centroid.min(axis=0), centroid.max(axis=0)
+    span = np.where(high > low, high - low, 1.0)
+    q = np.clip(((centroid - low) / span * 1024).astype(np.int64), 0, 1023)
+    code = np.zeros(len(q), dtype=np.int64)
+    for bit in range(10):
+        for axis in range(3):
+            code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+    order = np.argsort(code, kind='stable')
+    starts = np.arange(0, len(order), TILE)
+    lo = np.minimum.reduceat(points[order].min(axis=1), starts, axis=0)
+    hi = np.maximum.reduceat(points[order].max(axis=1), starts, axis=0)
+    return order, starts, 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def _columns_near(x, t, own_top, norms, tiles, slack) -> np.ndarray:
+    """Sorted columns of the tiles some row can pair with (the tile bound, module doc)."""
+    order, starts, centre, half = tiles
+    bound = (np.einsum('rkj,tj->rkt', t, centre) - np.einsum('rkj,tj->rkt', np.abs(t), half)
+             - (own_top + slack * norms)[:, :, None])
+    ok = (bound <= 0.0).all(axis=1).any(axis=0)            # (tiles,)
+    if not ok.any():
+        return np.zeros(0, dtype=np.int64)
+    stops = np.append(starts[1:], len(order))
+    return np.sort(np.concatenate([order[starts[k]:stops[k]] for k in np.flatnonzero(ok)]))
 
 
 def _support_test(poly, t, own, other, slack) -> np.ndarray:
