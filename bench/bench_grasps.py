@@ -1,12 +1,18 @@
 """Time and peak memory of ``grasps`` (find_immobilizing_grasps), and ``solve`` start-up.
 
-Each case runs in a fresh process (peak RSS from ``resource.getrusage``), in
-up to three modes:
+Each case runs in a fresh process (peak RSS from ``resource.getrusage``, CPU
+time from ``time.process_time``: the machine is shared, so CPU time is the
+figure to compare; ``--repeat N`` keeps the best of N), in up to four modes:
 
-* ``new``: the defaults (pruned, bounded screen; min depth; dedupe);
-* ``plain``: the same code without pruning, min depth or dedupe
+* ``new``: the defaults (pruned, bounded screen; min depth; dedupe; the
+  enumeration's fast path: results assembled for listed cages only, minima
+  classified once, the compiled engine for many searches, records kept);
+* ``base``: the same with ``fast=False``: every minimum searched and
+  assembled through ``plan_cage_at_node`` as on main before the fast path
+  (the same answers; the baseline of the same run);
+* ``plain``: without pruning, min depth or dedupe
   (``prune=False, min_depth=0, dedupe_copies=False``): the answers before
-  issue 8, with the bounded blocks;
+  issue 8, with the bounded blocks (``--plain``);
 * ``old``: another checkout's code (``--old-tree PATH``, e.g. main before
   issue 8), memory capped by ``--old-memory-mb`` so that a case that needed
   gigabytes fails with MemoryError instead of swamping a shared machine.
@@ -18,6 +24,13 @@ object, this tree first on PYTHONPATH) and where its start-up goes
 Usage::
 
     .venv/bin/python bench/bench_grasps.py [--old-tree /path/to/old/checkout] [--quick]
+        [--repeat N] [--only bumpy_5120 ...] [--plain] [--no-solve]
+
+Columns: wall and CPU seconds of ``find_immobilizing_grasps`` (after the mesh
+is built), peak RSS of the process, faces, then the enumeration's stats:
+nodes passing the screen, minima (plateau minima among them), searches run
+(one full search per true minimum), results assembled (the listed cages'
+``CagingResult``), cages kept.
 """
 
 from __future__ import annotations
@@ -32,12 +45,13 @@ import time
 
 HERE = Path(__file__).resolve().parents[1]
 
-#: (name, build expression, time limit for new / plain / old, run plain, run old)
+#: (name, build expression, time limit, run base, run old)
 CASES = [
     ('icosphere_1280', 'ico(3)', 60.0, True, True),
+    ('bumpy_1280', 'bumpy(3, seed=3)', 60.0, True, False),
     ('uv_sphere_1792', 'uv(16, 32)', 60.0, True, True),
-    ('bumpy_5120', 'bumpy(4, seed=3)', 60.0, True, False),
-    ('bumpy_20480', 'bumpy(5, seed=3)', 60.0, False, False),
+    ('bumpy_5120', 'bumpy(4, seed=3)', 180.0, True, False),
+    ('bumpy_20480', 'bumpy(5, seed=3)', 180.0, False, False),
     ('dimpled_dumbbell', "bundled('dimpled_dumbbell')", 60.0, True, True),
 ]
 
@@ -68,9 +82,9 @@ mode, expression, limit, cap_mb = sys.argv[2], sys.argv[3], float(sys.argv[4]), 
 if cap_mb:
     resource.setrlimit(resource.RLIMIT_AS, (cap_mb << 20, cap_mb << 20))
 poly = eval(expression)
-options = {'new': {}, 'plain': dict(prune=False, min_depth=0.0, dedupe_copies=False),
-           'old': {}}[mode]
-t0 = time.perf_counter()
+options = {'new': {}, 'base': dict(fast=False),
+           'plain': dict(prune=False, min_depth=0.0, dedupe_copies=False), 'old': {}}[mode]
+t0, c0 = time.perf_counter(), time.process_time()
 out = {'faces': poly.n_faces}
 try:
     ranked = find_immobilizing_grasps(poly, time_limit=limit, **options)
@@ -81,40 +95,53 @@ except MemoryError:
 except Exception as exc:  # the old code raises SearchLimitError at its time limit
     out['error'] = f'{type(exc).__name__}: {exc}'
 out['seconds'] = time.perf_counter() - t0
+out['cpu'] = time.process_time() - c0
 out['peak_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps(out))
 '''
 
 
-def run_case(tree, mode, expression, limit, cap_mb=0) -> dict:
-    """Run one case in a fresh interpreter; return its JSON line."""
-    done = subprocess.run([sys.executable, '-c', WORKER, str(tree), mode, expression,
-                           str(limit), str(cap_mb)], capture_output=True, text=True)
-    lines = done.stdout.strip().splitlines()
-    if done.returncode or not lines:
-        return {'error': (done.stderr.strip().splitlines() or ['?'])[-1]}
-    return json.loads(lines[-1])
+def run_case(tree, mode, expression, limit, cap_mb=0, repeat=1) -> dict:
+    """Run one case in a fresh interpreter (``repeat`` times); return the best CPU time's line."""
+    best = None
+    for _ in range(repeat):
+        done = subprocess.run([sys.executable, '-c', WORKER, str(tree), mode, expression,
+                               str(limit), str(cap_mb)], capture_output=True, text=True)
+        lines = done.stdout.strip().splitlines()
+        if done.returncode or not lines:
+            return {'error': (done.stderr.strip().splitlines() or ['?'])[-1]}
+        out = json.loads(lines[-1])
+        if best is None or out.get('cpu', 0) < best.get('cpu', 0):
+            best = out
+    return best
 
 
 def _row(name, mode, out) -> str:
     if 'error' in out and 'seconds' not in out:
         return f'{name:18s} {mode:6s} failed: {out["error"]}'
     stats = out.get('stats') or {}
-    what = (f'screened {stats.get("screened", "?"):>6} minima {stats.get("minima", "?"):>5} '
-            f'kept {out.get("kept", "-"):>4}' + (' PARTIAL' if out.get('partial') else ''))
+    what = (f'{stats.get("screened", "?"):>6} {stats.get("minima", "?"):>6} '
+            f'{stats.get("searched", "?"):>6} {stats.get("assembled", "-"):>6} '
+            f'{out.get("kept", "-"):>5}' + (' PARTIAL' if out.get('partial') else ''))
     if 'error' in out:
         what = out['error'][:60]
-    return (f'{name:18s} {mode:6s} {out["faces"]:6d} faces {out["seconds"]:8.2f} s '
-            f'{out["peak_mb"]:7.0f} MB  {what}')
+    cpu = f'{out["cpu"]:8.2f}' if 'cpu' in out else '       -'
+    return (f'{name:18s} {mode:5s} {out["faces"]:6d} {out["seconds"]:8.2f} {cpu} '
+            f'{out["peak_mb"]:7.0f}  {what}')
 
 
-def bench_grasps(old_tree, old_memory_mb, quick) -> None:
+def bench_grasps(old_tree, old_memory_mb, quick, plain=False, repeat=1, only=None) -> None:
     """Print one line per case and mode."""
-    print('case               mode    size          time     peak  screened / kept')
-    for name, expression, limit, plain, old in CASES:
-        if quick and '20480' in name:
+    print('case               mode   faces  wall s   cpu s  peak MB  screened minima searched '
+          'assembled kept')
+    for name, expression, limit, base, old in CASES:
+        if (quick and '20480' in name) or (only and not any(o in name for o in only)):
             continue
-        print(_row(name, 'new', run_case(HERE, 'new', expression, limit)), flush=True)
+        print(_row(name, 'new', run_case(HERE, 'new', expression, limit, repeat=repeat)),
+              flush=True)
+        if base:
+            print(_row(name, 'base', run_case(HERE, 'base', expression, limit, repeat=repeat)),
+                  flush=True)
         if plain:
             print(_row(name, 'plain', run_case(HERE, 'plain', expression, limit)), flush=True)
         if old and old_tree:
@@ -164,8 +191,12 @@ def main(argv=None) -> int:
     parser.add_argument('--old-memory-mb', type=int, default=3000)
     parser.add_argument('--quick', action='store_true', help='skip the 20k-face case')
     parser.add_argument('--no-solve', action='store_true')
+    parser.add_argument('--plain', action='store_true', help='also the plain (pre-issue-8) mode')
+    parser.add_argument('--repeat', type=int, default=1, help='best CPU time of N runs')
+    parser.add_argument('--only', nargs='*', help='cases whose name contains one of these')
     args = parser.parse_args(argv)
-    bench_grasps(args.old_tree, args.old_memory_mb, args.quick)
+    bench_grasps(args.old_tree, args.old_memory_mb, args.quick, args.plain, args.repeat,
+                 args.only)
     if not args.no_solve:
         bench_solve()
     return 0
