@@ -62,8 +62,9 @@ def test_fast_path_lists_what_the_reference_lists(name, options):
     reference = find_immobilizing_grasps(poly, fast=False, **options)
     fast = find_immobilizing_grasps(poly, **options)
     assert answers(fast) == answers(reference)
-    assert {k: v for k, v in fast.stats.items() if k not in ('seconds', 'assembled')} == \
-        {k: v for k, v in reference.stats.items() if k not in ('seconds', 'assembled')}
+    skip = ('seconds', 'assembled', 'flushes')
+    assert {k: v for k, v in fast.stats.items() if k not in skip} == \
+        {k: v for k, v in reference.stats.items() if k not in skip}
 
 
 @pytest.mark.parametrize('name, top', [(name, top) for name in sorted(MESHES) for top in (1, 3)
@@ -76,6 +77,10 @@ def test_best_few_are_the_first_of_the_whole_list(name, top):
     best = find_immobilizing_grasps(poly, top)
     assert answers(best) == answers(whole[:top])
     assert best.stats['duplicates'] == whole.stats['duplicates']
+    if name == 'pit_bracket' and top == 1:
+        # the second search meets a false minimum (a tunnel edge): the first
+        # cage, deferred, was assembled before the edge was added
+        assert best.stats['flushes'] == 1
 
 
 def test_deferred_assembly_is_done_only_for_the_listed():

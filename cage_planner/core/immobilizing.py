@@ -207,7 +207,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         _memoise_records(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
-                           'duplicates', 'assembled'), 0)
+                           'duplicates', 'assembled', 'flushes'), 0)
     clear: set[int] = set()   # nodes classified as no false immobilizing grasp (no tunnel)
     partial = False
     found: list[_Found] = []
@@ -290,7 +290,7 @@ def _in_working_frame(poly: Polyhedron, max_results, *, min_depth, **options) ->
     return RankedCages(ranked, found.partial, found.stats)
 
 
-@dataclass
+@dataclass(eq=False)
 class _Found:
     """A searched minimum whose cage is deep enough: its search, assembled on demand."""
 
@@ -389,9 +389,10 @@ class _Searches:
             return
         graph = self.graph
         pairs = graph.pairs_evaluated  # mid-search: keep the search's own count
-        for entry in self.pending:
+        for entry in list(self.pending):
             self.result(entry)
         graph.pairs_evaluated = pairs
+        self.stats['flushes'] += 1
 
     def result(self, entry: _Found) -> CagingResult:
         """Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
@@ -407,8 +408,8 @@ class _Searches:
                                            entry.tunnels)
             entry.trace = None  # the result holds what is needed of it
             self.stats['assembled'] += 1
-        if entry in self.pending:
-            self.pending.remove(entry)
+        if any(entry is other for other in self.pending):
+            self.pending.remove(entry)   # eq=False: by identity
         return entry.result
 
     def grasp(self, entry: _Found) -> Grasp:
@@ -490,8 +491,10 @@ class RankedCages(list):
         ``screened`` (nodes passing the first-order screen), ``minima``
         (plateau minima among them), ``false`` (false immobilizing grasps
         dropped), ``searched``, ``not_caged`` (empty cages), ``shallow``
-        (below the minimum depth), ``duplicates`` (merged copies) and
-        ``seconds``.
+        (below the minimum depth), ``duplicates`` (merged copies),
+        ``assembled`` (results built: the listed cages, or every caged one
+        on the reference path), ``flushes`` (deferred results built early
+        because a search was about to add a tunnel edge) and ``seconds``.
 
     """
 
