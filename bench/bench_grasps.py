@@ -51,7 +51,10 @@ CASES = [
     ('bumpy_1280', 'bumpy(3, seed=3)', 60.0, True, False),
     ('uv_sphere_1792', 'uv(16, 32)', 60.0, True, True),
     ('bumpy_5120', 'bumpy(4, seed=3)', 180.0, True, False),
-    ('bumpy_20480', 'bumpy(5, seed=3)', 180.0, False, False),
+    # noise 0.005 of the radius, about half of bumpy_5120's relative to the
+    # edge length (at 0.02 a 20k-face blob is far rougher: 110,939 minima,
+    # 52x the 5k one's, about 15 minutes of searches)
+    ('bumpy_20480', 'bumpy(5, seed=3, amplitude=0.005)', 300.0, False, False),
     ('dimpled_dumbbell', "bundled('dimpled_dumbbell')", 60.0, True, True),
 ]
 

@@ -222,3 +222,18 @@ def test_tiles_prune_before_the_pair_bounds():
     nv, ne = poly.n_vertices, poly.n_edges
     row_side = nv * (nv - 1) // 2 + nv * ne + ne * (ne - 1) // 2   # VV, VE, EE
     assert 0 < sum(seen) < 0.25 * row_side
+
+
+def test_compiled_searches_list_what_the_reference_lists(monkeypatch):
+    # an enumeration of many minima loads the compiled engine up front
+    # (engine 'auto'): the same answers as the reference loop in Python
+    pytest.importorskip('numba')
+    from cage_planner.core import immobilizing
+    poly = bumpy()
+    reference = find_immobilizing_grasps(poly, fast=False)
+    monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'auto')
+    monkeypatch.setattr(immobilizing, 'COMPILED_FROM', 1)
+    fast = find_immobilizing_grasps(poly)
+    import sys
+    assert 'cage_planner.core.kernels' in sys.modules
+    assert answers(fast) == answers(reference)
