@@ -43,6 +43,22 @@ Cost: the screen considers O(nv^2 + nv ne + nv nf + ne^2) pairs (as
 ``count_nodes``) in bounded blocks (:func:`iter_screened`: memory O(n)
 tables plus ``BLOCK_ELEMENTS``), and a bound per block drops almost all of
 them before any closed form is evaluated; then one search per minimum.
+A noisy scan has thousands of minima (2,116 on a 5k-face blob), each
+searched in full (one search = a few dozen pops there), so what is around
+the searches counts: the search's JSON result (its escape path, the closed
+list's points, its minima; about 7 ms) is assembled only for a cage that
+is listed: caged and depth come from the trace's punctures, and with
+``max_results`` only the best are assembled (:class:`_Searches`); each true
+minimum is classified once, not again by its own search's tunnel hook;
+many searches run on the compiled engine (:func:`_load_compiled_engine`);
+node records are remembered (:func:`_memoise_records`). Every search still
+runs in full and in the same order, on the same graph, so tunnel edges a
+search adds serve the later ones as before and every answer is the same
+(``fast=False`` is the reference loop, test_grasps_fast.py). An early stop
+of the searches whose cage is shallow (below ``min_depth``), sharing known
+escape levels between searches, is not done: a search adds tunnel edges
+and its trace's exact puncture (not a bound) decides the depth filter, and
+a shallow search is as short as a few dozen pops, so little would be saved.
 Where the memory went before (1,792-face UV sphere, 4.8 GB peak, measured
 with getrusage on the screen alone, the searches added nothing): the
 screen gathered each pair's edge directions, padded to the largest vertex
@@ -53,17 +69,23 @@ such (1M, 32, 3) arrays alive at once.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+import importlib.util
+import os
 import time
 
 import numpy as np
 
+from .analysis import _punctures
 from .caging_graph import CagingGraph
-from .caging_sets import CagingResult, Grasp, plan_cage_at_node
+from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
+                          plan_cage_at_node, to_user_frame)
 from .classification import classify_node
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
-from .squeeze import plateau_exit
+from .search import best_first_search
+from .squeeze import plateau_exit, SqueezeResult
+from .tunnels import TunnelSet
 
 
 #: Elements (candidate pairs x extreme directions x corners) per vectorised
@@ -78,6 +100,10 @@ FLOAT_SLACK = 1e-12
 
 #: Edge directions per vertex the pruning uses (a subset: see :func:`iter_screened`).
 PRUNE_DIRECTIONS = 6
+
+#: Searches from which an enumeration loads the compiled engine up front
+#: (:func:`_load_compiled_engine`).
+COMPILED_FROM = 64
 
 
 @dataclass(frozen=True)
@@ -118,7 +144,7 @@ class RankedCage:
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
-                             prune: bool = True,
+                             prune: bool = True, fast: bool = True,
                              chunk: int = BLOCK_ELEMENTS) -> 'RankedCages':
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
@@ -150,6 +176,13 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         Drop pairs that cannot pass the screen before their closed forms
         (:func:`iter_screened`; changes no answer, only the work). False: the
         plain screen, kept as a reference.
+    fast : bool
+        The enumeration's shortcuts (default; module doc, *Cost*): a result
+        is assembled only for a listed cage, minima are classified once, the
+        compiled engine runs the searches when there are many, node records
+        are remembered. They change no answer, only the work. False: every
+        minimum through ``plan_cage_at_node`` as before, kept as the
+        reference (tested equal, bench/bench_grasps.py's baseline).
     chunk : int
         Elements (pairs x directions x corners) per screening block: the
         screen's memory is O(n) tables plus a few arrays of this size.
@@ -161,16 +194,23 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         ``stats``.
 
     """
+    if poly.working is not poly:   # an extreme size or a far frame (polyhedron module doc)
+        return _in_working_frame(poly, max_results, time_limit=time_limit, tunnels=tunnels,
+                                 min_depth=min_depth, dedupe_copies=dedupe_copies, prune=prune,
+                                 fast=fast, chunk=chunk)
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
+    if fast:
+        _memoise_records(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
-                           'duplicates'), 0)
-    ranked: list[RankedCage] = []
+                           'duplicates', 'assembled', 'flushes'), 0)
+    clear: set[int] = set()   # nodes classified as no false immobilizing grasp (no tunnel)
     partial = False
+    found: list[_Found] = []
     try:
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune)
         stats['screened'] = len(keys)
@@ -192,29 +232,250 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                     true_minima.append(key)
             stats['false'] = len(minima) - len(true_minima)
             minima = true_minima
+            clear.update(minima)
+        if fast:
+            _load_compiled_engine(len(minima))
+        search = _Searches(graph, tunnels, clear if fast else None,
+                           defer=fast and max_results is not None, stats=stats)
         for key in minima:
             remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
-            result = plan_cage_at_node(graph, key, time_limit=remaining, tunnels=tunnels)
+            if fast:
+                entry = search(key, remaining)
+            else:  # the reference: every cage searched and assembled in full
+                entry = search.reference(key, remaining)
             stats['searched'] += 1
-            if not result.caged:
+            if entry is None:
                 stats['not_caged'] += 1
                 continue  # a degenerate minimum whose cage is empty
-            robustness = result.maximal.sigma - result.immobilizing.distance
-            if robustness < min_depth:
+            if entry.robustness < min_depth:
                 stats['shallow'] += 1
                 continue  # too shallow to be a usable cage (Tolerances.min_depth)
-            ranked.append(RankedCage(result.immobilizing, result, robustness,
-                                     robustness / poly.scale))
+            search.keep(entry)
+            found.append(entry)
     except SearchLimitError:
         if deadline is None:
             raise  # not our time limit: a search bound of its own
         partial = True  # out of time: what was found so far, marked partial
-    ranked.sort(key=lambda r: (-r.robustness, r.grasp.distance))
+    found.sort(key=lambda f: (-f.robustness, f.sigma_0))
     if dedupe_copies:
-        ranked = dedupe(ranked, eps)
-    stats['duplicates'] = sum(len(r.duplicates) for r in ranked)
+        groups = _groups([(f.sigma_0, f.sigma_max) for f in found], eps)
+    else:
+        groups = [[k] for k in range(len(found))]
+    stats['duplicates'] = len(found) - len(groups)
+    ranked = []
+    for group in groups[:max_results]:
+        first = found[group[0]]
+        result = search.result(first)
+        copies = tuple(search.grasp(found[k]) for k in group[1:])
+        ranked.append(RankedCage(result.immobilizing, result, first.robustness,
+                                 first.robustness / poly.scale, copies))
     stats['seconds'] = time.perf_counter() - t0
-    return RankedCages(ranked if max_results is None else ranked[:max_results], partial, stats)
+    return RankedCages(ranked, partial, stats)
+
+
+def _in_working_frame(poly: Polyhedron, max_results, *, min_depth, **options) -> 'RankedCages':
+    """Enumerate on ``poly.working`` and map every grasp, result and length back."""
+    frame = poly.frame
+    if min_depth is not None:   # a length in the user's unit; a power of two: exact
+        min_depth = float(np.ldexp(min_depth, frame.exponent))
+    found = find_immobilizing_grasps(poly.working, max_results, min_depth=min_depth, **options)
+    ranked = []
+    for cage in found:
+        robustness = float(frame.length_to_user(cage.robustness))
+        ranked.append(replace(
+            cage, grasp=grasp_to_user(cage.grasp, frame),
+            result=to_user_frame(cage.result, frame), robustness=robustness,
+            relative_robustness=cage.relative_robustness,
+            duplicates=tuple(grasp_to_user(g, frame) for g in cage.duplicates)))
+    return RankedCages(ranked, found.partial, found.stats)
+
+
+@dataclass(eq=False)
+class _Found:
+    """A searched minimum whose cage is deep enough: its search, assembled on demand."""
+
+    key: int
+    sigma_0: float
+    sigma_max: float
+    robustness: float
+    trace: object
+    tunnels: list
+    seconds: float
+    result: CagingResult | None = None
+
+
+class _Searches:
+    """
+    The searches of one enumeration (Section V from each minimum), and their results.
+
+    Each search is :func:`caging_sets.plan_cage_at_node`'s, step for step
+    (the same start, hook and engine, so the same trace), but its
+    :class:`CagingResult` is assembled only for a cage that is listed:
+    whether a cage is caged and deep enough is read off the trace's
+    punctures (:func:`analysis._punctures`, the rule ``assemble_result``
+    applies), a few microseconds against milliseconds for the whole result.
+
+    ``clear`` (the fast path; None: the reference path) holds nodes known
+    not to be false immobilizing grasps: every true minimum is classified
+    once up front, and the search's ``at_minimum`` hook returns no tunnel
+    for them without classifying them again. A ``TunnelSet`` of its own
+    still serves each search (tunnel curves are found and added to the
+    graph exactly as before; they cost ``pairs_evaluated``, a negative
+    classification does not, so skipping one changes no count).
+
+    ``defer``: results are assembled only when asked for (:meth:`result`);
+    an assembly reads the graph's neighbourhoods, which a tunnel edge
+    added later could change, so pending assemblies are done first
+    whenever a search is about to add one.
+    """
+
+    def __init__(self, graph, tunnels, clear, defer, stats):
+        self.graph, self.tunnels, self.clear = graph, tunnels, clear
+        self.defer, self.stats = defer, stats
+        self.pending: list[_Found] = []
+
+    def __call__(self, key: int, time_limit: float | None) -> _Found | None:
+        t0 = time.perf_counter()
+        graph = self.graph
+        d0 = graph.record(key).d
+        curves = TunnelSet(graph) if self.tunnels else None
+        hook = curves if curves is None or self.clear is None else self._hook(curves)
+        trace = None if graph.is_escape(d0) else best_first_search(
+            graph, int(key), d0, time_limit=time_limit, at_minimum=hook)
+        if trace is None:
+            return None
+        eps = graph.poly.plateau_eps
+        punctures = [p for p in _punctures(trace, eps) if p.sigma > d0 + eps]  # _caging_sets
+        if not punctures:
+            return None
+        sigma_max = punctures[-1].sigma
+        return _Found(int(key), d0, sigma_max, sigma_max - d0, trace,
+                      [] if curves is None else curves.found, time.perf_counter() - t0)
+
+    def reference(self, key: int, time_limit: float | None) -> _Found | None:
+        """Search and assemble as before this class did: ``plan_cage_at_node``."""
+        result = plan_cage_at_node(self.graph, key, time_limit=time_limit,
+                                   tunnels=self.tunnels)
+        self.stats['assembled'] += 1
+        if not result.caged:
+            return None
+        sigma_0, sigma_max = result.immobilizing.distance, result.maximal.sigma
+        return _Found(int(key), sigma_0, sigma_max, sigma_max - sigma_0, None, [], 0.0,
+                      result)
+
+    def _hook(self, curves):
+        clear, graph = self.clear, self.graph
+
+        def at_minimum(key, d):
+            key = int(key)
+            if key in clear:
+                return []  # no tunnel from it, in this search's set or any other
+            if not classify_node(graph, key).false_immobilizing:
+                clear.add(key)
+                return []
+            self._flush()  # a tunnel edge is coming: assemble what read the graph before
+            return curves(key, d)
+        return at_minimum
+
+    def keep(self, entry: _Found) -> None:
+        """Assemble ``entry`` now, or when asked for (``defer``)."""
+        if self.defer:
+            self.pending.append(entry)
+        else:
+            self.result(entry)
+
+    def _flush(self) -> None:
+        if not self.pending:
+            return
+        graph = self.graph
+        pairs = graph.pairs_evaluated  # mid-search: keep the search's own count
+        for entry in list(self.pending):
+            self.result(entry)
+        graph.pairs_evaluated = pairs
+        self.stats['flushes'] += 1
+
+    def result(self, entry: _Found) -> CagingResult:
+        """Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
+        if entry.result is None:
+            t0 = time.perf_counter()
+            graph = self.graph
+            record = graph.record(entry.key)
+            requested = {'p1': record.p1.tolist(), 'p2': record.p2.tolist(),
+                         'distance': record.d}
+            squeezed = SqueezeResult(entry.key, record.d, False, [entry.key])
+            entry.result = assemble_result(graph, squeezed, entry.trace, requested, None,
+                                           entry.seconds + time.perf_counter() - t0,
+                                           entry.tunnels)
+            entry.trace = None  # the result holds what is needed of it
+            self.stats['assembled'] += 1
+        if any(entry is other for other in self.pending):
+            self.pending.remove(entry)   # eq=False: by identity
+        return entry.result
+
+    def grasp(self, entry: _Found) -> Grasp:
+        """Return the entry's immobilizing grasp, its result's, without assembling it."""
+        if entry.result is not None:
+            return entry.result.immobilizing
+        return _grasp(self.graph, entry.key, False)
+
+
+def _memoise_records(graph: CagingGraph) -> None:
+    """
+    Make ``graph.record`` remember the nodes it returned (this enumeration's graph only).
+
+    A record is a pure function of its key (the closed forms of the two
+    features), read one node at a time by the classification, the tunnel
+    curves and above all the result assembly (every node of an escape path,
+    twice: ``caging_sets._grasp_near``), about 90 us a call; the minima's
+    searches and escape paths overlap. The finger points are made read-only,
+    so no caller can change a remembered one. (This belongs in
+    :class:`CagingGraph` itself; it is kept here, on the enumeration's own
+    graph, while that module is being rewritten.)
+    """
+    plain = graph.record
+    memo: dict[int, object] = {}
+
+    def record(key: int):
+        found = memo.get(key)
+        if found is None:
+            found = memo[key] = plain(key)
+            found.p1.setflags(write=False)
+            found.p2.setflags(write=False)
+        return found
+    graph.record = record
+
+
+def _load_compiled_engine(searches: int) -> None:
+    """
+    Load the compiled search engine up front when many searches will run.
+
+    ``engine='auto'`` (the default) runs a search in Python until
+    ``search.HANDOFF`` pops unless the kernels are loaded: right for one
+    request, but an enumeration runs one short search per minimum (about
+    25 pops each on a 5k-face scan), each 10-30x dearer in Python. Loading
+    costs about 0.7 s of CPU, so it is done from :data:`COMPILED_FROM`
+    searches on. Answers are the same on both engines (test_engines).
+    """
+    if searches < COMPILED_FROM or os.environ.get('CAGE_PLANNER_ENGINE', 'auto') != 'auto':
+        return
+    if importlib.util.find_spec('numba') is None:
+        return
+    from . import kernels  # noqa: F401  (search._handoff sees it loaded)
+
+
+def _groups(sigmas: list[tuple[float, float]], eps: float) -> list[list[int]]:
+    """Group the indices of near-duplicate cages, the first of each first (:func:`dedupe`)."""
+    kept: list[tuple[float, float]] = []
+    groups: list[list[int]] = []
+    for index, (sigma_0, sigma_max) in enumerate(sigmas):
+        for k, (other_0, other_max) in enumerate(kept):
+            if abs(other_0 - sigma_0) <= eps and abs(other_max - sigma_max) <= eps:
+                groups[k].append(index)
+                break
+        else:
+            kept.append((sigma_0, sigma_max))
+            groups.append([index])
+    return groups
 
 
 class RankedCages(list):
@@ -230,8 +491,10 @@ class RankedCages(list):
         ``screened`` (nodes passing the first-order screen), ``minima``
         (plateau minima among them), ``false`` (false immobilizing grasps
         dropped), ``searched``, ``not_caged`` (empty cages), ``shallow``
-        (below the minimum depth), ``duplicates`` (merged copies) and
-        ``seconds``.
+        (below the minimum depth), ``duplicates`` (merged copies),
+        ``assembled`` (results built: the listed cages, or every caged one
+        on the reference path), ``flushes`` (deferred results built early
+        because a search was about to add a tunnel edge) and ``seconds``.
 
     """
 
@@ -296,11 +559,13 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     """
     Yield ``(keys, openings)`` of screened nodes, block by block.
 
-    Blocks are rows of features against a range of columns, each at most
-    ``chunk`` elements (pairs x directions x corners), so memory is O(n)
-    tables plus O(chunk). Within a kind (VV, VE, VF, EE) the keys come in
-    increasing order. The deadline is checked before every block (a block is
-    a few milliseconds of work).
+    Memory is O(n) tables plus O(chunk) elements (pairs x directions x
+    corners). Within a kind (VV, VE, VF, EE) the keys come in increasing
+    order. With ``prune`` each kind is screened tile by tile
+    (:func:`_tiled_job`: rows against Morton-ordered tiles of columns, its
+    few survivors yielded at the end of the kind); without, as rows against
+    ranges of columns. The deadline is checked before every block of rows
+    (a few milliseconds of work).
 
     *Pruning* (``prune``, exact as a necessary condition). The screen asks,
     for every extreme surface direction t at finger 1 (module doc), that
@@ -328,10 +593,15 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     covers the rounding between these products and the closed forms.
     Pruned pairs are a subset of those the screen rejects, so the screened
     set is the same with and without pruning (tested).
+
+    *Tiles* (a spatial hierarchy, :func:`_tiled_job`). The same bound holds
+    for a whole tile of nearby features through its bounding box, so each
+    row first drops whole tiles of columns and the per-pair bounds see a
+    few percent of the O(n^2) pairs (a 5k-face scan: 2.6x faster screen).
     """
     rates = _RateTables.of(poly)
     tol = poly.tol.interior
-    nv, ne, n = poly.n_vertices, poly.n_edges, poly.n_features
+    nv, ne = poly.n_vertices, poly.n_edges
     reach = float(np.abs(poly.vertices).max())
     slack = tol * poly.scale + FLOAT_SLACK * (reach + poly.scale)
     tables = {'vertex': (rates.pruning_directions(), np.arange(nv)[:, None]),
@@ -342,12 +612,19 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     jobs = ((VV, 'vertex', 'vertex'), (VE, 'vertex', 'edge'), (VF, 'vertex', 'face'),
             (EE, 'edge', 'edge'))
     for kind, row_kind, col_kind in jobs:
+        if prune:
+            yield from _tiled_job(poly, kind, tables[row_kind], tables[col_kind],
+                                  row_kind == col_kind, slack, chunk, deadline,
+                                  _Exact(poly, rates, kind, row_kind, col_kind, offsets, chunk,
+                                         exact_width))
+            continue
         upper = row_kind == col_kind
         t_rows, corners_rows = tables[row_kind]
         t_cols, corners_cols = tables[col_kind]
         n_rows, n_cols = len(corners_rows), len(corners_cols)
         width = max(t_rows.shape[1] * corners_cols.shape[1],
                     0 if t_cols is None else t_cols.shape[1] * corners_rows.shape[1], 3)
+        exact = _Exact(poly, rates, kind, row_kind, col_kind, offsets, chunk, exact_width)
         start = 0
         while start < n_rows:
             _check_deadline(deadline, None)
@@ -359,32 +636,178 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
                 start = stop
                 continue
             a_ids, b_ids = np.arange(start, stop), np.arange(c0, n_cols)
-            if prune and kind == VF:
-                keep = _face_side_test(poly, t_rows[a_ids], a_ids, b_ids, slack)
-            elif prune:
-                keep = _support_test(poly, t_rows[a_ids], corners_rows[a_ids],
-                                     corners_cols[b_ids], slack)
-                keep &= _support_test(poly, t_cols[b_ids], corners_cols[b_ids],
-                                      corners_rows[a_ids], slack).T
-            else:
-                keep = np.ones((len(a_ids), n_c), dtype=bool)
+            keep = np.ones((len(a_ids), n_c), dtype=bool)
             if upper:
                 keep &= b_ids[None, :] > a_ids[:, None]
             ia, ib = np.nonzero(keep)
             start = stop
-            if not len(ia):
-                continue
-            # the exact screen, in pieces sized by the full vertex degree
-            for lo in range(0, len(ia), max(1, chunk // exact_width)):
-                a = a_ids[ia[lo:lo + chunk // exact_width]]
-                b = b_ids[ib[lo:lo + chunk // exact_width]]
-                ok, p1, p2 = CLOSED_FORMS[kind](poly, a, b)
-                g = p1 - p2
-                d = np.sqrt((g * g).sum(axis=1))
-                ok &= d > poly.tol.zero * poly.scale
-                ok &= rates.passes(row_kind, a, g, tol)
-                ok &= rates.passes(col_kind, b, -g, tol)
-                yield (a[ok] + offsets[row_kind]) * n + b[ok] + offsets[col_kind], d[ok]
+            yield from exact(a_ids[ia], b_ids[ib])
+
+
+#: Features per tile of the pruning's spatial hierarchy (:func:`_tiled_job`).
+TILE = 8
+
+
+class _Exact:
+    """The exact screen of candidate pairs (closed forms and rates), in bounded pieces."""
+
+    def __init__(self, poly, rates, kind, row_kind, col_kind, offsets, chunk, exact_width):
+        self.poly, self.rates, self.kind = poly, rates, kind
+        self.row_kind, self.col_kind = row_kind, col_kind
+        self.offsets, self.piece = offsets, max(1, chunk // exact_width)
+
+    def __call__(self, a_all: np.ndarray, b_all: np.ndarray):
+        """Yield ``(keys, openings)`` of the pairs ``(a_all[i], b_all[i])`` that pass."""
+        poly, rates, tol, n = self.poly, self.rates, self.poly.tol.interior, self.poly.n_features
+        for lo in range(0, len(a_all), self.piece):
+            a, b = a_all[lo:lo + self.piece], b_all[lo:lo + self.piece]
+            ok, p1, p2 = CLOSED_FORMS[self.kind](poly, a, b)
+            g = p1 - p2
+            d = np.sqrt((g * g).sum(axis=1))
+            ok &= d > poly.tol.zero * poly.scale
+            ok &= rates.passes(self.row_kind, a, g, tol)
+            ok &= rates.passes(self.col_kind, b, -g, tol)
+            yield ((a[ok] + self.offsets[self.row_kind]) * n + b[ok]
+                   + self.offsets[self.col_kind], d[ok])
+
+
+def _tiled_job(poly, kind, row_table, col_table, upper, slack, chunk, deadline, exact):
+    """
+    Screen one kind pair (VV, VE, VF or EE) with the pruning bound, tile by tile.
+
+    The support-function bound of :func:`iter_screened` holds for whole
+    groups at once: over a *tile* of features (:data:`TILE` of them, near
+    each other in a Morton order of their centroids) whose corners lie in a
+    box of centre c and half-extent h, ``min t.q >= t.c - |t|.h`` for every
+    corner q. So each row (a feature, with its extreme directions t) first
+    drops the column tiles its directions rule out, O(rows x tiles) work;
+    only the pairs in the tiles left (a few percent on a scan-like mesh) go
+    through the per-pair bounds, both sides (:func:`_support_pairs`,
+    :func:`_face_side_pairs`, the same tests as :func:`_support_test` and
+    :func:`_face_side_test` pair by pair), then the exact screen. The tile
+    bound is the per-pair bound relaxed, with twice the slack, so it drops
+    nothing the per-pair bound keeps: the screened set is the same (tested
+    against ``prune=False``). Memory: O(n) tables plus O(chunk); the kind's
+    few survivors are sorted by key, the order of the untiled screen,
+    before they are yielded.
+    """
+    x = poly.vertices
+    t_rows, corners_rows = row_table
+    t_cols, corners_cols = col_table
+    own_rows, norm_rows = _own_tops(x, t_rows, corners_rows)
+    if t_cols is not None:
+        own_cols, norm_cols = _own_tops(x, t_cols, corners_cols)
+    order, _, centre, half = _tiles(x, corners_cols)
+    n_tiles, n_cols = len(centre), len(order)
+    padded = np.full(n_tiles * TILE, -1, dtype=np.int64)
+    padded[:n_cols] = order
+    padded = padded.reshape(n_tiles, TILE)
+    k_rows = t_rows.shape[1]
+    k_cols = 0 if t_cols is None else t_cols.shape[1]
+    rows = max(1, min(8 * TILE, chunk // max(1, k_rows * n_tiles), 4 * chunk // max(1, n_cols)))
+    piece = max(1, chunk // (3 * (k_rows + k_cols) + 3 * corners_cols.shape[1] + 16))
+    found_keys, found_d = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+    for start in range(0, len(corners_rows), rows):
+        _check_deadline(deadline, None)
+        a_ids = np.arange(start, min(len(corners_rows), start + rows))
+        t = t_rows[a_ids].reshape(-1, 3)
+        bound = np.einsum('rj,tj->rt', t, centre)   # (einsum: BLAS is slow at inner size 3)
+        bound -= np.einsum('rj,tj->rt', np.abs(t), half)
+        bound -= (own_rows[a_ids] + 2 * slack * norm_rows[a_ids]).reshape(-1, 1)
+        bound = bound.reshape(len(a_ids), k_rows, n_tiles)
+        near = bound[:, 0, :] <= 0.0
+        for direction in range(1, k_rows):
+            near &= bound[:, direction, :] <= 0.0
+        ri, ti = np.nonzero(near)
+        a = np.repeat(a_ids[ri], TILE)
+        b = padded[ti].ravel()
+        use = b > a if upper else b >= 0
+        a, b = a[use], b[use]
+        for lo in range(0, len(a), piece):
+            pa, pb = a[lo:lo + piece], b[lo:lo + piece]
+            if kind == VF:
+                keep = _face_side_pairs(poly, t_rows[pa], norm_rows[pa], pa, pb, slack)
+            else:
+                keep = _support_pairs(x, t_rows[pa], own_rows[pa], norm_rows[pa],
+                                      corners_cols[pb], slack)
+                pa, pb = pa[keep], pb[keep]
+                keep = _support_pairs(x, t_cols[pb], own_cols[pb], norm_cols[pb],
+                                      corners_rows[pa], slack)
+            for keys, d in exact(pa[keep], pb[keep]):
+                found_keys.append(keys)
+                found_d.append(d)
+    keys, d = np.concatenate(found_keys), np.concatenate(found_d)
+    order = np.argsort(keys, kind='stable')
+    yield keys[order], d[order]
+
+
+def _support_pairs(x, t, own_top, norms, other, slack) -> np.ndarray:
+    """
+    :func:`_support_test` pair by pair: ``(p,)`` bool, pair i kept.
+
+    ``t`` (p, k, 3), ``own_top`` and ``norms`` (p, k): each pair's first
+    feature's directions, ``max t.x`` over its corners and ``|t|``;
+    ``other`` (p, m): the second feature's corners.
+    """
+    low = np.einsum('pkj,pj->pk', t, x[other[:, 0]])
+    for corner in range(1, other.shape[1]):
+        np.minimum(low, np.einsum('pkj,pj->pk', t, x[other[:, corner]]), out=low)
+    low -= own_top + slack * norms
+    return (low <= 0.0).all(axis=1)
+
+
+def _face_side_pairs(poly, t, norms, u, f, slack) -> np.ndarray:
+    """:func:`_face_side_test` pair by pair (vertex ``u[i]``, face ``f[i]``): ``(p,)`` bool."""
+    normal = poly.face_normals[f]
+    height = (poly.vertices[u] * normal).sum(axis=1) \
+        - (poly.geometry.face_origin[f] * normal).sum(axis=1)
+    rate = np.einsum('pkj,pj->pk', t, normal) * height[:, None]
+    rate += (poly.tol.interior * np.abs(height)[:, None] + slack) * norms
+    return (rate >= 0.0).all(axis=1)
+
+
+def _own_tops(x, t, corners):
+    """``max over the feature's corners of t.x`` and ``|t|``, (r, k) each."""
+    top = np.einsum('rkj,rj->rk', t, x[corners[:, 0]])
+    for corner in range(1, corners.shape[1]):
+        np.maximum(top, np.einsum('rkj,rj->rk', t, x[corners[:, corner]]), out=top)
+    return top, np.sqrt(np.einsum('rkj,rkj->rk', t, t))
+
+
+def _tiles(x, corners):
+    """
+    Features in Morton order of their centroids, and :data:`TILE`-sized tiles of that order.
+
+    Returns ``(order, starts, centre, half)``: tile k holds
+    ``order[starts[k]:starts[k + 1]]`` (the last runs to the end), its
+    corners lie in the box ``centre[k] +- half[k]``.
+    """
+    points = x[corners]                                   # (m, c, 3)
+    centroid = points.mean(axis=1)
+    low, high = centroid.min(axis=0), centroid.max(axis=0)
+    span = np.where(high > low, high - low, 1.0)
+    q = np.clip(((centroid - low) / span * 1024).astype(np.int64), 0, 1023)
+    code = np.zeros(len(q), dtype=np.int64)
+    for bit in range(10):
+        for axis in range(3):
+            code |= ((q[:, axis] >> bit) & 1) << (3 * bit + axis)
+    order = np.argsort(code, kind='stable')
+    starts = np.arange(0, len(order), TILE)
+    lo = np.minimum.reduceat(points[order].min(axis=1), starts, axis=0)
+    hi = np.maximum.reduceat(points[order].max(axis=1), starts, axis=0)
+    return order, starts, 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def _columns_near(x, t, own_top, norms, tiles, slack) -> np.ndarray:
+    """Sorted columns of the tiles some row can pair with (the tile bound, module doc)."""
+    order, starts, centre, half = tiles
+    bound = (np.einsum('rkj,tj->rkt', t, centre) - np.einsum('rkj,tj->rkt', np.abs(t), half)
+             - (own_top + slack * norms)[:, :, None])
+    ok = (bound <= 0.0).all(axis=1).any(axis=0)            # (tiles,)
+    if not ok.any():
+        return np.zeros(0, dtype=np.int64)
+    stops = np.append(starts[1:], len(order))
+    return np.sort(np.concatenate([order[starts[k]:stops[k]] for k in np.flatnonzero(ok)]))
 
 
 def _support_test(poly, t, own, other, slack) -> np.ndarray:
