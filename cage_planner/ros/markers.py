@@ -85,7 +85,13 @@ def _marker(header, ns, marker_id, marker_type):
     return marker
 
 
-def object_marker(header, vertices, faces):
+def object_points(vertices, faces) -> list:
+    """Return the triangle corners of a mesh as Points (3 a triangle), for :func:`object_marker`."""
+    return [Point(x=x, y=y, z=z)
+            for x, y, z in np.asarray(vertices, dtype=float)[faces].reshape(-1, 3).tolist()]
+
+
+def object_marker(header, vertices, faces, points=None):
     """
     Build the object as one TRIANGLE_LIST marker (namespace ``object``, id 0).
 
@@ -97,13 +103,15 @@ def object_marker(header, vertices, faces):
         Vertex positions, metres, in ``header.frame_id``.
     faces : (m, 3) int
         Vertex indices of each triangle.
+    points : list of Point, optional
+        ``object_points(vertices, faces)`` computed before (the node keeps
+        them per stored object: building them is most of a marker's cost).
 
     """
     marker = _marker(header, NS_OBJECT, 0, Marker.TRIANGLE_LIST)
     marker.scale.x = marker.scale.y = marker.scale.z = 1.0
     marker.color = _color(NS_OBJECT)
-    marker.points = [Point(x=float(x), y=float(y), z=float(z))
-                     for x, y, z in vertices[faces].reshape(-1, 3)]
+    marker.points = object_points(vertices, faces) if points is None else points
     return marker
 
 
@@ -146,7 +154,7 @@ def grasp_markers(header, ns, grasps, scale):
     return markers
 
 
-def caging_markers(header, vertices, faces, grasps, scale):
+def caging_markers(header, vertices, faces, grasps, scale, points=None):
     """
     Build the markers of the object and of grasps.
 
@@ -160,9 +168,11 @@ def caging_markers(header, vertices, faces, grasps, scale):
         ``{namespace: [Grasp, ...]}`` for the grasp namespaces.
     scale : float
         Sphere diameter, metres (see :func:`grasp_markers`).
+    points : list of Point, optional
+        The object's triangle corners, built before (:func:`object_points`).
 
     """
-    markers = [object_marker(header, vertices, faces)]
+    markers = [object_marker(header, vertices, faces, points)]
     for ns in GRASP_NAMESPACES:
         markers.extend(grasp_markers(header, ns, grasps.get(ns, ()), scale))
     return markers
@@ -282,16 +292,17 @@ def result_grasps(result):
     }
 
 
-def result_markers(result, header, vertices, faces, scale):
+def result_markers(result, header, vertices, faces, scale, points=None):
     """
     Build the markers of a core CagingResult on its object.
 
     Immobilizing grasp, the puncture grasp of every caging set (each once)
     and the escape, when present (:func:`result_grasps`), the escape path
-    and the explored contacts; ``header`` gives the object's frame and stamp.
+    and the explored contacts; ``header`` gives the object's frame and stamp;
+    ``points`` as in :func:`caging_markers`.
     """
     sigma_0 = None if result.immobilizing is None else result.immobilizing.distance
-    return (caging_markers(header, vertices, faces, result_grasps(result), scale)
+    return (caging_markers(header, vertices, faces, result_grasps(result), scale, points)
             + escape_path_markers(header, result.escape_path, scale)
             + explored_markers(header, result.closed_list_points, result.closed_list_openings,
                                sigma_0, scale))

@@ -133,6 +133,11 @@ class StoredObject:
     digest: str
     stamp: object = None
 
+    @functools.cached_property
+    def marker_points(self) -> list:
+        """Return the object marker's triangle corners, built once (``markers.object_points``)."""
+        return marker_builder.object_points(self.vertices, self.faces)
+
     def job(self, surface_tolerance):
         """Return the worker's description of this mesh with the given surface tolerance."""
         return mesh_job(self.vertices, self.faces, Tolerances(surface=surface_tolerance),
@@ -587,7 +592,7 @@ class CagePlannerNode(Node):
         msg = conversions.result_to_msg(result, header, stored.object_id)
         self._publish([msg], self._marker_header(stored, header), marker_builder.result_markers(
             result, self._marker_header(stored, header), stored.vertices, stored.faces,
-            config.marker_scale))
+            config.marker_scale, stored.marker_points))
         return stored, result, msg
 
     # ------------------------------------------------------------ the action
@@ -725,7 +730,8 @@ class CagePlannerNode(Node):
         marker_header = self._marker_header(stored, header)
         self._publish(results, marker_header, marker_builder.caging_markers(
             marker_header, stored.vertices, stored.faces,
-            {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale))
+            {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale,
+            stored.marker_points))
         return stored.object_id
 
     async def _answer(self, service, compute, request, response, config=None):
