@@ -86,7 +86,7 @@ def _marker(header, ns, marker_id, marker_type):
 
 
 def object_points(vertices, faces) -> list:
-    """Return the triangle corners of a mesh as Points (3 a triangle), for :func:`object_marker`."""
+    """Return the triangle corners of a mesh as Points (3 a triangle) for :func:`object_marker`."""
     return [Point(x=x, y=y, z=z)
             for x, y, z in np.asarray(vertices, dtype=float)[faces].reshape(-1, 3).tolist()]
 
