@@ -17,7 +17,9 @@ The CI budget is ``FUZZ_EXAMPLES`` examples per test (environment variable
 with figures (cases per second, outcomes by kind, slowest case).
 """
 
+import json
 import os
+from pathlib import Path
 
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
@@ -49,6 +51,8 @@ LOG_SHORT = (-11.0, -8.0)
 # moved coordinates, ULPS ulps of the offset per unit of size
 REL_TOL = 1e-9
 ULPS = 64
+# cases the long run (bench/fuzz_core.py --dump) found breaching the contract, fixed since
+REGRESSIONS = Path(__file__).parent / 'support' / 'fuzz_regressions.json'
 
 
 # ------------------------------------------------------------------ meshes
@@ -206,6 +210,37 @@ def check_case(mesh, motion, request1, request2):
     return 'result caged' if want[0] else 'result free'
 
 
+def encode_case(case, note='') -> dict:
+    """Return a generated case as JSON-ready data, floats bit-exact (``float.hex``)."""
+    (kind, vertices, faces), (scale, rotation, offset), *asked = case
+
+    def floats(values):
+        return [float(v).hex() for v in np.ravel(values)]
+
+    return {'note': note, 'mesh': kind, 'vertices': floats(vertices),
+            'faces': np.asarray(faces).ravel().tolist(), 'scale': float(scale).hex(),
+            'rotation': floats(rotation), 'offset': floats(offset),
+            'requests': [[r_kind, int(vertex), int(face), floats(weights), floats(direction),
+                          float(log_far).hex(), float(log_near).hex()]
+                         for r_kind, (vertex, face, weights, direction, log_far, log_near)
+                         in asked]}
+
+
+def decode_case(data) -> tuple:
+    """Return the case :func:`encode_case` encoded, for :func:`check_case`."""
+    def floats(values, shape):
+        return np.array([float.fromhex(v) for v in values]).reshape(shape)
+
+    asked = [(r_kind, (vertex, face, floats(weights, 3), floats(direction, 3),
+                       float.fromhex(log_far), float.fromhex(log_near)))
+             for r_kind, vertex, face, weights, direction, log_far, log_near
+             in data['requests']]
+    return ((data['mesh'], floats(data['vertices'], (-1, 3)),
+             np.array(data['faces'], dtype=np.int64).reshape(-1, 3)),
+            (float.fromhex(data['scale']), floats(data['rotation'], (3, 3)),
+             floats(data['offset'], 3)), *asked)
+
+
 @st.composite
 def cases(draw):
     mesh = draw(meshes())
@@ -242,3 +277,14 @@ def test_on_surface_grasps_of_bundled_meshes(name, motion, seed):
                                    np.ones(3), 0.0, 0.0)))
     label = check_case(('bundled', vertices, np.array(mesh.faces)), motion, *picks)
     assert label.startswith('result')
+
+
+def _regressions():
+    return json.loads(REGRESSIONS.read_text())
+
+
+@pytest.mark.parametrize('data', _regressions(), ids=lambda data: data['note'])
+def test_long_run_regressions(data):
+    # each case breached the contract once (the note says how and why), and
+    # is a plain check_case of the fuzz's own strategies, replayed bit-exact
+    check_case(*decode_case(data))

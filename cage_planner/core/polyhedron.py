@@ -634,9 +634,18 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
     where the two planes meet; the faces cross when the chords overlap by
     more than ``tol.intersect * scale`` and each has vertices strictly on
     both sides of the other's plane. Vertices that close to the other plane
-    are on it, so faces that share a vertex or merely touch pass. Coplanar
-    pairs are not tested (duplicate faces are refused earlier; an overlap of
-    coplanar faces that share no edge goes undetected).
+    are on it, so faces that merely touch pass. Coplanar pairs are not
+    tested (duplicate faces are refused earlier; an overlap of coplanar faces
+    that share no edge goes undetected).
+
+    Frame independence: every quantity decided on is rigid-motion invariant
+    (heights over planes, chord overlaps along the common line, ``scale``
+    the rotation-invariant :func:`_size`), with the one tolerance
+    ``tol.intersect``. A vertex the two faces share lies on both planes by
+    topology and gets height exactly 0: computed, its height over a sliver's
+    plane (a face with a 1e-9 edge, whose plane a rounding of the input by
+    1e-16 tilts by 1e-7) would be rounding noise of the tolerance's order,
+    and the verdict would flip under a rotation (bench/fuzz_core.py).
     """
     import rtree.index  # loads lazily (README, performance)
     eps = tol.intersect * _size(vertices)
@@ -656,7 +665,8 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
     for start in range(0, len(first), _PAIR_BLOCK):
         i = first[start:start + _PAIR_BLOCK]
         j = second[start:start + _PAIR_BLOCK]
-        crossing, where = _faces_cross(tri[i], tri[j], eps)
+        same = faces[i][:, :, None] == faces[j][:, None, :]   # (m, 3, 3): a shared vertex
+        crossing, where = _faces_cross(tri[i], tri[j], eps, same.any(axis=2), same.any(axis=1))
         if crossing.any():
             k = int(np.flatnonzero(crossing)[0])
             total = int(crossing.sum())
@@ -667,7 +677,7 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
                 'caging model needs a surface without self-intersections')
 
 
-def _faces_cross(a, b, eps):
+def _faces_cross(a, b, eps, a_shared=None, b_shared=None):
     """
     Whether triangles ``a[k]`` and ``b[k]`` cross, and a point of the crossing.
 
@@ -678,6 +688,9 @@ def _faces_cross(a, b, eps):
     eps : float
         Distance to a plane below which a vertex is on it; chord overlap
         needed to cross.
+    a_shared, b_shared : (m, 3) bool, optional
+        Vertices of ``a`` (of ``b``) that are also vertices of the other
+        triangle: on its plane exactly (height 0, not computed).
 
     Returns
     -------
@@ -690,15 +703,17 @@ def _faces_cross(a, b, eps):
         n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
-    def heights(t, origin, normal):
+    def heights(t, origin, normal, shared):
         h = np.einsum('mvk,mk->mv', t - origin[:, None], normal)
         h[np.abs(h) <= eps] = 0.0
+        if shared is not None:
+            h[shared] = 0.0
         return h
 
     na, nb = unit_normal(a), unit_normal(b)
     origin = a[:, 0]
-    hb = heights(b, origin, na)         # b's vertices over a's plane
-    ha = heights(a, b[:, 0], nb)        # a's vertices over b's plane
+    hb = heights(b, origin, na, b_shared)   # b's vertices over a's plane
+    ha = heights(a, b[:, 0], nb, a_shared)  # a's vertices over b's plane
     line = np.cross(na, nb)
     length = np.linalg.norm(line, axis=1)
     # each face must have vertices strictly on both sides of the other's plane:

@@ -170,7 +170,10 @@ def squeeze(graph: SqueezeGraph, f1: int, f2: int, p1=None, at_minimum=None) -> 
         step = plateau_exit(graph, current, level, eps)[0]
         if step is None and at_minimum is not None:
             below = [(k, v) for k, v in at_minimum(current, level) if v < level - eps]
-            step = min(below, key=lambda kv: kv[1]) if below else None
+            if below:   # the lowest tunnel end, ties as in plateau_exit
+                ends = np.array([k for k, _ in below], dtype=np.int64)
+                k = _first_lowest(ends, np.array([v for _, v in below]), eps)
+                step = int(ends[k]), float(below[k][1])
         if step is None:
             break
         x, y = graph.features(current)
@@ -194,12 +197,17 @@ def plateau_exit(graph: SearchGraph, key: int, level: float,
     neighbour below ``level - eps`` turns up; that member's lowest neighbour
     (a steepest step) is returned with the plateau flooded so far. ``(None,
     plateau)`` with the whole plateau means the plateau is a local minimum.
+
+    Among that member's neighbours within eps of the lowest, the smallest
+    node key is the step (:func:`_first_lowest`): on a symmetric object two
+    ways down are often equally steep, and ``argmin`` would let a rotation's
+    rounding choose, and with it the minimum the squeeze reaches.
     """
     plateau, stack = {key}, [key]
     while stack:
         keys, d = graph.neighbours(stack.pop())
         if len(d):
-            k = int(np.argmin(d))
+            k = _first_lowest(keys, d, eps)
             if d[k] < level - eps:
                 return (int(keys[k]), float(d[k])), plateau
         for nb in keys[np.abs(d - level) <= eps].tolist():
@@ -222,7 +230,16 @@ def _first_lowest(keys: np.ndarray, d: np.ndarray, eps: float) -> int:
 
 
 def _orientation(graph: SqueezeGraph, key: int, side1, side2, p1) -> bool:
-    """Whether finger 1 sits on the node's feature y (True) or x (False)."""
+    """
+    Whether finger 1 sits on the node's feature y (True) or x (False).
+
+    The stars decide when only one orientation fits them; else finger 1 goes
+    to the node's point nearer ``p1``. Distances within the opening
+    tolerance (``plateau_eps``) of each other are a tie, which goes to x
+    (finger 1 on the lower feature id): the same in every frame, where a
+    bare ``<`` would let the rounding of a rotation pick (both points equally
+    near ``p1``, e.g. fingers meeting at one vertex of a symmetric grasp).
+    """
     x, y = graph.features(key)
     direct = bool(np.isin(x, side1)) and bool(np.isin(y, side2))
     swapped = bool(np.isin(y, side1)) and bool(np.isin(x, side2))
@@ -231,4 +248,5 @@ def _orientation(graph: SqueezeGraph, key: int, side1, side2, p1) -> bool:
     if p1 is None:
         return False
     record = graph.record(key)
-    return bool(np.linalg.norm(record.p2 - p1) < np.linalg.norm(record.p1 - p1))
+    to_x, to_y = np.linalg.norm(record.p1 - p1), np.linalg.norm(record.p2 - p1)
+    return bool(to_y < to_x - graph.poly.plateau_eps)
