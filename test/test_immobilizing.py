@@ -21,15 +21,19 @@ def test_crossed_grooves_has_exactly_the_valley_grasp():
     # by hand (bundled_meshes notes): the valley-line EE node is the only
     # minimum of the groove x groove region; elsewhere a finger on a flat face
     # or a convex edge can slide towards the other
-    ranked = find_immobilizing_grasps(poly_of("crossed_grooves"))
+    poly = poly_of("crossed_grooves")
+    ranked = find_immobilizing_grasps(poly)
     assert len(ranked) == 1
     best = ranked[0]
     assert best.grasp.contact_type == "edge-edge"
     assert best.grasp.distance == pytest.approx(0.022)
     assert best.result.maximal.sigma == pytest.approx(0.030)
     assert best.robustness == pytest.approx(0.008)
-    # relative to the object's size (bounding-box diagonal of the 6 x 6 x 4 cm block)
-    assert best.relative_robustness == pytest.approx(0.008 / np.sqrt(0.06**2 + 0.06**2 + 0.04**2))
+    # relative to the object's size (Polyhedron.scale: twice the largest vertex
+    # distance from the vertex centroid; the grooves put it 0.2% above the
+    # 6 x 6 x 4 cm block's diagonal)
+    assert best.relative_robustness == pytest.approx(0.008 / poly.scale)
+    assert poly.scale == pytest.approx(np.sqrt(0.06**2 + 0.06**2 + 0.04**2), rel=3e-3)
 
 
 def test_pocket_block_has_the_apex_grasp():
@@ -160,7 +164,8 @@ def test_groove_cage_depth_is_the_hand_value(shape):
 
 def test_min_depth_drops_the_shallow_cage_only():
     shallow, deep = grooves(SHALLOW_GROOVES), grooves(DEEP_GROOVES)
-    assert shallow.scale == pytest.approx(deep.scale)
+    # one block, two groove depths: sizes within the grooves' shift of the vertex centroid
+    assert shallow.scale == pytest.approx(deep.scale, rel=3e-3)
     shallow_depth = SHALLOW_GROOVES.sigma_max - SHALLOW_GROOVES.sigma_0
     deep_depth = DEEP_GROOVES.sigma_max - DEEP_GROOVES.sigma_0
     between = 0.5 * (shallow_depth + deep_depth)

@@ -2,10 +2,16 @@
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 import trimesh
 
 from cage_planner.core import MeshValidationError, Polyhedron
 from cage_planner.core.polyhedron import EDGE, FACE, VERTEX
+from cage_planner.objects import bundled
+
+# rotations per mesh, and the agreement of the size across them (rounding only)
+ROTATIONS = 20
+SIZE_RTOL = 1e-13
 
 
 @pytest.fixture
@@ -125,3 +131,28 @@ def test_input_arrays_are_not_modified(box):
     before = vertices.copy(), faces.copy()
     Polyhedron.from_arrays(vertices, faces)
     assert np.array_equal(vertices, before[0]) and np.array_equal(faces, before[1])
+
+
+@pytest.mark.parametrize('name', bundled.names())
+def test_scale_is_rotation_invariant(name):
+    # the size every tolerance is relative to: twice the largest vertex distance
+    # from the vertex centroid, the same after any rigid motion (the
+    # bounding-box diagonal, used before, changed by up to sqrt(3))
+    mesh = bundled.load(name)
+    vertices = np.array(mesh.vertices)
+    poly = Polyhedron.from_arrays(vertices, mesh.faces)
+    centred = vertices - vertices.mean(axis=0)
+    assert poly.scale == pytest.approx(2 * np.linalg.norm(centred, axis=1).max(), rel=SIZE_RTOL)
+    rng = np.random.default_rng(4)
+    diagonals = []
+    for rotation in Rotation.random(ROTATIONS, random_state=rng).as_matrix():
+        moved = vertices @ rotation.T + rng.normal(size=3)
+        assert Polyhedron.from_arrays(moved, mesh.faces).scale == pytest.approx(
+            poly.scale, rel=SIZE_RTOL)
+        diagonals.append(np.linalg.norm(np.ptp(moved, axis=0)))
+    assert np.ptp(diagonals) > 1e3 * SIZE_RTOL * poly.scale   # what the old size did
+
+
+def test_scale_of_a_box_is_its_diagonal(box):
+    poly = Polyhedron.from_trimesh(box)
+    assert poly.scale == pytest.approx(np.linalg.norm([2.0, 1.0, 0.5]), rel=SIZE_RTOL)

@@ -85,7 +85,7 @@ def _parser() -> argparse.ArgumentParser:
                              '(exit status 0)')
     grasps.add_argument('--min-depth', type=float, default=None, metavar='R',
                         help='drop cages shallower (sigma_max - sigma_0) than R times the object '
-                             'size (bounding-box diagonal); default %g, 0 keeps all'
+                             'size (Polyhedron.scale); default %g, 0 keeps all'
                              % TOL.min_depth)
     grasps.set_defaults(func=_grasps)
 

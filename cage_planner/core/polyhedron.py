@@ -169,13 +169,14 @@ class Polyhedron:
 
     @cached_property
     def scale(self) -> float:
-        """Length of the bounding-box diagonal (the unit of every tolerance)."""
-        extent = np.ptp(self.vertices, axis=0)
-        with np.errstate(over='ignore', under='ignore'):
-            scale = float(np.linalg.norm(extent))
-        if not 1e-150 < scale < 1e150:   # the sum of squares may over- or underflow
-            scale = _diagonal(extent)
-        return scale
+        """
+        Return the object's size, the unit of every tolerance (:func:`object_size`).
+
+        Twice the largest distance of a vertex from the vertex centroid: the
+        same in every frame (the bounding-box diagonal, used before, changes
+        by up to sqrt(3) under rotation, and with it every tolerance).
+        """
+        return object_size(self.vertices)
 
     @cached_property
     def frame(self) -> 'Frame':
@@ -470,21 +471,28 @@ def _numeric_array(values, name, kinds):
     return array
 
 
-def _diagonal(extent) -> float:
-    """Euclidean norm of a (3,) extent without overflow or underflow."""
-    largest = float(np.max(extent))
-    if not largest > 0 or not np.isfinite(largest):
-        return largest
-    return largest * float(np.linalg.norm(np.asarray(extent) / largest))
+def object_size(vertices) -> float:
+    """
+    Return the size of an object: twice the largest distance of a vertex from the vertex centroid.
+
+    The unit of every tolerance (:attr:`Polyhedron.scale`). Rigid-motion
+    invariant, unlike the bounding-box diagonal (up to sqrt(3) larger in
+    some rotations); between the diameter and twice it, and equal to the
+    bounding-box diagonal for a box whose corners are its vertices' extreme
+    points and whose vertices are centred. Measured on the unit copy
+    (module doc), so it neither overflows nor underflows.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    frame = Frame.unit(vertices)
+    return float(frame.length_to_user(_size(frame.to_working(vertices))))
 
 
 def _size(unit) -> float:
     """
-    Size of a unit copy for the validation tolerances: twice the largest centroid distance.
+    Size of a unit copy (:func:`object_size` before the scaling back).
 
-    Unlike the bounding-box diagonal (:attr:`Polyhedron.scale`, up to sqrt(3)
-    larger in some rotations) it does not change under rotation, so a mesh
-    is accepted or refused the same way in every frame.
+    It does not change under rotation, so a mesh is accepted or refused the
+    same way in every frame.
     """
     return 2.0 * float(np.linalg.norm(unit - unit.mean(axis=0), axis=1).max())
 

@@ -4,7 +4,10 @@ Numerical tolerances, kept in one place.
 Every comparison in the core that is not exact goes through :data:`TOL` (or a
 :class:`Tolerances` passed in by the caller), scaled by the object's size
 where it is a length, so a mesh in millimetres and the same mesh in metres
-give the same answers.
+give the same answers. The size (``Polyhedron.scale``, ``polyhedron.object_size``)
+is twice the largest distance of a vertex from the vertex centroid: the same
+in every frame, so a rotation changes no tolerance (the bounding-box
+diagonal, used before, changed by up to sqrt(3)).
 """
 
 from dataclasses import dataclass
@@ -60,7 +63,7 @@ class Tolerances:
         tessellation noise (a tessellated sphere showed "cages" 3e-7 of its
         size deep) or are too shallow for any real finger to hold, so
         ``find_immobilizing_grasps`` drops them and ``solve`` flags them.
-        1e-4 of the bounding-box diagonal is 10 um on a 10 cm part, far above
+        1e-4 of the size is 10 um on a 10 cm part, far above
         float noise (``plateau``) and below any cage a gripper relies on.
     intersect : float
         Self-intersection test of validation: a vertex within

@@ -50,7 +50,6 @@ from cage_planner_interfaces.action import PlanCage
 from cage_planner_interfaces.msg import CagingResult, ObjectMesh
 from cage_planner_interfaces.srv import ComputeCagingSets, FindImmobilizingGrasps
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -72,7 +71,7 @@ from ..app.compute_pool import (ComputePool, mesh_digest, mesh_job, QueryCancell
 from ..core import CagePlannerError, GraspRequestError, MeshValidationError
 from ..core import SearchLimitError, Tolerances
 from ..core.planner import cage_depth
-from ..core.polyhedron import MAX_FACES
+from ..core.polyhedron import MAX_FACES, object_size
 
 #: Threads of the executor :func:`main` spins. Callbacks only convert and
 #: dispatch (queries run in worker processes and are awaited without a
@@ -898,8 +897,8 @@ def _wait_canceling(goal_handle):
 
 
 def _size(vertices):
-    """Return the bounding-box diagonal of raw vertices (the Polyhedron's ``scale``), metres."""
-    return float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    """Return the size of raw vertices (the Polyhedron's ``scale``, ``object_size``), metres."""
+    return object_size(vertices)
 
 
 def _text(value):

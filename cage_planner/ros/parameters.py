@@ -40,7 +40,7 @@ class NodeConfig:
     ----------
     surface_tolerance : float
         A requested finger point counts as on the surface within
-        ``surface_tolerance`` times the object's bounding-box diagonal.
+        ``surface_tolerance`` times the object's size (``Polyhedron.scale``).
     cache_size : int
         Objects kept by id (least recently used evicted beyond).
     time_limit : float
@@ -121,7 +121,7 @@ PARAMETERS = (
     ParameterSpec(
         'surface_tolerance', _DOUBLE,
         'A requested finger point is on the surface when within this fraction of the '
-        "object's bounding-box diagonal (dimensionless). Applies to the next request.",
+        "object's size (dimensionless). Applies to the next request.",
         low=1.0e-12, high=1.0e-2),
     ParameterSpec(
         'cache_size', _INTEGER,
@@ -159,7 +159,7 @@ PARAMETERS = (
         'min_cage_depth', _DOUBLE,
         'a cage shallower (sigma_max - sigma_0) than this many metres is not a cage to rely '
         'on: shallow in the action result, left out of find_immobilizing_grasps; 0: the '
-        "relative default, 1e-4 of the object's bounding-box diagonal (m).",
+        "relative default, 1e-4 of the object's size (m).",
         low=0.0, high=100.0),
 )
 
@@ -323,7 +323,7 @@ def min_depth_metres(min_cage_depth, size):
         The parameter (or a goal's override): metres, or 0 for the relative
         default.
     size : float
-        The object's bounding-box diagonal, metres.
+        The object's size (``Polyhedron.scale``), metres.
 
     """
     return min_cage_depth if min_cage_depth > 0.0 else TOL.min_depth * size
