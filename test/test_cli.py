@@ -266,12 +266,26 @@ def test_grasps_json_counts_duplicates(capsys):
     assert only["relative_robustness"] == pytest.approx(only["robustness"] / scale)
 
 
-def test_grasps_time_limit_is_partial_with_exit_0(capsys):
-    code, out, _ = run(capsys, "grasps", "dimpled_dumbbell", "--json", "--time-limit", "0")
+def test_grasps_time_limit_is_partial_with_exit_0(capsys, tmp_path):
+    # the limit covers preparing the object too: a 988-face object passes the
+    # pipeline in milliseconds, its enumeration takes seconds
+    from cage_planner.objects import families
+    mesh, _ = families.worst_case(1000)
+    path = tmp_path / "worst_case.obj"
+    mesh.export(path, digits=17)
+    code, out, _ = run(capsys, "grasps", str(path), "--json", "--time-limit", "0.5")
     assert code == 0
     data = json.loads(out)
-    assert data["partial"] is True and data["grasps"] == []
-    code, out, _ = run(capsys, "grasps", "dimpled_dumbbell", "--time-limit", "0")
+    assert data["partial"] is True
+    code, out, _ = run(capsys, "grasps", str(path), "--time-limit", "0.5")
     assert code == 0 and "partial" in out
     _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
     assert json.loads(out)["partial"] is False
+
+
+def test_a_time_limit_too_short_to_prepare_the_object_is_an_error(capsys):
+    # no partial answer without the object: exit 2, naming the step and the limit
+    for command in (["grasps", "dimpled_dumbbell"], ["solve", "crossed_grooves"]):
+        code, _, err = run(capsys, *command, "--time-limit", "0")
+        assert code == 2
+        assert "validate: exceeded the time limit of 0 s" in err

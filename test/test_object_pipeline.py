@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from cage_planner.core import MeshValidationError, plan_cage, Polyhedron, TOL
+from cage_planner.core import MeshValidationError, plan_cage, Polyhedron, SearchLimitError, TOL
 from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.objects.bundled import CROSSED_GROOVES
 from cage_planner.core.object_pipeline import prepare_mesh_file, prepare_object
@@ -387,3 +387,65 @@ def test_prepare_time_on_a_5k_face_multi_piece_object():
     print(f'prepare_object on {len(faces)} faces, 4 pieces: {elapsed:.3f} s')
     assert len(prepared.bodies) == 1
     assert elapsed < 30.0  # shared 2-core machine: a loose bound, the figure is printed
+
+
+#: Pieces and sphere subdivision of the deadline tests' object: 300 separate
+#: 320-face spheres (96,000 faces), whose pipeline runs for seconds.
+MANY_PIECES, PIECE_SUBDIVISIONS = 300, 2
+#: Time limits tried (seconds): all far below the pipeline's own time.
+TINY_LIMITS = (0.0, 0.01, 0.05, 0.2)
+
+
+def _many_pieces():
+    spheres = []
+    for k in range(MANY_PIECES):
+        s = trimesh.creation.icosphere(subdivisions=PIECE_SUBDIVISIONS, radius=0.4)
+        s.apply_translation((k % 20, k // 20, 0))
+        spheres.append(s)
+    return soup(*spheres)
+
+
+@pytest.mark.parametrize('limit', TINY_LIMITS)
+def test_a_tiny_time_limit_stops_the_pipeline(limit):
+    # issue 9: the pipeline checks its time limit every few milliseconds of
+    # work (loops over pieces, validation blocks); how late it stops is printed
+    vertices, faces = _many_pieces()
+    t0 = time.perf_counter()
+    with pytest.raises(SearchLimitError, match='exceeded the time limit') as info:
+        prepare_object(vertices, faces, time_limit=limit)
+    late = time.perf_counter() - t0 - limit
+    print(f'{len(faces)} faces, limit {limit:g} s: stopped {1000 * late:.0f} ms late '
+          f'({info.value})')
+    step = str(info.value).split(':')[0]
+    assert step in ('normalise', 'pieces', 'holes', 'orient', 'union', 'clean', 'validate')
+
+
+def test_a_check_that_raises_stops_the_pipeline_where_it_is():
+    # the cooperative cancel: the caller's check raises, and that propagates
+    vertices, faces = _many_pieces()
+    steps = []
+
+    class Stop(Exception):
+        pass
+
+    def check(step):
+        steps.append(step)
+        if step == 'orient':
+            raise Stop
+
+    with pytest.raises(Stop):
+        prepare_object(vertices, faces, check=check)
+    assert steps[-1] == 'orient'
+    assert {'validate', 'normalise', 'pieces', 'holes'} <= set(steps)
+    assert steps.count('pieces') > MANY_PIECES   # once per shell at least
+
+
+def test_time_limit_and_check_leave_the_answer_unchanged():
+    vertices, faces = soup(*[trimesh.creation.box((1, 1, 1)).apply_translation((k * 0.5, 0, 0))
+                             for k in range(3)])
+    calls = []
+    checked = prepare_object(vertices, faces, time_limit=60.0, check=calls.append)
+    plain = prepare_object(vertices, faces)
+    assert calls and len(checked.bodies) == len(plain.bodies) == 1
+    assert np.array_equal(checked.bodies[0].vertices, plain.bodies[0].vertices)
+    assert np.array_equal(checked.bodies[0].faces, plain.bodies[0].faces)

@@ -156,3 +156,13 @@ def test_scale_is_rotation_invariant(name):
 def test_scale_of_a_box_is_its_diagonal(box):
     poly = Polyhedron.from_trimesh(box)
     assert poly.scale == pytest.approx(np.linalg.norm([2.0, 1.0, 0.5]), rel=SIZE_RTOL)
+
+
+@pytest.mark.parametrize('high', [50, 2 ** 40])   # one int64 key per row; the row-mode fallback
+def test_unique_rows_is_numpy_unique_by_rows(high):
+    from cage_planner.core.polyhedron import _unique_rows
+    rows = np.random.default_rng(1).integers(0, 50, size=(2000, 3)) * (high // 50)
+    got = _unique_rows(rows, return_index=True, return_inverse=True, return_counts=True)
+    want = np.unique(rows, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    for a, b in zip(got[1:], want[1:]):
+        assert np.array_equal(np.ravel(a), np.ravel(b))

@@ -13,6 +13,7 @@ import argparse
 import json
 import re
 import sys
+import time
 
 import numpy as np
 
@@ -60,13 +61,15 @@ def _parser() -> argparse.ArgumentParser:
     solve.add_argument('--no-count', action='store_true',
                        help='accepted for compatibility and ignored: not counting is the '
                             'default now')
-    solve.add_argument('--time-limit', type=float, default=None, help='seconds for the search')
+    solve.add_argument('--time-limit', type=float, default=None, metavar='S',
+                       help='seconds for preparing the object (the object pipeline) and the '
+                            'search together')
     solve.add_argument('--all-tunnels', action='store_true',
                        help='find every false immobilizing grasp first, so tunnel curves are '
                             'known from both ends (O(n^2) extra work)')
     solve.add_argument('--min-depth', type=float, default=None, metavar='R',
-                       help='flag a cage shallower than R times the object size (bounding-box '
-                            'diagonal) as shallow; default %g' % TOL.min_depth)
+                       help='flag a cage shallower than R times the object size '
+                            '(Polyhedron.scale) as shallow; default %g' % TOL.min_depth)
     solve.set_defaults(func=_solve)
     # argparse takes "-1.5e-05" for an option (its negative-number pattern
     # has no exponent); coordinates print that way, so accept them.
@@ -124,6 +127,7 @@ def load_mesh(name_or_path: str) -> tuple[Polyhedron, str]:
 
 
 def _solve(args) -> int:
+    t0 = time.perf_counter()
     loaded = load_object(args)
     if args.grasp is not None:  # in the file's units, like the mesh: to metres
         factor = loaded.prepared.factor
@@ -134,7 +138,7 @@ def _solve(args) -> int:
         raise CagePlannerError('--grasp X1 Y1 Z1 X2 Y2 Z2 is required for a mesh file')
     body = body_of_grasp(loaded.bodies, p1, p2)
     poly = loaded.bodies[body]
-    result = plan_cage(poly, p1, p2, time_limit=args.time_limit, count_total=args.count,
+    result = plan_cage(poly, p1, p2, time_limit=_time_left(args, t0), count_total=args.count,
                        all_tunnels=args.all_tunnels)
     depth = cage_depth(result, poly, _min_depth(args, poly))
     if args.plot:
@@ -166,10 +170,11 @@ def _title(loaded, body=None) -> str:
 
 
 def _grasps(args) -> int:
+    t0 = time.perf_counter()
     loaded = load_object(args)
     if args.top is not None and args.top < 1:
         raise CagePlannerError('--top must be at least 1')
-    found = find_grasps_on_bodies(loaded.bodies, args.top, time_limit=args.time_limit,
+    found = find_grasps_on_bodies(loaded.bodies, args.top, time_limit=_time_left(args, t0),
                                   tunnels=not args.contact_space,
                                   min_depth=lambda poly: _min_depth(args, poly))
     partial = found.partial
@@ -208,6 +213,13 @@ def _prepare(args) -> int:
             print(f'  {line}')
         print(f'wrote {path}')
     return 0
+
+
+def _time_left(args, t0) -> float | None:
+    """Seconds of ``--time-limit`` left after loading (which ``load_object`` bounds too)."""
+    if args.time_limit is None:
+        return None
+    return max(0.0, args.time_limit - (time.perf_counter() - t0))
 
 
 def _min_depth(args, poly: Polyhedron) -> float:

@@ -81,22 +81,29 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     """
     Prepare the object named by ``args.mesh`` with ``args.units`` and ``args.scale``.
 
-    Writes ``args.save_mesh`` when given.
+    Writes ``args.save_mesh`` when given. ``args.time_limit`` (seconds,
+    when the command has one) bounds the object pipeline, which is then
+    checked every few milliseconds of its work.
 
     Raises
     ------
     CagePlannerError
         Neither a file nor a bundled name, or a pipeline step refused.
+    SearchLimitError
+        The pipeline ran out of ``args.time_limit`` (the message names the step).
 
     """
     name = args.mesh
     path = Path(name)
+    time_limit = getattr(args, 'time_limit', None)
     if path.is_file():
-        prepared = prepare_mesh_file(path, units=args.units, scale=args.scale)
+        prepared = prepare_mesh_file(path, units=args.units, scale=args.scale,
+                                     time_limit=time_limit)
     elif name in bundled.names() + bundled.piece_names():
         mesh = bundled.load(name)
         prepared = prepare_object(np.array(mesh.vertices), np.array(mesh.faces),
-                                  units=args.units or 'm', scale=args.scale)
+                                  units=args.units or 'm', scale=args.scale,
+                                  time_limit=time_limit)
     else:
         known = ', '.join(bundled.names() + bundled.piece_names())
         raise CagePlannerError(

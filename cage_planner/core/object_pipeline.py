@@ -59,6 +59,7 @@ from scipy.spatial import cKDTree
 import trimesh
 
 from .exceptions import GraspRequestError, MeshValidationError
+from .limits import Limit, never
 from .polyhedron import Polyhedron
 from .tolerances import TOL, Tolerances
 
@@ -196,7 +197,8 @@ class PreparedObject:
 
 # --------------------------------------------------------------- public API
 def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
-                   tol: Tolerances = TOL) -> PreparedObject:
+                   tol: Tolerances = TOL, time_limit: float | None = None,
+                   check=None) -> PreparedObject:
     """
     Turn a user's triangle soup into the closed polyhedra to plan on.
 
@@ -212,6 +214,15 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
         Extra factor applied to ``vertices`` (e.g. a URDF mesh scale).
     tol : Tolerances
         Tolerances; the pipeline uses ``tol.weld`` and ``tol.hole_plane``.
+    time_limit : float, optional
+        Seconds for the whole pipeline: checked between pieces of work of a
+        few milliseconds (per piece, per hole, per pair of pieces snapped,
+        per block of the self-intersection test; a single boolean union or
+        array operation runs to its end), :class:`SearchLimitError` naming
+        the step beyond.
+    check : callable, optional
+        Called as ``check(step)`` at the same points; what it raises
+        propagates (a cooperative cancel, :mod:`limits`).
 
     Returns
     -------
@@ -222,14 +233,17 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     ------
     MeshValidationError
         What cannot be a solid; the message starts with the refusing step.
+    SearchLimitError
+        The time limit ran out (the message starts with the step).
 
     """
+    check = Limit(time_limit, check) if time_limit is not None else check or never
     factor, step = convert_units(units, scale)
     vertices, faces = _as_arrays(vertices, faces)
     vertices = vertices * factor if factor != 1.0 else vertices
     steps = [step]
     try:  # already one valid closed polyhedron: bit-identical pass-through
-        body = Polyhedron.from_arrays(vertices, faces, tol=tol)
+        body = Polyhedron.from_arrays(vertices, faces, tol=tol, check=check)
     except MeshValidationError as exc:
         steps.append(StepReport('validate', {'valid_as_given': 0},
                                 (f'not one closed polyhedron as given ({exc}): repairing',)))
@@ -240,25 +254,26 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     if not size > 0:
         raise MeshValidationError('normalise: all vertices coincide: the mesh has no extent')
-    mesh, step = normalise(vertices, faces, tol, size)
+    mesh, step = normalise(vertices, faces, tol, size, check=check)
     steps.append(step)
-    shells, step = split_pieces(mesh)
+    shells, step = split_pieces(mesh, check=check)
     steps.append(step)
-    shells, step = fill_holes(shells, tol, size)
+    shells, step = fill_holes(shells, tol, size, check=check)
     steps.append(step)
-    shells, step = orient_shells(shells)
+    shells, step = orient_shells(shells, check=check)
     steps.append(step)
-    bodies, step = union_pieces(shells, tol, size)
+    bodies, step = union_pieces(shells, tol, size, check=check)
     steps.append(step)
-    bodies, step = clean_bodies(bodies, tol, size)
+    bodies, step = clean_bodies(bodies, tol, size, check=check)
     steps.append(step)
-    polys, step = validate_bodies(bodies, tol)
+    polys, step = validate_bodies(bodies, tol, check=check)
     steps.append(step)
     return PreparedObject(polys, PipelineReport(tuple(steps)), units, factor)
 
 
 def prepare_mesh_file(path, *, units: str | None = None, scale: float = 1.0,
-                      tol: Tolerances = TOL) -> PreparedObject:
+                      tol: Tolerances = TOL, time_limit: float | None = None,
+                      check=None) -> PreparedObject:
     """
     Load a mesh file (anything trimesh reads, or a ``.urdf``) and prepare it.
 
@@ -273,6 +288,8 @@ def prepare_mesh_file(path, *, units: str | None = None, scale: float = 1.0,
         Extra factor on the coordinates.
     tol : Tolerances
         Tolerances of the pipeline and of the bodies.
+    time_limit, check
+        As :func:`prepare_object` (reading the file is not included).
 
     Returns
     -------
@@ -288,7 +305,8 @@ def prepare_mesh_file(path, *, units: str | None = None, scale: float = 1.0,
         vertices, faces = load_urdf_mesh(path)
     else:
         vertices, faces = read_mesh_arrays(path)
-    return prepare_object(vertices, faces, units=units or 'm', scale=scale, tol=tol)
+    return prepare_object(vertices, faces, units=units or 'm', scale=scale, tol=tol,
+                          time_limit=time_limit, check=check)
 
 
 def read_mesh_arrays(path) -> tuple:
@@ -344,7 +362,7 @@ def convert_units(units: str, scale: float) -> tuple:
     return factor, StepReport('units', {'factor': factor, 'output_unit': 'm'}, (message,))
 
 
-def normalise(vertices, faces, tol: Tolerances, size: float) -> tuple:
+def normalise(vertices, faces, tol: Tolerances, size: float, *, check=never) -> tuple:
     """
     Weld by position, drop degenerate, duplicate and unreferenced elements.
 
@@ -365,6 +383,8 @@ def normalise(vertices, faces, tol: Tolerances, size: float) -> tuple:
         ``tol.weld`` and ``tol.area`` are used.
     size : float
         Bounding-box diagonal of the input (m).
+    check : callable
+        Called as ``check('normalise')`` between its array passes.
 
     Returns
     -------
@@ -376,7 +396,9 @@ def normalise(vertices, faces, tol: Tolerances, size: float) -> tuple:
 
     """
     n_in = len(vertices)
+    check('normalise')
     pairs = cKDTree(vertices).query_pairs(tol.weld * size, output_type='ndarray')
+    check('normalise')
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])) if len(pairs)
                        else (np.zeros(0), (np.zeros(0, int), np.zeros(0, int))),
                        shape=(n_in, n_in))
@@ -403,6 +425,7 @@ def normalise(vertices, faces, tol: Tolerances, size: float) -> tuple:
         messages.append(f'dropped {int(degenerate.sum())} degenerate faces (repeated vertex '
                         f'or zero area): input faces {_some(face_index[degenerate])}')
     faces, face_index = faces[~degenerate], face_index[~degenerate]
+    check('normalise')
     keep, duplicate, glued = _unique_faces(faces)
     if duplicate:
         messages.append(f'dropped {duplicate} duplicated faces (same vertices, same winding)')
@@ -424,14 +447,14 @@ def normalise(vertices, faces, tol: Tolerances, size: float) -> tuple:
     return mesh, StepReport('normalise', counts, tuple(messages))
 
 
-def split_pieces(mesh: _Mesh) -> tuple:
+def split_pieces(mesh: _Mesh, *, check=never) -> tuple:
     """
     Split into shells: faces connected across edges shared by exactly two faces.
 
     An edge of more than two faces (pieces touching along an edge) joins
     nothing; a vertex where separate fans of faces meet (pieces sharing only
     a vertex, or a bow-tie) is copied once per fan, so each shell gets its
-    own vertices.
+    own vertices. ``check('pieces')`` is called between passes and per shell.
 
     Returns
     -------
@@ -459,6 +482,7 @@ def split_pieces(mesh: _Mesh) -> tuple:
     cols = np.concatenate([np.where(same, corner[q], corner_next[q]),
                            np.where(same, corner_next[q], corner[q])])
     n_c = 3 * n_faces
+    check('pieces')
     _, fan = connected_components(coo_matrix((np.ones(len(rows)), (rows, cols)),
                                              shape=(n_c, n_c)), directed=False)
     _, fan_vertex = np.unique(fan, return_inverse=True)   # one new vertex per fan
@@ -469,9 +493,13 @@ def split_pieces(mesh: _Mesh) -> tuple:
     adjacency = coo_matrix((np.ones(len(p)), (occ_face[p], occ_face[q])),
                            shape=(n_faces, n_faces))
     n_shells, shell_of = connected_components(adjacency, directed=False)
+    check('pieces')
     shells = []
+    order = np.argsort(shell_of, kind='stable')     # faces of each shell, in order
+    bounds = np.searchsorted(shell_of[order], np.arange(n_shells + 1))
     for s in range(n_shells):
-        chosen = np.flatnonzero(shell_of == s)
+        check('pieces')
+        chosen = order[bounds[s]:bounds[s + 1]]
         f = new_faces[chosen]
         used, local = np.unique(f, return_inverse=True)
         src = source[used]
@@ -489,7 +517,7 @@ def split_pieces(mesh: _Mesh) -> tuple:
     return shells, StepReport('pieces', counts, tuple(messages))
 
 
-def fill_holes(shells: list, tol: Tolerances, size: float) -> tuple:
+def fill_holes(shells: list, tol: Tolerances, size: float, *, check=never) -> tuple:
     """
     Close each open boundary loop when the filling is unambiguous.
 
@@ -498,6 +526,7 @@ def fill_holes(shells: list, tol: Tolerances, size: float) -> tuple:
     every fan triangle turns the same way in that plane (the loop is
     star-shaped about its centroid): then the cap is the flat disc the loop
     bounds. Any other loop raises :class:`MeshValidationError` naming it.
+    ``check('holes')`` is called per shell and per loop.
 
     Returns
     -------
@@ -512,6 +541,7 @@ def fill_holes(shells: list, tol: Tolerances, size: float) -> tuple:
     out, messages, refused = [], [], []
     n_holes = n_faces = sheets = 0
     for index, shell in enumerate(shells):
+        check('holes')
         loops = _boundary_loops(shell.faces)
         if loops and _is_flat(shell.vertices, tol.hole_plane * size):
             sheets += 1
@@ -521,6 +551,7 @@ def fill_holes(shells: list, tol: Tolerances, size: float) -> tuple:
             continue
         n_holes += len(loops)
         for loop in loops:
+            check('holes')
             points = shell.vertices[loop]
             centre = points.mean(axis=0)
             length = float(np.linalg.norm(points - np.roll(points, -1, axis=0), axis=1).sum())
@@ -548,7 +579,7 @@ def fill_holes(shells: list, tol: Tolerances, size: float) -> tuple:
     return out, StepReport('holes', counts, tuple(messages))
 
 
-def orient_shells(shells: list) -> tuple:
+def orient_shells(shells: list, *, check=never) -> tuple:
     """
     Wind each shell consistently and outward; drop interior cavities.
 
@@ -559,7 +590,8 @@ def orient_shells(shells: list) -> tuple:
     computed where it loses no precision). A negative shell inside another
     shell is a cavity (unreachable by the fingers): dropped. Other negative
     shells are inside out: flipped. A positive shell inside another is left
-    for the union to absorb (counted).
+    for the union to absorb (counted). ``check('orient')`` is called per
+    shell (twice: winding, then containment).
 
     Returns
     -------
@@ -572,6 +604,7 @@ def orient_shells(shells: list) -> tuple:
     """
     volumes, rewound = [], 0
     for shell in shells:
+        check('orient')
         flip = _winding_flips(shell.faces)
         rewound += int(flip.sum())
         shell.faces = np.where(flip[:, None], shell.faces[:, ::-1], shell.faces)
@@ -581,6 +614,7 @@ def orient_shells(shells: list) -> tuple:
     kept, messages = [], []
     cavities = flipped = contained = 0
     for i, shell in enumerate(shells):
+        check('orient')
         host = _host_shell(shells, i, outward)
         if volumes[i] < 0 and host is not None:
             cavities += 1
@@ -605,7 +639,7 @@ def orient_shells(shells: list) -> tuple:
     return kept, StepReport('orient', counts, tuple(messages))
 
 
-def union_pieces(shells: list, tol: Tolerances, size: float) -> tuple:
+def union_pieces(shells: list, tol: Tolerances, size: float, *, check=never) -> tuple:
     """
     Union the shells that touch or nearly touch; keep far-apart ones separate.
 
@@ -617,7 +651,9 @@ def union_pieces(shells: list, tol: Tolerances, size: float) -> tuple:
     (float64). The union's outward shells are bodies; its inward ones are
     voids enclosed by the pieces: dropped. Pieces that touch only along an
     edge or at a vertex have a non-manifold union, which manifold returns
-    as separate bodies.
+    as separate bodies. ``check('union')`` is called per group, per pair of
+    shells snapped and per component of a union (one boolean union is one
+    uninterrupted library call).
 
     Returns
     -------
@@ -632,14 +668,16 @@ def union_pieces(shells: list, tol: Tolerances, size: float) -> tuple:
     bodies, messages = [], []
     snapped = unioned = voids = 0
     for group in groups:
+        check('union')
         if len(group) == 1:
             bodies.append(shells[group[0]])
             continue
         members = [shells[i] for i in group]
-        snapped += _snap_near_vertices(members, tol.weld * size, tol.zero * size)
+        snapped += _snap_near_vertices(members, tol.weld * size, tol.zero * size, check)
         merged = _manifold_union(members)
+        check('union')
         unioned += len(group)
-        parts = _components(merged)
+        parts = _components(merged, check)
         out = [part for part in parts if _volume(part.vertices, part.faces) > 0]
         voids += len(parts) - len(out)
         bodies.extend(out)
@@ -659,7 +697,7 @@ def union_pieces(shells: list, tol: Tolerances, size: float) -> tuple:
     return bodies, StepReport('union', counts, tuple(messages))
 
 
-def clean_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
+def clean_bodies(bodies: list, tol: Tolerances, size: float, *, check=never) -> tuple:
     """
     Collapse near-duplicate vertices and tiny edges, drop degenerate faces.
 
@@ -667,6 +705,7 @@ def clean_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
     onto the lowest-numbered one (the surface moves less than that), faces
     that then repeat a vertex are dropped, and coincident opposite face
     pairs cancel. Bodies the union did not touch are left as they are.
+    ``check('clean')`` is called per body (and within, as normalise does).
 
     Returns
     -------
@@ -678,11 +717,13 @@ def clean_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
     """
     out, collapsed, dropped = [], 0, 0
     for body in bodies:
+        check('clean')
         if (body.face_origin >= 0).all():
             out.append(body)
             continue
         n_faces = len(body.faces)
-        mesh, step = normalise(body.vertices, body.faces, tol, size)
+        mesh, step = normalise(body.vertices, body.faces, tol, size,
+                               check=lambda _: check('clean'))
         collapsed += step.counts['welded_vertices']
         dropped += n_faces - len(mesh.faces)
         mesh.vertex_origin = body.vertex_origin[mesh.vertex_origin]
@@ -696,9 +737,11 @@ def clean_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
                            tuple(messages))
 
 
-def validate_bodies(bodies: list, tol: Tolerances) -> tuple:
+def validate_bodies(bodies: list, tol: Tolerances, *, check=never) -> tuple:
     """
     Build a :class:`Polyhedron` per body (the final validator), largest first.
+
+    ``check('validate')`` is called per body and within its validation.
 
     Returns
     -------
@@ -711,7 +754,8 @@ def validate_bodies(bodies: list, tol: Tolerances) -> tuple:
     polys = []
     for index, body in enumerate(bodies):
         try:
-            polys.append(Polyhedron.from_arrays(body.vertices, body.faces, tol=tol))
+            polys.append(Polyhedron.from_arrays(body.vertices, body.faces, tol=tol,
+                                                check=check))
         except MeshValidationError as exc:
             raise MeshValidationError(f'validate: body {index} ({len(body.faces)} faces) is '
                                       f'still not a closed polyhedron: {exc}') from exc
@@ -883,13 +927,14 @@ def _touch_groups(shells, gap) -> list:
     return [np.flatnonzero(label == k).tolist() for k in range(label.max() + 1)]
 
 
-def _snap_near_vertices(members, gap, floor) -> int:
+def _snap_near_vertices(members, gap, floor, check=never) -> int:
     """Move vertices outside a neighbour, ``floor`` to ``gap`` from it, onto it (in place)."""
     snapped = 0
     for i, shell in enumerate(members):
         for j, other in enumerate(members):
             if i == j:
                 continue
+            check('union')
             box = _bounds(other)
             near = ((shell.vertices >= box[0] - gap) & (shell.vertices <= box[1] + gap)).all(1)
             if not near.any():
@@ -924,11 +969,11 @@ def _manifold_union(members) -> _Mesh:
     return _Mesh(vertices, faces, np.full(len(vertices), -1), np.full(len(faces), -1))
 
 
-def _components(mesh: _Mesh) -> list:
+def _components(mesh: _Mesh, check=never) -> list:
     """Split a closed mesh into its edge-connected shells."""
     if len(mesh.faces) == 0:
         return []
-    shells, _ = split_pieces(mesh)
+    shells, _ = split_pieces(mesh, check=lambda _: check('union'))
     return shells
 
 

@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .exceptions import MeshValidationError
+from .limits import never
 from .tolerances import TOL, Tolerances
 
 if TYPE_CHECKING:  # trimesh and scipy load lazily (start-up: README, performance)
@@ -91,7 +92,7 @@ class Polyhedron:
     # ------------------------------------------------------------------ build
     @classmethod
     def from_arrays(cls, vertices, faces, tol: Tolerances = TOL,
-                    max_faces: int = MAX_FACES) -> 'Polyhedron':
+                    max_faces: int = MAX_FACES, check=None) -> 'Polyhedron':
         """
         Validate ``(vertices, faces)`` and build the polyhedron.
 
@@ -111,15 +112,23 @@ class Polyhedron:
         max_faces : int
             Largest mesh accepted (default :data:`MAX_FACES`); more faces
             raise :class:`MeshValidationError`.
+        check : callable, optional
+            Called as ``check('validate')`` between the checks and every few
+            milliseconds of the self-intersection test; what it raises
+            propagates (a time limit or a cancel: :mod:`limits`).
 
         """
+        check = never if check is None else check
         vertices, faces = _as_arrays(vertices, faces, max_faces)
         vertices, faces = _merge_and_compact(vertices, faces, tol)
+        check('validate')
         unit_frame = Frame.unit(vertices)
         unit = unit_frame.to_working(vertices)   # module doc
         _validate_faces(unit, faces, tol)
+        check('validate')
         _validate_closed_manifold(faces, len(vertices))
-        _validate_no_self_intersection(unit, faces, tol, unit_frame)
+        check('validate')
+        _validate_no_self_intersection(unit, faces, tol, unit_frame, check)
         _validate_volume(unit, faces, tol)
         vertices.setflags(write=False)
         faces.setflags(write=False)
@@ -535,6 +544,24 @@ def _merge_and_compact(vertices, faces, tol):
     return vertices[first[order]].copy(), faces
 
 
+def _unique_rows(rows, **options):
+    """
+    ``np.unique(rows, axis=0, **options)`` for rows of non-negative ints, faster.
+
+    Each row becomes one int64 key in the same (lexicographic) order when
+    they fit, and ``np.unique`` of 1-D keys is several times quicker than
+    its row mode (0.05 s against 0.3 s for a million edges): the first
+    indices, inverse and counts are the same. Keys are not returned.
+    """
+    base = int(rows.max()) + 1 if rows.size else 1
+    if base ** rows.shape[1] >= 2 ** 62:
+        return (None,) + tuple(np.unique(rows, axis=0, **options)[1:])
+    key = np.zeros(len(rows), dtype=np.int64)
+    for column in rows.T:
+        key = key * base + column
+    return (None,) + tuple(np.unique(key, **options)[1:])
+
+
 def _validate_faces(vertices, faces, tol):
     repeated = ((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2])
                 | (faces[:, 2] == faces[:, 0]))
@@ -551,8 +578,8 @@ def _validate_faces(vertices, faces, tol):
             f'{int(thin.sum())} faces have (near-)zero area '
             f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0] / scale ** 2:.3g} '
             'of the size squared)')
-    _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
-                                 return_counts=True)
+    _, index, counts = _unique_rows(np.sort(faces, axis=1), return_index=True,
+                                    return_counts=True)
     if (counts > 1).any():
         raise MeshValidationError(
             f'{int((counts > 1).sum())} faces are duplicated '
@@ -561,9 +588,9 @@ def _validate_faces(vertices, faces, tol):
 
 def _validate_closed_manifold(faces, n_vertices):
     directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    _, d_index, d_counts = np.unique(directed, axis=0, return_index=True, return_counts=True)
+    _, d_index, d_counts = _unique_rows(directed, return_index=True, return_counts=True)
     undirected = np.sort(directed, axis=1)
-    _, u_index, u_counts = np.unique(undirected, axis=0, return_index=True, return_counts=True)
+    _, u_index, u_counts = _unique_rows(undirected, return_index=True, return_counts=True)
     if (u_counts != 2).any():
         bad = u_counts != 2
         edge = undirected[u_index[bad][0]]
@@ -609,8 +636,8 @@ def _validate_volume(vertices, faces, tol):
     from scipy.sparse.csgraph import connected_components
     n_faces = len(faces)
     edge_faces = np.argsort(
-        np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
-                  axis=0, return_inverse=True)[1].ravel(), kind='stable').reshape(-1, 2) // 3
+        _unique_rows(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
+                     return_inverse=True)[1].ravel(), kind='stable').reshape(-1, 2) // 3
     adjacency = coo_matrix((np.ones(len(edge_faces)), (edge_faces[:, 0], edge_faces[:, 1])),
                            shape=(n_faces, n_faces))
     n_parts, label = connected_components(adjacency, directed=False)
@@ -628,11 +655,14 @@ def _validate_volume(vertices, faces, tol):
             'its faces are wound inward (an inside-out mesh); flip the winding')
 
 
-#: Face pairs tested per block by the self-intersection test (bounds its memory).
-_PAIR_BLOCK = 200_000
+#: Face pairs tested per block by the self-intersection test (bounds its
+#: memory; about 20 ms of work, so a check runs every few milliseconds).
+_PAIR_BLOCK = 20_000
+#: Faces whose R-tree queries run in one block (about 40 ms of work).
+_QUERY_BLOCK = 4_000
 
 
-def _validate_no_self_intersection(vertices, faces, tol, frame):
+def _validate_no_self_intersection(vertices, faces, tol, frame, check=never):
     """
     Refuse a mesh two of whose faces cross (a self-intersecting surface).
 
@@ -663,26 +693,37 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
     properties.dimension = 3
     tree = rtree.index.Index((np.arange(len(tri), dtype=np.int64), low, high),
                              properties=properties, interleaved=True)   # bulk load
-    hits, counts = tree.intersection_v(low, high)
-    hits = hits.astype(np.int64)
-    first = np.repeat(np.arange(len(tri)), counts.astype(np.int64))
-    keep = first < hits
-    first, second = first[keep], hits[keep]
-    shared = (faces[first][:, :, None] == faces[second][:, None, :]).sum(axis=(1, 2))
-    first, second = first[shared < 2], second[shared < 2]
-    for start in range(0, len(first), _PAIR_BLOCK):
-        i = first[start:start + _PAIR_BLOCK]
-        j = second[start:start + _PAIR_BLOCK]
-        same = faces[i][:, :, None] == faces[j][:, None, :]   # (m, 3, 3): a shared vertex
-        crossing, where = _faces_cross(tri[i], tri[j], eps, same.any(axis=2), same.any(axis=1))
-        if crossing.any():
-            k = int(np.flatnonzero(crossing)[0])
-            total = int(crossing.sum())
-            point = frame.to_user(where[k])
-            raise MeshValidationError(
-                f'mesh intersects itself: {total}{"+" if start else ""} pairs of faces cross '
-                f'(first: faces {int(i[k])} and {int(j[k])}, near {point.tolist()}); the '
-                'caging model needs a surface without self-intersections')
+    check('validate')
+    # faces block by block, in order: the first crossing named is the same
+    # pair as with one query of all faces
+    for row in range(0, len(tri), _QUERY_BLOCK):
+        rows = slice(row, row + _QUERY_BLOCK)
+        hits, counts = tree.intersection_v(low[rows], high[rows])
+        hits = hits.astype(np.int64)
+        first = np.repeat(np.arange(row, min(row + _QUERY_BLOCK, len(tri))),
+                          counts.astype(np.int64))
+        keep = first < hits
+        first, second = first[keep], hits[keep]
+        shared = (faces[first][:, :, None] == faces[second][:, None, :]).sum(axis=(1, 2))
+        first, second = first[shared < 2], second[shared < 2]
+        check('validate')
+        for start in range(0, len(first), _PAIR_BLOCK):
+            i = first[start:start + _PAIR_BLOCK]
+            j = second[start:start + _PAIR_BLOCK]
+            same = faces[i][:, :, None] == faces[j][:, None, :]   # (m, 3, 3): shared vertex
+            crossing, where = _faces_cross(tri[i], tri[j], eps, same.any(axis=2),
+                                           same.any(axis=1))
+            if crossing.any():
+                k = int(np.flatnonzero(crossing)[0])
+                total = int(crossing.sum())
+                more = start + _PAIR_BLOCK < len(first) or row + _QUERY_BLOCK < len(tri)
+                point = frame.to_user(where[k])
+                raise MeshValidationError(   # "+": pairs after this block are untested
+                    f'mesh intersects itself: {total}{"+" if more else ""} pairs '
+                    f'of faces cross (first: faces {int(i[k])} and {int(j[k])}, near '
+                    f'{point.tolist()}); the caging model needs a surface without '
+                    'self-intersections')
+            check('validate')
 
 
 def _faces_cross(a, b, eps, a_shared=None, b_shared=None):
