@@ -401,3 +401,29 @@ def test_a_queued_query_is_cancelled_at_once():
         pool.cancel(running)
     finally:
         pool.shutdown(terminate=True)
+
+
+def test_a_cancel_during_the_object_pipeline_stops_it_without_a_kill():
+    # issue 9: the worker's pipeline (validation of raw arrays) polls the
+    # cancel every few milliseconds, as the search does
+    spheres = []
+    for k in range(300):   # 96,000 faces in separate pieces: seconds of pipeline work
+        s = trimesh.creation.icosphere(subdivisions=2, radius=0.4)
+        s.apply_translation((k % 20, k // 20, 0))
+        spheres.append(s)
+    mesh = trimesh.util.concatenate(spheres)
+    job = mesh_job(np.array(mesh.vertices), np.array(mesh.faces), Tolerances())
+    pool = ComputePool(1)
+    try:
+        assert pool.submit(_sleep, 0.0).result(timeout=TIMEOUT) == 0.0   # a worker is up
+        query = pool.validate(job, background=False)
+        _wait_for(lambda: pool.busy_pids())
+        time.sleep(0.3)
+        asked = time.monotonic()
+        assert pool.cancel(query)
+        with pytest.raises(compute_pool.QueryCancelledError, match='while it ran'):
+            query.result(timeout=30.0)
+        print(f'the pipeline stopped {1000 * (time.monotonic() - asked):.0f} ms after the cancel')
+        assert pool.terminated == 0   # stopped by itself, not killed
+    finally:
+        pool.shutdown(terminate=True)

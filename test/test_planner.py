@@ -235,3 +235,45 @@ def test_two_basins_nest_and_agree_from_both_sides():
     ref = reference_sigma_max(vertices, mesh.faces, a.immobilizing.p1, a.immobilizing.p2,
                               max_edge=0.005)
     assert ref.lower_bound - 1e-9 <= a.maximal.sigma <= ref.sigma_max + 1e-9
+
+
+# ------------------------------------------- the all-tunnels screen's checks
+def _dumbbell():
+    poly = Polyhedron.from_trimesh(bundled_meshes.load("dimpled_dumbbell"))
+    return poly, [np.array(p) for p in bundled_meshes.BUNDLED["dimpled_dumbbell"].demo_grasp]
+
+
+def test_the_all_tunnels_screen_keeps_the_time_limit():
+    # issue 9: the O(n^2) screen checks the time limit per block, not only the search
+    poly, (p1, p2) = _dumbbell()
+    with pytest.raises(SearchLimitError, match="time limit"):
+        plan_cage(poly, p1, p2, all_tunnels=True, time_limit=0.0)
+
+
+def test_the_all_tunnels_screen_calls_the_progress_hook_so_a_caller_can_cancel():
+    # the pool cancels through the progress hook: during the screen it is
+    # called too, before the search has popped anything
+    poly, (p1, p2) = _dumbbell()
+    seen = []
+
+    class Cancelled(Exception):
+        pass
+
+    def hook(info):
+        seen.append(info)
+        if len(seen) == 2:
+            raise Cancelled
+
+    with pytest.raises(Cancelled):
+        plan_cage(poly, p1, p2, all_tunnels=True, progress=hook, progress_interval=0.0)
+    assert seen[-1]["steps"] == 0 and seen[-1]["level"] == 0.0
+    # a hook that never raises: called at every block of the screen (before
+    # the squeeze, level 0), once there without the screen; the same answer
+    calls = {True: [], False: []}
+    for screen in (True, False):
+        answer = plan_cage(poly, p1, p2, all_tunnels=screen, progress=calls[screen].append,
+                           progress_interval=0.0)
+        assert answer.to_dict() | {"seconds": 0} == plan_cage(
+            poly, p1, p2, all_tunnels=screen).to_dict() | {"seconds": 0}
+    before_squeeze = {k: sum(i["level"] == 0.0 for i in v) for k, v in calls.items()}
+    assert before_squeeze[False] == 1 and before_squeeze[True] > 2

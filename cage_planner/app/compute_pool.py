@@ -178,7 +178,7 @@ _worker_polyhedra = OrderedDict()
 _worker_lock = threading.Lock()  # the threads mode shares the cache between threads
 
 
-def _worker_bodies(job):
+def _worker_bodies(job, deadline=None):
     """
     Prepare (or fetch by key) a job's bodies inside the worker.
 
@@ -186,6 +186,9 @@ def _worker_bodies(job):
     union of pieces, holes, orientation, validation), so a mesh from the
     ``objects`` topic or an inline one is planned on as the solid it
     describes; a refusal is a MeshValidationError naming its step.
+    The pipeline checks the job's ``deadline`` and its cancel every few
+    milliseconds (:func:`_pipeline_check`), so a cancel during validation
+    stops it cooperatively, without the kill after :data:`CANCEL_GRACE`.
     Returns the list of Polyhedron, largest first.
     """
     with _worker_lock:
@@ -201,7 +204,8 @@ def _worker_bodies(job):
         faces.setflags(write=False)
         bodies = [Polyhedron(vertices, faces, job.tol)]
     else:
-        bodies = prepare_object(job.vertices, job.faces, tol=job.tol).bodies
+        bodies = prepare_object(job.vertices, job.faces, tol=job.tol,
+                                check=_pipeline_check(deadline)).bodies
     with _worker_lock:
         _worker_polyhedra[job.key] = bodies
         _worker_polyhedra.move_to_end(job.key)
@@ -211,6 +215,26 @@ def _worker_bodies(job):
                 > WORKER_CACHE_FACES):
             _worker_polyhedra.popitem(last=False)
     return bodies
+
+
+def _pipeline_check(deadline):
+    """
+    Return the object pipeline's check for the running job (``prepare_object(check=)``).
+
+    It raises :class:`QueryCancelledError` when a cancel came down the
+    job's channel and :class:`DeadlineExceededError` past ``deadline``
+    (``time.monotonic()``), each naming the pipeline step.
+    """
+    channel = getattr(_running, 'channel', None)
+
+    def check(step):
+        if channel is not None and channel.poll():
+            raise QueryCancelledError(f'the query was cancelled while it ran ({step})')
+        if deadline is not None and time.monotonic() > deadline:
+            raise DeadlineExceededError(f'{step}: the query passed its deadline while the '
+                                        'object was prepared')
+
+    return check
 
 
 def _worker_keys():
@@ -274,7 +298,7 @@ _running = threading.local()  # .channel: the _Channel of the job this thread ru
 
 def run_plan(job, p1, p2, options, deadline=None):
     """Worker side of :meth:`ComputePool.plan`: ``plan_cage`` on the body of the grasp."""
-    bodies = _worker_bodies(job)
+    bodies = _worker_bodies(job, deadline)
     poly = bodies[body_of_grasp(bodies, p1, p2)]
     options = dict(options)
     channel = getattr(_running, 'channel', None)
@@ -289,7 +313,7 @@ def run_plan(job, p1, p2, options, deadline=None):
 
 def run_find(job, max_results, options, deadline=None):
     """Worker side of :meth:`ComputePool.find`: the grasps of every body, ranked together."""
-    bodies = _worker_bodies(job)
+    bodies = _worker_bodies(job, deadline)
     options = dict(options)
     left = _time_left(deadline)
     if left is not None:
@@ -300,7 +324,7 @@ def run_find(job, max_results, options, deadline=None):
 
 def run_validate(job, deadline=None):
     """Worker side of :meth:`ComputePool.validate`: (vertices, faces) counts once valid."""
-    bodies = _worker_bodies(job)
+    bodies = _worker_bodies(job, deadline)
     return sum(b.n_vertices for b in bodies), sum(b.n_faces for b in bodies)
 
 

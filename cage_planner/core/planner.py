@@ -23,8 +23,8 @@ from .caging_graph import CagingGraph
 from .caging_sets import (assemble_result, CagingResult, CagingSet, Grasp, INITIAL,
                           INTERMEDIATE, MAXIMAL, plan_cage_at_node)
 from .critical_points import count_nodes
-from .exceptions import GraspRequestError
-from .immobilizing import screen_minima
+from .exceptions import GraspRequestError, SearchLimitError
+from .immobilizing import iter_screened
 from .polyhedron import Polyhedron
 from .search import best_first_search
 from .squeeze import finger_point, locate_on_surface, squeeze
@@ -32,6 +32,10 @@ from .tunnels import TunnelSet
 
 #: Default seconds between two calls of plan_cage's ``progress`` hook.
 PROGRESS_INTERVAL = 0.05
+
+#: Screened minima classified (and their tunnels traced) between two checks
+#: of the time limit and the progress hook in the all-tunnels screen.
+TUNNEL_BATCH = 16
 
 # the result types are part of the planner's interface (re-exported)
 __all__ = ['CagingResult', 'CagingSet', 'Grasp', 'INITIAL', 'INTERMEDIATE', 'MAXIMAL',
@@ -53,7 +57,8 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     p1, p2 : (3,) float
         Requested finger points on (within ``tol.surface`` of) the surface.
     time_limit : float, optional
-        Seconds for the search; :class:`SearchLimitError` beyond.
+        Seconds for the planning (the all-tunnels screen included; the
+        optional count is extra); :class:`SearchLimitError` beyond.
     max_steps : int, optional
         Pops for the search; :class:`SearchLimitError` beyond.
     count_total : bool
@@ -79,7 +84,8 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
         "elapsed"}``: pops so far, nodes evaluated, the opening of the last
         pop (before the search: 0, then the squeeze's end), the largest
         opening popped so far (a lower bound of sigma_max; 0 before)
-        and seconds since the call. What it raises ends the planning and
+        and seconds since the call; also between the blocks of the
+        all-tunnels screen. What it raises ends the planning and
         propagates (how a caller cancels).
     progress_interval : float
         Seconds (see ``progress``).
@@ -105,8 +111,9 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
                  'distance': float(np.linalg.norm(s1.point - s2.point))}
     graph = CagingGraph(poly)
     curves = TunnelSet(graph) if tunnels else None
+    deadline = None if time_limit is None else t0 + time_limit
     if curves is not None and all_tunnels:
-        curves.add_false_minima(*screen_minima(poly, graph))
+        _all_tunnels(poly, curves, deadline, time_limit, hook)
     if hook is not None:
         hook.phase(0.0)
     squeezed = squeeze(graph, s1.face, s2.face, s1.point, at_minimum=curves)
@@ -123,6 +130,34 @@ def plan_cage(poly: Polyhedron, p1, p2, *, time_limit: float | None = None,
     nodes_total = count_nodes(poly)['total'] if count_total else None
     return assemble_result(graph, squeezed, trace, requested, nodes_total, seconds,
                            () if curves is None else curves.found)
+
+
+def _all_tunnels(poly, curves, deadline, time_limit, hook) -> None:
+    """
+    Add the tunnels of every false immobilizing grasp (``all_tunnels``), checking as it goes.
+
+    The screen (``immobilizing.iter_screened``) checks the deadline before
+    each block of a few milliseconds, and the hook (a caller's cancel) is
+    called between blocks; the screened minima are then classified
+    :data:`TUNNEL_BATCH` at a time with the same checks between batches.
+    The tunnels are those of ``curves.add_false_minima`` on the whole
+    screen: the same nodes in the same order.
+    """
+    keys, openings = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+    for block_keys, block_d in iter_screened(poly, deadline=deadline):
+        keys.append(block_keys)
+        openings.append(block_d)
+        if hook is not None:
+            hook.phase(0.0)
+    keys, openings = np.concatenate(keys), np.concatenate(openings)
+    for start in range(0, len(keys), TUNNEL_BATCH):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise SearchLimitError(f'the all-tunnels screen exceeded the time limit of '
+                                   f'{time_limit:g} s')
+        if hook is not None:
+            hook.phase(0.0)
+        curves.add_false_minima(keys[start:start + TUNNEL_BATCH],
+                                openings[start:start + TUNNEL_BATCH])
 
 
 def _in_working_frame(poly: Polyhedron, p1, p2, **options) -> CagingResult:
