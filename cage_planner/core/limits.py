@@ -3,10 +3,11 @@ Time limits and cooperative cancels of the core's long steps (issue 9).
 
 Work that is not the search (the object pipeline, validation, the
 all-tunnels screen) takes a ``check``: a callable called as ``check(step)``
-between pieces of work a few milliseconds long (the aim is at most
-:data:`CHECK_EVERY` seconds between two calls; a single library call, such
-as one boolean union or one ``numpy.unique`` over a million edges, is not
-interruptible, see ``docs`` of each step). What it raises ends the call and
+between pieces of work a few milliseconds long. The aim is at most
+:data:`CHECK_EVERY` seconds between two calls; a single library call (one
+boolean union, one array pass over the whole mesh) is not interrupted, so
+on meshes of some 100k faces a gap can reach a few tenths of a second (each
+step's docstring says where it checks). What it raises ends the call and
 propagates: :class:`SearchLimitError` at a time limit (what ``plan_cage``
 raises on its own), anything else (e.g. the worker pool's cancel) as the
 caller defined it. :class:`Limit` makes one from a ``time_limit`` and an
