@@ -89,23 +89,30 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     """
     Prepare the object named by ``args.mesh`` with ``args.units`` and ``args.scale``.
 
-    Writes ``args.save_mesh`` when given.
+    Writes ``args.save_mesh`` when given. ``args.time_limit`` (seconds,
+    when the command has one) bounds the object pipeline, which is then
+    checked every few milliseconds of its work.
 
     Raises
     ------
     CagePlannerError
         Neither a file nor a bundled name, or a pipeline step refused.
+    SearchLimitError
+        The pipeline ran out of ``args.time_limit`` (the message names the step).
 
     """
     name = args.mesh
     path = Path(name)
+    time_limit = getattr(args, 'time_limit', None)
     if path.is_file():
-        prepared = prepare_mesh_file(path, units=args.units, scale=args.scale)
+        prepared = prepare_mesh_file(path, units=args.units, scale=args.scale,
+                                     time_limit=time_limit)
     elif name in bundled.names() and args.units in (None, 'm') and args.scale == 1.0:
         prepared = bundled_solid(name)
     elif name in bundled.names() + bundled.piece_names():
         vertices, faces = bundled.arrays(name)  # numpy alone for most (no trimesh import)
-        prepared = prepare_object(vertices, faces, units=args.units or 'm', scale=args.scale)
+        prepared = prepare_object(vertices, faces, units=args.units or 'm', scale=args.scale,
+                                  time_limit=time_limit)
     else:
         known = ', '.join(bundled.names() + bundled.piece_names())
         raise CagePlannerError(

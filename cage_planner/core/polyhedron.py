@@ -53,6 +53,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .exceptions import MeshValidationError
+from .limits import never
 from .polygons import INPUT_ULPS, merge_coplanar as merge_coplanar_faces, PolygonTable
 from .tolerances import TOL, Tolerances
 
@@ -102,7 +103,8 @@ class Polyhedron:
     # ------------------------------------------------------------------ build
     @classmethod
     def from_arrays(cls, vertices, faces, tol: Tolerances = TOL,
-                    max_faces: int = MAX_FACES, merge_coplanar: bool = True) -> 'Polyhedron':
+                    max_faces: int = MAX_FACES, merge_coplanar: bool = True,
+                    check=None) -> 'Polyhedron':
         """
         Validate ``(vertices, faces)`` and build the polyhedron.
 
@@ -126,15 +128,23 @@ class Polyhedron:
             raise :class:`MeshValidationError`.
         merge_coplanar : bool
             Group coplanar triangles into polygon faces (default True).
+        check : callable, optional
+            Called as ``check('validate')`` between the checks and every few
+            milliseconds of the self-intersection test; what it raises
+            propagates (a time limit or a cancel: :mod:`limits`).
 
         """
+        check = never if check is None else check
         vertices, faces = _as_arrays(vertices, faces, max_faces)
         vertices, faces = _merge_and_compact(vertices, faces, tol)
+        check('validate')
         unit_frame = Frame.unit(vertices)
         unit = unit_frame.to_working(vertices)   # module doc
         _validate_faces(unit, faces, tol)
+        check('validate')
         _validate_closed_manifold(faces, len(vertices))
-        _validate_no_self_intersection(unit, faces, tol, unit_frame)
+        check('validate')
+        _validate_no_self_intersection(unit, faces, tol, unit_frame, check)
         _validate_volume(unit, faces, tol)
         return cls.prevalidated(vertices, faces, tol, merge_coplanar=merge_coplanar)
 
@@ -211,13 +221,14 @@ class Polyhedron:
 
     @cached_property
     def scale(self) -> float:
-        """Length of the bounding-box diagonal (the unit of every tolerance)."""
-        extent = np.ptp(self.vertices, axis=0)
-        with np.errstate(over='ignore', under='ignore'):
-            scale = float(np.linalg.norm(extent))
-        if not 1e-150 < scale < 1e150:   # the sum of squares may over- or underflow
-            scale = _diagonal(extent)
-        return scale
+        """
+        Return the object's size, the unit of every tolerance (:func:`object_size`).
+
+        Twice the largest distance of a vertex from the vertex centroid: the
+        same in every frame (the bounding-box diagonal, used before, changes
+        by up to sqrt(3) under rotation, and with it every tolerance).
+        """
+        return object_size(self.vertices)
 
     @cached_property
     def frame(self) -> 'Frame':
@@ -655,21 +666,28 @@ def _numeric_array(values, name, kinds):
     return array
 
 
-def _diagonal(extent) -> float:
-    """Euclidean norm of a (3,) extent without overflow or underflow."""
-    largest = float(np.max(extent))
-    if not largest > 0 or not np.isfinite(largest):
-        return largest
-    return largest * float(np.linalg.norm(np.asarray(extent) / largest))
+def object_size(vertices) -> float:
+    """
+    Return the size of an object: twice the largest distance of a vertex from the vertex centroid.
+
+    The unit of every tolerance (:attr:`Polyhedron.scale`). Rigid-motion
+    invariant, unlike the bounding-box diagonal (up to sqrt(3) larger in
+    some rotations); between the diameter and twice it, and equal to the
+    bounding-box diagonal for a box whose corners are its vertices' extreme
+    points and whose vertices are centred. Measured on the unit copy
+    (module doc), so it neither overflows nor underflows.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    frame = Frame.unit(vertices)
+    return float(frame.length_to_user(_size(frame.to_working(vertices))))
 
 
 def _size(unit) -> float:
     """
-    Size of a unit copy for the validation tolerances: twice the largest centroid distance.
+    Size of a unit copy (:func:`object_size` before the scaling back).
 
-    Unlike the bounding-box diagonal (:attr:`Polyhedron.scale`, up to sqrt(3)
-    larger in some rotations) it does not change under rotation, so a mesh
-    is accepted or refused the same way in every frame.
+    It does not change under rotation, so a mesh is accepted or refused the
+    same way in every frame.
     """
     return 2.0 * float(np.linalg.norm(unit - unit.mean(axis=0), axis=1).max())
 
@@ -712,6 +730,24 @@ def _merge_and_compact(vertices, faces, tol):
     return vertices[first[order]].copy(), faces
 
 
+def _unique_rows(rows, **options):
+    """
+    ``np.unique(rows, axis=0, **options)`` for rows of non-negative ints, faster.
+
+    Each row becomes one int64 key in the same (lexicographic) order when
+    they fit, and ``np.unique`` of 1-D keys is several times quicker than
+    its row mode (0.05 s against 0.3 s for a million edges): the first
+    indices, inverse and counts are the same. Keys are not returned.
+    """
+    base = int(rows.max()) + 1 if rows.size else 1
+    if base ** rows.shape[1] >= 2 ** 62:
+        return (None,) + tuple(np.unique(rows, axis=0, **options)[1:])
+    key = np.zeros(len(rows), dtype=np.int64)
+    for column in rows.T:
+        key = key * base + column
+    return (None,) + tuple(np.unique(key, **options)[1:])
+
+
 def _validate_faces(vertices, faces, tol):
     repeated = ((faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2])
                 | (faces[:, 2] == faces[:, 0]))
@@ -728,8 +764,8 @@ def _validate_faces(vertices, faces, tol):
             f'{int(thin.sum())} faces have (near-)zero area '
             f'(first: face {int(np.flatnonzero(thin)[0])}, area {area[thin][0] / scale ** 2:.3g} '
             'of the size squared)')
-    _, index, counts = np.unique(np.sort(faces, axis=1), axis=0, return_index=True,
-                                 return_counts=True)
+    _, index, counts = _unique_rows(np.sort(faces, axis=1), return_index=True,
+                                    return_counts=True)
     if (counts > 1).any():
         raise MeshValidationError(
             f'{int((counts > 1).sum())} faces are duplicated '
@@ -738,9 +774,9 @@ def _validate_faces(vertices, faces, tol):
 
 def _validate_closed_manifold(faces, n_vertices):
     directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    _, d_index, d_counts = np.unique(directed, axis=0, return_index=True, return_counts=True)
+    _, d_index, d_counts = _unique_rows(directed, return_index=True, return_counts=True)
     undirected = np.sort(directed, axis=1)
-    _, u_index, u_counts = np.unique(undirected, axis=0, return_index=True, return_counts=True)
+    _, u_index, u_counts = _unique_rows(undirected, return_index=True, return_counts=True)
     if (u_counts != 2).any():
         bad = u_counts != 2
         edge = undirected[u_index[bad][0]]
@@ -786,8 +822,8 @@ def _validate_volume(vertices, faces, tol):
     from scipy.sparse.csgraph import connected_components
     n_faces = len(faces)
     edge_faces = np.argsort(
-        np.unique(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
-                  axis=0, return_inverse=True)[1].ravel(), kind='stable').reshape(-1, 2) // 3
+        _unique_rows(np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1),
+                     return_inverse=True)[1].ravel(), kind='stable').reshape(-1, 2) // 3
     adjacency = coo_matrix((np.ones(len(edge_faces)), (edge_faces[:, 0], edge_faces[:, 1])),
                            shape=(n_faces, n_faces))
     n_parts, label = connected_components(adjacency, directed=False)
@@ -805,11 +841,14 @@ def _validate_volume(vertices, faces, tol):
             'its faces are wound inward (an inside-out mesh); flip the winding')
 
 
-#: Face pairs tested per block by the self-intersection test (bounds its memory).
-_PAIR_BLOCK = 200_000
+#: Face pairs tested per block by the self-intersection test (bounds its
+#: memory; about 20 ms of work, so a check runs every few milliseconds).
+_PAIR_BLOCK = 20_000
+#: Faces whose R-tree queries run in one block (about 40 ms of work).
+_QUERY_BLOCK = 4_000
 
 
-def _validate_no_self_intersection(vertices, faces, tol, frame):
+def _validate_no_self_intersection(vertices, faces, tol, frame, check=never):
     """
     Refuse a mesh two of whose faces cross (a self-intersecting surface).
 
@@ -819,9 +858,18 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
     where the two planes meet; the faces cross when the chords overlap by
     more than ``tol.intersect * scale`` and each has vertices strictly on
     both sides of the other's plane. Vertices that close to the other plane
-    are on it, so faces that share a vertex or merely touch pass. Coplanar
-    pairs are not tested (duplicate faces are refused earlier; an overlap of
-    coplanar faces that share no edge goes undetected).
+    are on it, so faces that merely touch pass. Coplanar pairs are not
+    tested (duplicate faces are refused earlier; an overlap of coplanar faces
+    that share no edge goes undetected).
+
+    Frame independence: every quantity decided on is rigid-motion invariant
+    (heights over planes, chord overlaps along the common line, ``scale``
+    the rotation-invariant :func:`_size`), with the one tolerance
+    ``tol.intersect``. A vertex the two faces share lies on both planes by
+    topology and gets height exactly 0: computed, its height over a sliver's
+    plane (a face with a 1e-9 edge, whose plane a rounding of the input by
+    1e-16 tilts by 1e-7) would be rounding noise of the tolerance's order,
+    and the verdict would flip under a rotation (bench/fuzz_core.py).
     """
     import rtree.index  # loads lazily (README, performance)
     eps = tol.intersect * _size(vertices)
@@ -831,28 +879,40 @@ def _validate_no_self_intersection(vertices, faces, tol, frame):
     properties.dimension = 3
     tree = rtree.index.Index((np.arange(len(tri), dtype=np.int64), low, high),
                              properties=properties, interleaved=True)   # bulk load
-    hits, counts = tree.intersection_v(low, high)
-    hits = hits.astype(np.int64)
-    first = np.repeat(np.arange(len(tri)), counts.astype(np.int64))
-    keep = first < hits
-    first, second = first[keep], hits[keep]
-    shared = (faces[first][:, :, None] == faces[second][:, None, :]).sum(axis=(1, 2))
-    first, second = first[shared < 2], second[shared < 2]
-    for start in range(0, len(first), _PAIR_BLOCK):
-        i = first[start:start + _PAIR_BLOCK]
-        j = second[start:start + _PAIR_BLOCK]
-        crossing, where = _faces_cross(tri[i], tri[j], eps)
-        if crossing.any():
-            k = int(np.flatnonzero(crossing)[0])
-            total = int(crossing.sum())
-            point = frame.to_user(where[k])
-            raise MeshValidationError(
-                f'mesh intersects itself: {total}{"+" if start else ""} pairs of faces cross '
-                f'(first: faces {int(i[k])} and {int(j[k])}, near {point.tolist()}); the '
-                'caging model needs a surface without self-intersections')
+    check('validate')
+    # faces block by block, in order: the first crossing named is the same
+    # pair as with one query of all faces
+    for row in range(0, len(tri), _QUERY_BLOCK):
+        rows = slice(row, row + _QUERY_BLOCK)
+        hits, counts = tree.intersection_v(low[rows], high[rows])
+        hits = hits.astype(np.int64)
+        first = np.repeat(np.arange(row, min(row + _QUERY_BLOCK, len(tri))),
+                          counts.astype(np.int64))
+        keep = first < hits
+        first, second = first[keep], hits[keep]
+        shared = (faces[first][:, :, None] == faces[second][:, None, :]).sum(axis=(1, 2))
+        first, second = first[shared < 2], second[shared < 2]
+        check('validate')
+        for start in range(0, len(first), _PAIR_BLOCK):
+            i = first[start:start + _PAIR_BLOCK]
+            j = second[start:start + _PAIR_BLOCK]
+            same = faces[i][:, :, None] == faces[j][:, None, :]   # (m, 3, 3): shared vertex
+            crossing, where = _faces_cross(tri[i], tri[j], eps, same.any(axis=2),
+                                           same.any(axis=1))
+            if crossing.any():
+                k = int(np.flatnonzero(crossing)[0])
+                total = int(crossing.sum())
+                more = start + _PAIR_BLOCK < len(first) or row + _QUERY_BLOCK < len(tri)
+                point = frame.to_user(where[k])
+                raise MeshValidationError(   # "+": pairs after this block are untested
+                    f'mesh intersects itself: {total}{"+" if more else ""} pairs '
+                    f'of faces cross (first: faces {int(i[k])} and {int(j[k])}, near '
+                    f'{point.tolist()}); the caging model needs a surface without '
+                    'self-intersections')
+            check('validate')
 
 
-def _faces_cross(a, b, eps):
+def _faces_cross(a, b, eps, a_shared=None, b_shared=None):
     """
     Whether triangles ``a[k]`` and ``b[k]`` cross, and a point of the crossing.
 
@@ -863,6 +923,9 @@ def _faces_cross(a, b, eps):
     eps : float
         Distance to a plane below which a vertex is on it; chord overlap
         needed to cross.
+    a_shared, b_shared : (m, 3) bool, optional
+        Vertices of ``a`` (of ``b``) that are also vertices of the other
+        triangle: on its plane exactly (height 0, not computed).
 
     Returns
     -------
@@ -875,15 +938,17 @@ def _faces_cross(a, b, eps):
         n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
         return n / np.linalg.norm(n, axis=1, keepdims=True)
 
-    def heights(t, origin, normal):
+    def heights(t, origin, normal, shared):
         h = np.einsum('mvk,mk->mv', t - origin[:, None], normal)
         h[np.abs(h) <= eps] = 0.0
+        if shared is not None:
+            h[shared] = 0.0
         return h
 
     na, nb = unit_normal(a), unit_normal(b)
     origin = a[:, 0]
-    hb = heights(b, origin, na)         # b's vertices over a's plane
-    ha = heights(a, b[:, 0], nb)        # a's vertices over b's plane
+    hb = heights(b, origin, na, b_shared)   # b's vertices over a's plane
+    ha = heights(a, b[:, 0], nb, a_shared)  # a's vertices over b's plane
     line = np.cross(na, nb)
     length = np.linalg.norm(line, axis=1)
     # each face must have vertices strictly on both sides of the other's plane:
