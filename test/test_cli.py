@@ -283,9 +283,15 @@ def test_grasps_time_limit_is_partial_with_exit_0(capsys, tmp_path):
     assert json.loads(out)["partial"] is False
 
 
-def test_a_time_limit_too_short_to_prepare_the_object_is_an_error(capsys):
-    # no partial answer without the object: exit 2, naming the step and the limit
-    for command in (["grasps", "dimpled_dumbbell"], ["solve", "crossed_grooves"]):
+def test_a_time_limit_too_short_to_prepare_the_object_is_an_error(capsys, tmp_path):
+    # no partial answer without the object: exit 2, naming the step and the limit (a
+    # file: a bundled solid in metres is built without the pipeline, validated already)
+    paths = []
+    for name in ("dimpled_dumbbell", "crossed_grooves"):
+        paths.append(tmp_path / f"{name}.ply")
+        bundled_meshes.load(name).export(paths[-1])
+    grasp = [str(v) for p in bundled_meshes.BUNDLED["crossed_grooves"].demo_grasp for v in p]
+    for command in (["grasps", str(paths[0])], ["solve", str(paths[1]), "--grasp", *grasp]):
         code, _, err = run(capsys, *command, "--time-limit", "0")
         assert code == 2
         assert "validate: exceeded the time limit of 0 s" in err
