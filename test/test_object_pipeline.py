@@ -287,7 +287,11 @@ def test_a_fan_triangulated_cad_block_is_welded_and_rewound():
     # 6 faces x 20 triangles x 3 corners welded into 8 corners, 12 edges x 4 inner points
     # and 6 face centres
     assert counts(prepared, 'normalise')['welded_vertices'] == 6 * 20 * 3 - (8 + 12 * 4 + 6)
-    assert prepared.bodies[0].n_vertices == 8 + 12 * 4 + 6
+    # the 6 face centres are planar flat vertices, the 48 edge points crease ones: removed,
+    # the block's own 8 corners and 12 triangles are left
+    flat = counts(prepared, 'flatten')
+    assert (flat['removed_planar'], flat['removed_crease'], flat['kept_unsafe']) == (6, 48, 0)
+    assert (prepared.bodies[0].n_vertices, prepared.bodies[0].n_faces) == (8, 12)
 
 
 # -- units, files, URDF -----------------------------------------------------------------------
@@ -369,7 +373,7 @@ def test_report_is_json_and_text():
     data = json.loads(json.dumps(prepared.report.to_dict()))
     assert [s['name'] for s in data['steps']] == ['units', 'validate', 'normalise', 'pieces',
                                                     'holes', 'orient', 'union', 'clean',
-                                                    'validate']
+                                                    'flatten', 'validate']
     assert str(prepared.report).splitlines()[0].startswith('units: ')
 
 

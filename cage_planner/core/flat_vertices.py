@@ -54,10 +54,12 @@ import math
 
 import numpy as np
 
-#: Two incident triangles are candidates for one plane when their unit
-#: normals differ by less than this angle (radians); the plane test proper is
-#: the height test against ``tolerance``.
-PLANE_ANGLE = 1e-3
+from .tolerances import TOL, Tolerances
+
+#: Default angle (radians, ``Tolerances.flat_angle``): two incident triangles
+#: are candidates for one plane when their unit normals differ by less; the
+#: plane test proper is the height test against ``tolerance``.
+PLANE_ANGLE = TOL.flat_angle
 
 #: Relative 2D area below which three points are collinear (times the
 #: squared diameter of the hole): float64 noise, not a shape.
@@ -570,3 +572,86 @@ def remove_flat_vertices(vertices, faces, tolerance: float, area_eps: float = 0.
         np.array(removed[PLANAR], dtype=np.int64), np.array(removed[CREASE], dtype=np.int64),
         {reason: np.array(v, dtype=np.int64) for reason, v in kept.items()},
         float(face_error.max()) if len(face_error) else 0.0, rounds)
+
+
+# ------------------------------------------------------------ pipeline use
+def flatten(vertices, faces, tol: Tolerances = TOL, size: float | None = None) -> FlattenResult:
+    """
+    Remove flat vertices with the pipeline's tolerances (``flatten`` step).
+
+    The largest move of the surface is ``tol.hole_plane * size`` (the
+    holes step's plane tolerance), new triangles need more area than
+    ``tol.area * size**2``, and normals within ``tol.flat_angle`` are
+    candidates for one plane.
+
+    Parameters
+    ----------
+    vertices, faces
+        A closed mesh wound outward.
+    tol : Tolerances
+        Tolerances.
+    size : float, optional
+        Length the tolerances are relative to (the object's bounding-box
+        diagonal); default this mesh's own.
+
+    """
+    vertices = np.asarray(vertices, dtype=np.float64)
+    if size is None:
+        size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    return remove_flat_vertices(vertices, faces, tol.hole_plane * size,
+                                area_eps=tol.area * size ** 2, angle=tol.flat_angle)
+
+
+def describe(results, tolerance: float, shown: int = 5) -> tuple:
+    """
+    Counts and messages of the ``flatten`` step over several bodies.
+
+    Parameters
+    ----------
+    results : sequence of (FlattenResult, vertex_origin)
+        Per body, its result and the input vertex number of each of its
+        vertices (``-1``: a vertex made by an earlier step).
+    tolerance : float
+        The largest move allowed, m (for the message).
+    shown : int
+        How many vertex numbers a message lists.
+
+    Returns
+    -------
+    counts : dict
+        ``removed_planar``, ``removed_crease``, ``kept_unsafe``, ``vertices``,
+        ``faces`` (after the step, all bodies), ``max_move`` (m, the bound).
+    messages : tuple of str
+
+    """
+    def names(indices, origin):
+        named = [int(origin[i]) for i in indices[:shown]]
+        text = ', '.join(str(i) if i >= 0 else 'new' for i in named)
+        return text + (', ...' if len(indices) > shown else '')
+
+    planar = sum(len(r.removed_planar) for r, _ in results)
+    crease = sum(len(r.removed_crease) for r, _ in results)
+    kept = sum(r.n_kept for r, _ in results)
+    move = max((r.deviation for r, _ in results), default=0.0)
+    messages = []
+    if planar or crease:
+        messages.append(
+            f'removed {planar + crease} flat vertices ({planar} inside a planar face: fan '
+            f'centres, subdivision points; {crease} on a straight crease) and re-triangulated '
+            f'their holes; the surface moved at most {move:.3g} m (tolerance '
+            f'{tolerance:.3g} m)')
+    for index, (result, origin) in enumerate(results):
+        for reason, vertices in result.kept.items():
+            if len(vertices):
+                what = {'duplicate_edge': 'would make a duplicate edge',
+                        'duplicate_face': 'would make a duplicate face',
+                        'no_triangulation': 'leaves a hole ear clipping cannot fill',
+                        'flipped_triangle': 'would make a flipped or zero-area triangle',
+                        'non_manifold_fan': 'has faces that are not one fan'}[reason]
+                messages.append(
+                    f'kept {len(vertices)} flat vertices of body {index} whose removal '
+                    f'{what}: input vertices {names(vertices, origin)}')
+    counts = {'removed_planar': planar, 'removed_crease': crease, 'kept_unsafe': kept,
+              'vertices': int(sum(len(r.vertices) for r, _ in results)),
+              'faces': int(sum(len(r.faces) for r, _ in results)), 'max_move': move}
+    return counts, tuple(messages)

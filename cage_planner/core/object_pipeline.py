@@ -32,11 +32,23 @@ each step did:
 7. ``clean``: weld what the union leaves (near-duplicate vertices, tiny
    edges: collapsed onto their first vertex, moving the surface by less
    than the tolerance), drop the faces that degenerate.
-8. ``validate``: :meth:`Polyhedron.from_arrays` on each body, largest first.
+8. ``flatten``: remove flat vertices (:mod:`flat_vertices`): a vertex whose
+   triangles all lie in one plane (a fan centre, a subdivision point
+   inside a face), or in two planes with the vertex on their straight
+   crease (a subdivided edge's midpoint), is no corner of the solid; its
+   hole is re-triangulated in its plane(s) by ear clipping, moving the
+   surface by at most ``tol.hole_plane`` of the size (cumulative bound).
+   A removal that would make a duplicate edge, a non-manifold edge, a
+   flipped or zero-area triangle is skipped: the vertex stays, counted
+   and named. So coplanar triangles meet only at the solid's own corners
+   and edges, as Section II's convex faces need.
+9. ``validate``: :meth:`Polyhedron.from_arrays` on each body, largest first.
 
-A mesh that already is one valid closed polyhedron is passed through
-:meth:`Polyhedron.from_arrays` unchanged (same vertices, same faces, same
-order), so every existing answer stays bit-identical.
+A mesh that already is one valid closed polyhedron without a flat vertex
+is passed through :meth:`Polyhedron.from_arrays` unchanged (same
+vertices, same faces, same order), so every existing answer stays
+bit-identical. One with flat vertices goes through ``flatten`` (only) and
+``validate``.
 
 Boolean engine: manifold3d is called directly with ``Mesh64`` (float64)
 rather than through ``trimesh.boolean.union``, whose trimesh 5.2.5 adapter
@@ -59,6 +71,7 @@ from scipy.spatial import cKDTree
 import trimesh
 
 from .exceptions import GraspRequestError, MeshValidationError
+from .flat_vertices import describe as describe_flatten, flatten
 from .polyhedron import Polyhedron
 from .tolerances import TOL, Tolerances
 
@@ -211,7 +224,8 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     scale : float
         Extra factor applied to ``vertices`` (e.g. a URDF mesh scale).
     tol : Tolerances
-        Tolerances; the pipeline uses ``tol.weld`` and ``tol.hole_plane``.
+        Tolerances; the pipeline uses ``tol.weld``, ``tol.hole_plane`` and
+        ``tol.flat_angle``.
 
     Returns
     -------
@@ -228,16 +242,24 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     vertices, faces = _as_arrays(vertices, faces)
     vertices = vertices * factor if factor != 1.0 else vertices
     steps = [step]
+    size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     try:  # already one valid closed polyhedron: bit-identical pass-through
         body = Polyhedron.from_arrays(vertices, faces, tol=tol)
     except MeshValidationError as exc:
         steps.append(StepReport('validate', {'valid_as_given': 0},
                                 (f'not one closed polyhedron as given ({exc}): repairing',)))
     else:
-        steps.append(StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
-            'already one closed polyhedron: passed through unchanged',)))
-        return PreparedObject([body], PipelineReport(tuple(steps)), units, factor)
-    size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+        flat, step = flatten_bodies([_valid_mesh(body, vertices)], tol, size)
+        if not (step.counts['removed_planar'] or step.counts['removed_crease']):
+            steps.append(StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
+                'already one closed polyhedron: passed through unchanged',)))
+            steps += [step] if step.counts['kept_unsafe'] else []
+            return PreparedObject([body], PipelineReport(tuple(steps)), units, factor)
+        steps.append(StepReport('validate', {'valid_as_given': 1}, (
+            'already one closed polyhedron, with flat vertices: flattening',)))
+        polys, last = validate_bodies(flat, tol)
+        steps += [step, last]
+        return PreparedObject(polys, PipelineReport(tuple(steps)), units, factor)
     if not size > 0:
         raise MeshValidationError('normalise: all vertices coincide: the mesh has no extent')
     mesh, step = normalise(vertices, faces, tol, size)
@@ -251,6 +273,8 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     bodies, step = union_pieces(shells, tol, size)
     steps.append(step)
     bodies, step = clean_bodies(bodies, tol, size)
+    steps.append(step)
+    bodies, step = flatten_bodies(bodies, tol, size)
     steps.append(step)
     polys, step = validate_bodies(bodies, tol)
     steps.append(step)
@@ -694,6 +718,43 @@ def clean_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
                         f'the union and dropped {dropped} faces that degenerated')
     return out, StepReport('clean', {'collapsed_vertices': collapsed, 'dropped_faces': dropped},
                            tuple(messages))
+
+
+def flatten_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
+    """
+    Remove the flat vertices of each body (:func:`flat_vertices.flatten`).
+
+    Returns
+    -------
+    bodies : list of _Mesh
+        Without their removable flat vertices (a body with none is returned
+        as it is).
+    step : StepReport
+        Counts: ``removed_planar``, ``removed_crease``, ``kept_unsafe``,
+        ``vertices``, ``faces``, ``max_move`` (m).
+
+    """
+    out, results = [], []
+    for body in bodies:
+        result = flatten(body.vertices, body.faces, tol, size)
+        results.append((result, body.vertex_origin))
+        if not result.n_removed:
+            out.append(body)
+            continue
+        made = result.face_index < 0
+        out.append(_Mesh(result.vertices, result.faces, body.vertex_origin[result.vertex_index],
+                         np.where(made, -1, body.face_origin[np.where(made, 0, result.face_index)])))
+    counts, messages = describe_flatten(results, tol.hole_plane * size)
+    return out, StepReport('flatten', counts, messages)
+
+
+def _valid_mesh(body: Polyhedron, vertices) -> _Mesh:
+    """A valid input's polyhedron as a working mesh, its vertices mapped to the input's."""
+    if len(body.vertices) == len(vertices) and np.array_equal(body.vertices, vertices):
+        origin = np.arange(len(vertices))
+    else:  # from_arrays dropped unreferenced vertices or merged coincident ones
+        origin = cKDTree(vertices).query(body.vertices)[1]
+    return _Mesh(np.array(body.vertices), np.array(body.faces), origin, np.arange(len(body.faces)))
 
 
 def validate_bodies(bodies: list, tol: Tolerances) -> tuple:

@@ -53,7 +53,19 @@ class Tolerances:
     hole_plane : float
         Object pipeline: an open boundary loop is filled only when all its
         vertices lie within ``hole_plane * scale`` of its best-fit plane
-        (and it is star-shaped about its centroid in that plane).
+        (and it is star-shaped about its centroid in that plane). The
+        ``flatten`` step (:mod:`flat_vertices`) uses the same length as the
+        largest move of the surface it allows (cumulative, see there): a
+        flat vertex is removed only when the triangles that replace its
+        fan stay within ``hole_plane * scale`` of the input surface.
+    flat_angle : float
+        Object pipeline, ``flatten`` step: two triangles around a vertex
+        are candidates for one plane when their normals differ by less
+        than this angle (radians); the plane test proper is the
+        ``hole_plane`` height test. 1e-3 rad keeps tessellated curved
+        surfaces intact (a 20k-face icosphere's neighbouring normals differ
+        by ~0.03 rad) while float32 noise on the normals of a CAD export's
+        small triangles (~1e-4 rad) still counts as flat.
     min_depth : float
         A cage is usable only when its depth ``sigma_max - sigma_0`` is at
         least ``min_depth * scale``: shallower ones come from float and
@@ -79,6 +91,7 @@ class Tolerances:
     plateau: float = 1e-9
     weld: float = 1e-4
     hole_plane: float = 1e-4
+    flat_angle: float = 1e-3
     min_depth: float = 1e-4
     ray: float = 1e-9
     volume: float = 1e-12
