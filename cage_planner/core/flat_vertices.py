@@ -272,11 +272,14 @@ def ear_clip(points, forbidden=None):
         them; None when no triangulation without a degenerate, flipped or
         forbidden triangle was found.
 
+    Notes
+    -----
     An ear is a strictly convex vertex whose triangle holds no other polygon
     vertex (inside or on it); of the ears the one whose triangle is best
     shaped (largest area over the sum of its squared sides) is clipped
     first, ties by the lowest index, so the result is deterministic and
     avoids slivers when it can.
+
     """
     n = len(points)
     pts = [(float(p[0]), float(p[1])) for p in points]
@@ -604,7 +607,7 @@ def flatten(vertices, faces, tol: Tolerances = TOL, size: float | None = None) -
 
 def describe(results, tolerance: float, shown: int = 5) -> tuple:
     """
-    Counts and messages of the ``flatten`` step over several bodies.
+    Return the counts and messages of the ``flatten`` step over several bodies.
 
     Parameters
     ----------

@@ -742,14 +742,15 @@ def flatten_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
             out.append(body)
             continue
         made = result.face_index < 0
+        face_origin = np.where(made, -1, body.face_origin[np.where(made, 0, result.face_index)])
         out.append(_Mesh(result.vertices, result.faces, body.vertex_origin[result.vertex_index],
-                         np.where(made, -1, body.face_origin[np.where(made, 0, result.face_index)])))
+                         face_origin))
     counts, messages = describe_flatten(results, tol.hole_plane * size)
     return out, StepReport('flatten', counts, messages)
 
 
 def _valid_mesh(body: Polyhedron, vertices) -> _Mesh:
-    """A valid input's polyhedron as a working mesh, its vertices mapped to the input's."""
+    """Return a valid input's polyhedron as a working mesh, vertices mapped to the input's."""
     if len(body.vertices) == len(vertices) and np.array_equal(body.vertices, vertices):
         origin = np.arange(len(vertices))
     else:  # from_arrays dropped unreferenced vertices or merged coincident ones
