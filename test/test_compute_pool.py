@@ -278,7 +278,8 @@ def test_validation_runs_in_the_worker_and_its_error_comes_back(pool):
     # the worker runs the object pipeline: a missing box face is filled, a ragged rim refused
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     open_box = mesh_job(np.array(box.vertices), np.array(box.faces[:-1]), Tolerances())
-    assert pool.validate(open_box).result(timeout=TIMEOUT) == (9, 14)  # + the hole's centroid
+    # the hole is capped by a fan about its centroid, a flat vertex the flatten step removes
+    assert pool.validate(open_box).result(timeout=TIMEOUT) == (8, 12)
     cup = mesh_job(*ragged_cup(), Tolerances())
     with pytest.raises(MeshValidationError, match='holes:'):
         pool.validate(cup).result(timeout=TIMEOUT)

@@ -8,8 +8,6 @@ subdivided and so are its edges (their midpoints are crease vertices). The
 tolerance is ``TOL.hole_plane`` times the bounding-box diagonal.
 """
 
-import itertools
-
 from hypothesis import given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
@@ -19,56 +17,12 @@ import trimesh
 from cage_planner.core import Polyhedron, TOL
 from cage_planner.core.flat_vertices import ear_clip, flatten, remove_flat_vertices
 from cage_planner.core.object_pipeline import prepare_object
+from cage_planner.objects.test_solids import voxel_block
 
 VOLUME_RTOL = 1e-12
 
 
 # ---------------------------------------------------------------- builders
-def voxel_block(cells, breaks, k=1):
-    """
-    Closed mesh of the union of unit cells, every boundary square split k x k.
-
-    Parameters
-    ----------
-    cells : set of (i, j, l)
-        Occupied cells; cell (i, j, l) spans breaks[0][i]..breaks[0][i + 1] etc.
-    breaks : three increasing sequences
-        Coordinates of the grid planes along x, y, z.
-    k : int
-        Subdivisions of each cell side along each of its two directions.
-
-    """
-    breaks = [np.asarray(b, dtype=float) for b in breaks]
-    index, vertices, faces = {}, [], []
-
-    def vertex(key):   # key: integer grid coordinates in units of 1 / k of a cell
-        if key not in index:
-            index[key] = len(vertices)
-            vertices.append([np.interp(key[a] / k, np.arange(len(breaks[a])), breaks[a])
-                             for a in range(3)])
-        return index[key]
-
-    for cell in sorted(cells):
-        for axis, side in itertools.product(range(3), (0, 1)):
-            other = list(cell)
-            other[axis] += 1 if side else -1
-            if tuple(other) in cells:
-                continue
-            u, w = (axis + 1) % 3, (axis + 2) % 3     # e_u x e_w = e_axis
-            base = [c * k for c in cell]
-            base[axis] += side * k
-            for s, t in itertools.product(range(k), range(k)):
-                corner = []
-                for du, dw in ((0, 0), (1, 0), (1, 1), (0, 1)):
-                    key = list(base)
-                    key[u] += s + du
-                    key[w] += t + dw
-                    corner.append(vertex(tuple(key)))
-                a, b, c, d = corner
-                faces += [[a, b, c], [a, c, d]] if side else [[a, c, b], [a, d, c]]
-    return np.array(vertices), np.array(faces)
-
-
 BOX = {(0, 0, 0)}
 L_BLOCK = {(i, j, l) for i in range(3) for j in range(2) for l in range(3)} - {
     (2, 1, l) for l in range(3)}                       # 3 x 2 cells minus a corner column

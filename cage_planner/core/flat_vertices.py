@@ -61,6 +61,9 @@ from .tolerances import TOL, Tolerances
 #: plane test proper is the height test against ``tolerance``.
 PLANE_ANGLE = TOL.flat_angle
 
+#: Ear clipping tests this many concave vertices one by one, more with arrays.
+_VECTOR_TEST = 48
+
 #: Relative 2D area below which three points are collinear (times the
 #: squared diameter of the hole): float64 noise, not a shape.
 COLLINEAR = 1e-12
@@ -194,23 +197,41 @@ def _detect(vertices, faces, face_error, tolerance, angle=PLANE_ANGLE) -> _Fans:
     group = np.where(in_a, 0, np.where(in_b, 1, -1))
     loose = np.zeros(n_v, dtype=bool)
     loose[cv[group < 0]] = True
-    # plane normals: area-weighted means of each group's faces
+    ok = has & (valence >= 3) & ~bad & ~loose
     normal = np.zeros((n_v, 2, 3))
-    np.add.at(normal[:, 0], cv[in_a], cross[cf[in_a]])
-    np.add.at(normal[:, 1], cv[in_b], cross[cf[in_b]])
-    normal = _unit(normal)
-    g = np.maximum(group, 0)
+    deviation = np.full(n_v, np.inf)
+    kind = np.zeros(n_v, dtype=np.int64)
+    sel = np.flatnonzero(ok[cv])         # the rest only on the corners of possible ones
+    if len(sel):
+        _classify(vertices, cross, face_error, tolerance, cv[sel], cx[sel], cy[sel], cf[sel],
+                  group[sel], (group != group[np.maximum(nxt, 0)])[sel] & (nxt[sel] >= 0),
+                  ok & ~has_b, ok & has_b, normal, deviation, kind)
+    return _Fans(cv, cx, cy, nxt, group, order, start, kind, normal, deviation)
+
+
+def _classify(vertices, cross, face_error, tolerance, cv, cx, cy, cf, group, switch,
+              one_plane, two_planes, normal, deviation, kind):
+    """Planes, heights, turns and crease segments of the possible vertices (in place)."""
+    n_v = len(vertices)
+    in_a, in_b = group == 0, group == 1
+    # plane normals: area-weighted means of each group's faces
+    for g, chosen in ((0, in_a), (1, in_b)):
+        for axis in range(3):
+            normal[:, g, axis] = np.bincount(cv[chosen], weights=cross[cf[chosen], axis],
+                                             minlength=n_v)
+    normal[:] = _unit(normal)
+    g = group
     n_c = normal[cv, g]
     origin = vertices[cv]
-    hx = np.einsum('ij,ij->i', vertices[cx] - origin, n_c)
-    hy = np.einsum('ij,ij->i', vertices[cy] - origin, n_c)
+    ex, ey = vertices[cx] - origin, vertices[cy] - origin
+    hx = np.einsum('ij,ij->i', ex, n_c)
+    hy = np.einsum('ij,ij->i', ey, n_c)
     hi = np.zeros((n_v, 2))
     lo = np.zeros((n_v, 2))
     np.maximum.at(hi, (cv, g), np.maximum(hx, hy))
     np.minimum.at(lo, (cv, g), np.minimum(hx, hy))
     height = (hi - lo).max(axis=1)                       # 0 is in both ranges
     # each fan triangle turns positively about v in its plane; the angles add up
-    ex, ey = vertices[cx] - origin, vertices[cy] - origin
     px = ex - hx[:, None] * n_c
     py = ey - hy[:, None] * n_c
     turn = np.einsum('ij,ij->i', np.cross(px, py), n_c)
@@ -218,17 +239,17 @@ def _detect(vertices, faces, face_error, tolerance, angle=PLANE_ANGLE) -> _Fans:
     positive = turn > COLLINEAR * scale2
     sweep = np.arctan2(turn, np.einsum('ij,ij->i', px, py))
     swept = np.zeros((n_v, 2))
-    np.add.at(swept, (cv, g), sweep)
+    for k in (0, 1):
+        swept[:, k] = np.bincount(cv[g == k], weights=sweep[g == k], minlength=n_v)
     negative = np.zeros(n_v, dtype=bool)
     negative[cv[~positive]] = True
     # crease: exactly two switches between the groups around v
-    switch = (nxt >= 0) & (group != group[np.maximum(nxt, 0)])
     n_switch = np.bincount(cv[switch], minlength=n_v)
     fan_error = np.zeros(n_v)
     np.maximum.at(fan_error, cv, face_error[cf])
-    ok = has & (valence >= 3) & ~bad & ~loose & ~negative
-    planar = ok & ~has_b & (np.abs(swept[:, 0] - 2 * np.pi) < 1e-6)
-    crease = ok & has_b & (n_switch == 2) & (np.abs(swept - np.pi) < 1e-6).all(axis=1)
+    planar = one_plane & ~negative & (np.abs(swept[:, 0] - 2 * np.pi) < 1e-6)
+    crease = (two_planes & ~negative & (n_switch == 2)
+              & (np.abs(swept - np.pi) < 1e-6).all(axis=1))
     # the crease segment: the two neighbours where the runs meet
     line = np.full(n_v, np.inf)
     sw = np.flatnonzero(switch & crease[cv])
@@ -241,11 +262,10 @@ def _detect(vertices, faces, face_error, tolerance, angle=PLANE_ANGLE) -> _Fans:
         t = np.einsum('ij,ij->i', vertices[v] - a, ab) / np.einsum('ij,ij->i', ab, ab)
         off = np.linalg.norm(np.cross(vertices[v] - a, ab), axis=1) / np.linalg.norm(ab, axis=1)
         line[v] = np.where((t > 0) & (t < 1), off, np.inf)
-    deviation = np.where(planar, height, np.where(crease, height + line, np.inf))
+    deviation[:] = np.where(planar, height, np.where(crease, height + line, np.inf))
     total = fan_error + deviation
-    kind = np.where(planar & (total <= tolerance), PLANAR,
-                    np.where(crease & (total <= tolerance), CREASE, 0))
-    return _Fans(cv, cx, cy, nxt, group, order, start, kind, normal, deviation)
+    kind[:] = np.where(planar & (total <= tolerance), PLANAR,
+                       np.where(crease & (total <= tolerance), CREASE, 0))
 
 
 # ------------------------------------------------------------ ear clipping
@@ -298,6 +318,29 @@ def ear_clip(points, forbidden=None):
         return _cross(pts[prev[i]], pts[i], pts[nxt[i]]) > eps
 
     concave = {i for i in range(n) if not convex(i)}
+    # many concave vertices: test them with arrays, not one by one
+    px, py = np.array(xs), np.array(ys)
+    mask = np.zeros(n, dtype=bool)
+    mask[list(concave)] = True
+
+    def holds_concave(a, b, c, pa, pb, pc):
+        """Whether a concave vertex other than a, b, c lies in or on triangle (a, b, c)."""
+        if len(concave) <= _VECTOR_TEST:
+            for j in concave:
+                if j == a or j == c or j == b:
+                    continue
+                p = pts[j]
+                if (_cross(pa, pb, p) >= -eps and _cross(pb, pc, p) >= -eps
+                        and _cross(pc, pa, p) >= -eps):
+                    return True
+            return False
+        js = np.flatnonzero(mask)
+        js = js[(js != a) & (js != b) & (js != c)]
+        qx, qy = px[js], py[js]
+        inside = (((pb[0] - pa[0]) * (qy - pa[1]) - (pb[1] - pa[1]) * (qx - pa[0]) >= -eps)
+                  & ((pc[0] - pb[0]) * (qy - pb[1]) - (pc[1] - pb[1]) * (qx - pb[0]) >= -eps)
+                  & ((pa[0] - pc[0]) * (qy - pc[1]) - (pa[1] - pc[1]) * (qx - pc[0]) >= -eps))
+        return bool(inside.any())
 
     def ear(i):
         a, c = prev[i], nxt[i]
@@ -307,13 +350,8 @@ def ear_clip(points, forbidden=None):
             return None
         if forbidden is not None and forbidden(a, c):
             return None
-        for j in concave:
-            if j == a or j == c or j == i:
-                continue
-            p = pts[j]
-            if (_cross(pa, pb, p) >= -eps and _cross(pb, pc, p) >= -eps
-                    and _cross(pc, pa, p) >= -eps):
-                return None
+        if holds_concave(a, i, c, pa, pb, pc):
+            return None
         sides = ((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2 + (pb[0] - pc[0]) ** 2
                  + (pb[1] - pc[1]) ** 2 + (pc[0] - pa[0]) ** 2 + (pc[1] - pa[1]) ** 2)
         return area / sides
@@ -343,12 +381,12 @@ def ear_clip(points, forbidden=None):
         a, c = prev[i], nxt[i]
         triangles.append((a, i, c))
         alive[i] = False
-        concave.discard(i)
         nxt[a], prev[c] = c, a
         left -= 1
         for j in (a, c):
             if j in concave and convex(j):
                 concave.discard(j)
+                mask[j] = False
             push(j)
     i = next(k for k in range(n) if alive[k])
     last = (prev[i], i, nxt[i])
@@ -561,11 +599,12 @@ def remove_flat_vertices(vertices, faces, tolerance: float, area_eps: float = 0.
         face_index = np.concatenate([face_index[~dead], np.full(len(new_faces), -1)])
         face_error = np.concatenate([face_error[~dead], new_error])
     # the unsafe ones still flat in the final mesh are the kept ones
-    final = _detect(vertices, faces, face_error, tolerance, angle)
     kept = {reason: [] for reason in REASONS}
-    for v, reason in sorted(unsafe.items()):
-        if final.kind[v] > 0:
-            kept[reason].append(v)
+    if unsafe:
+        final = _detect(vertices, faces, face_error, tolerance, angle)
+        for v, reason in sorted(unsafe.items()):
+            if final.kind[v] > 0:
+                kept[reason].append(v)
     used = np.zeros(n_v, dtype=bool)
     used[faces.ravel()] = True
     remap = np.cumsum(used) - 1

@@ -4,6 +4,8 @@ A solid is described by its boundary polygons, each split on a common grid so
 the triangulation is conforming; vertices are shared by exact coordinates.
 """
 
+import itertools
+
 import numpy as np
 
 
@@ -143,3 +145,58 @@ def ragged_cup(radius=0.04, height=0.1, sections=24, zigzag=0.01):
     top = np.flatnonzero(vertices[:, 2] > height / 2 - 1e-9)
     vertices[top, 2] += zigzag * (np.arange(len(top)) % 2)
     return vertices, np.array(cup.faces)
+
+
+def voxel_block(cells, breaks, k=1):
+    """
+    Return the closed mesh of a union of grid cells, every boundary side split k x k.
+
+    Every side of a cell that no other cell covers is a k x k grid of
+    squares, two triangles each, wound outward; vertices are shared by grid
+    index, so the mesh is conforming: the block's faces are subdivided and
+    so are its edges (flat vertices, ``core/flat_vertices.py``).
+
+    Parameters
+    ----------
+    cells : set of (i, j, l)
+        Occupied cells; cell (i, j, l) spans breaks[0][i]..breaks[0][i + 1] etc.
+    breaks : three increasing sequences
+        Coordinates of the grid planes along x, y, z.
+    k : int
+        Subdivisions of each cell side along each of its two directions.
+
+    Returns
+    -------
+    vertices : (nv, 3) float
+    faces : (nf, 3) int
+
+    """
+    breaks = [np.asarray(b, dtype=float) for b in breaks]
+    index, vertices, faces = {}, [], []
+
+    def vertex(key):   # key: integer grid coordinates in units of 1 / k of a cell
+        if key not in index:
+            index[key] = len(vertices)
+            vertices.append([np.interp(key[a] / k, np.arange(len(breaks[a])), breaks[a])
+                             for a in range(3)])
+        return index[key]
+
+    for cell in sorted(cells):
+        for axis, side in itertools.product(range(3), (0, 1)):
+            other = list(cell)
+            other[axis] += 1 if side else -1
+            if tuple(other) in cells:
+                continue
+            u, w = (axis + 1) % 3, (axis + 2) % 3     # e_u x e_w = e_axis
+            base = [c * k for c in cell]
+            base[axis] += side * k
+            for s, t in itertools.product(range(k), range(k)):
+                corner = []
+                for du, dw in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                    key = list(base)
+                    key[u] += s + du
+                    key[w] += t + dw
+                    corner.append(vertex(tuple(key)))
+                a, b, c, d = corner
+                faces += [[a, b, c], [a, c, d]] if side else [[a, c, b], [a, d, c]]
+    return np.array(vertices), np.array(faces)
