@@ -16,7 +16,7 @@ from cage_planner.app.compute_pool import ComputePool, DeadlineExceededError, me
 from cage_planner.app.compute_pool import polyhedron_job, WorkerCrashedError
 from cage_planner.core import find_immobilizing_grasps, GraspRequestError, MeshValidationError
 from cage_planner.core import plan_cage, Polyhedron, SearchLimitError, Tolerances
-from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects import bundled as bundled_meshes, families
 from cage_planner.objects.test_solids import ragged_cup
 import numpy as np
 import pytest
@@ -142,11 +142,13 @@ def test_the_worker_cache_is_bounded_by_count_and_faces(monkeypatch):
 
 
 # ------------------------------------------------- deadlines, fault isolation
-BIG = bundled_meshes.load('pocket_block').subdivide().subdivide().subdivide()  # 2048 faces
+# families.worst_case at 3,000 faces: a search of seconds (a subdivided pocket_block no longer
+# is one: the pipeline's flatten step turns it back into the 32-face block)
+BIG, BIG_GRASP = families.worst_case(3000)
 
 
 def big_job():
-    """Return a search of over ten seconds (the 2048-face pocket block), as raw arrays."""
+    """Return a search of several seconds (worst_case, 3,000 faces), as raw arrays."""
     return mesh_job(np.array(BIG.vertices), np.array(BIG.faces), Tolerances())
 
 
@@ -212,7 +214,7 @@ def test_the_core_gets_the_time_left_as_its_time_limit(monkeypatch):
 
 
 def test_killing_one_worker_fails_only_its_query(pool2):
-    p1, p2 = bundled_meshes.BUNDLED['pocket_block'].demo_grasp
+    p1, p2 = BIG_GRASP
     doomed = pool2.plan(big_job(), p1, p2, deadline=time.monotonic() + 60.0)
     wait_for(lambda: pool2.busy_pids())
     pid, = pool2.busy_pids()
@@ -337,7 +339,6 @@ LONG_SEARCH_FACES = 3000
 
 @pytest.fixture(scope='module')
 def long_search():
-    from cage_planner.objects import families
     mesh, grasp = families.worst_case(LONG_SEARCH_FACES)
     return polyhedron_job(Polyhedron.from_trimesh(mesh)), grasp
 

@@ -18,7 +18,7 @@ import time
 
 from cage_planner.core import find_immobilizing_grasps, MeshValidationError, plan_cage
 from cage_planner.core import Polyhedron
-from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects import bundled as bundled_meshes, families
 from cage_planner.objects.test_solids import pit_bracket, ragged_cup
 from cage_planner.ros import conversions
 from cage_planner.ros.node import build_object, CagePlannerNode, check_max_results, DropMonitor
@@ -92,18 +92,20 @@ def unrepairable():
 
 LONG = 'pocket_block'  # deep pits: the caging set holds most pairs of pit features
 
-
-@pytest.fixture(scope='module')
-def big_pockets():
-    """Subdivide pocket_block three times (2048 faces): a search of over ten seconds."""
-    return mesh_msg(bundled_meshes.load(LONG).subdivide().subdivide().subdivide(),
-                    'big_pockets')
+# Long searches: families.worst_case (a subdivided pocket_block no longer is one: the
+# pipeline's flatten step turns it back into the 32-face block)
 
 
 @pytest.fixture(scope='module')
-def medium_pockets():
-    """Subdivide pocket_block twice (512 faces): a search of about a second."""
-    return mesh_msg(bundled_meshes.load(LONG).subdivide().subdivide(), 'medium_pockets')
+def big_search():
+    """families.worst_case at 3,000 faces: a search of several seconds; (mesh, grasp)."""
+    return families.worst_case(3000)
+
+
+@pytest.fixture(scope='module')
+def medium_search():
+    """families.worst_case at 1,500 faces: a search of about a second; (mesh, grasp)."""
+    return families.worst_case(1500)
 
 
 # --------------------------------------------------- plain units (no rclpy)
@@ -424,14 +426,15 @@ def test_time_limit_exceeded(make_harness):
     assert harness.call(harness.compute, compute_request(name)).success
 
 
-def test_two_concurrent_clients(shared, medium_pockets):
-    shared.publish_and_wait(medium_pockets)
+def test_two_concurrent_clients(shared, medium_search):
+    mesh, grasp = medium_search
+    shared.publish_and_wait(mesh_msg(mesh, 'medium_search'))
     shared.publish_and_wait(mesh_msg('crossed_grooves'))
     other = shared.new_client(ComputeCagingSets, 'compute_caging_sets')
     # A first call completes the matching of the new client's response reader,
     # so that the timing below measures the node, not DDS discovery.
     assert shared.call(other, compute_request('crossed_grooves')).success
-    slow = shared.compute.call_async(compute_request(LONG, 'medium_pockets'))
+    slow = shared.compute.call_async(compute_request('medium_search', grasp=grasp))
     fast = other.call_async(compute_request('crossed_grooves'))
     shared.executor.spin_until_future_complete(fast, timeout_sec=TIMEOUT_SEC)
     assert fast.done() and fast.result().success
@@ -440,19 +443,20 @@ def test_two_concurrent_clients(shared, medium_pockets):
     assert slow.done() and slow.result().success, slow.result().message
     _, expected = core_result('crossed_grooves')
     assert fast.result().result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
-    assert slow.result().result.object_id == 'medium_pockets'
-    _, expected = core_result(LONG)  # subdividing changes no opening
+    assert slow.result().result.object_id == 'medium_search'
+    expected = plan_cage(Polyhedron.from_trimesh(mesh), *grasp)
     assert slow.result().result.maximal.max_opening == pytest.approx(expected.maximal.sigma)
     shared.client_node.destroy_client(other)
 
 
-def test_subscription_receives_during_a_long_request(shared, big_pockets):
-    # The search needs over ten seconds: it runs into the 2 s limit.
-    shared.publish_and_wait(big_pockets)
+def test_subscription_receives_during_a_long_request(shared, big_search):
+    # The search needs several seconds: it runs into the 2 s limit.
+    mesh, grasp = big_search
+    shared.publish_and_wait(mesh_msg(mesh, 'big_search'))
     shared.node.set_parameters([Parameter('time_limit', value=2.0)])
     try:
         started = time.monotonic()
-        future = shared.compute.call_async(compute_request(LONG, 'big_pockets'))
+        future = shared.compute.call_async(compute_request('big_search', grasp=grasp))
         time.sleep(0.2)  # the request is sent by call_async; let the search start
         stored_while_running = 0
         while not future.done() and stored_while_running < 3:
