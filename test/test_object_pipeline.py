@@ -371,9 +371,9 @@ def test_report_is_json_and_text():
     import json
     prepared = prepare_object(*soup(box((0, 0, 0)), box((0.5, 0.3, 0.2))))
     data = json.loads(json.dumps(prepared.report.to_dict()))
-    assert [s['name'] for s in data['steps']] == ['units', 'validate', 'normalise', 'pieces',
-                                                    'holes', 'orient', 'union', 'clean',
-                                                    'flatten', 'validate']
+    assert [s['name'] for s in data['steps']] == ['units', 'validate', 'normalise',
+                                                    'tjunctions', 'pieces', 'holes', 'orient',
+                                                    'union', 'clean', 'flatten', 'validate']
     assert str(prepared.report).splitlines()[0].startswith('units: ')
 
 
@@ -391,3 +391,80 @@ def test_prepare_time_on_a_5k_face_multi_piece_object():
     print(f'prepare_object on {len(faces)} faces, 4 pieces: {elapsed:.3f} s')
     assert len(prepared.bodies) == 1
     assert elapsed < 30.0  # shared 2-core machine: a loose bound, the figure is printed
+
+
+# -- T-junctions ------------------------------------------------------------------------------
+def t_junction_box():
+    """
+    A unit box whose +x face has a vertex m in the middle of its edge shared with the +z face.
+
+    The +z face is the box's two triangles (one of them has the whole edge); the +x face is
+    cut into three triangles through m: the mesh is open along a crack from one end of the
+    edge through m to the other, as when a CAD exporter triangulates faces independently.
+    """
+    box = trimesh.creation.box()
+    vertices, faces = np.array(box.vertices), [f for f in box.faces.tolist()]
+    on_x = [f for f in faces if all(vertices[i, 0] > 0.4 for i in f)]
+    ring = sorted({i for f in on_x for i in f})
+    top = [i for i in ring if vertices[i, 2] > 0]                 # the shared edge's ends
+    m = len(vertices)
+    vertices = np.vstack([vertices, vertices[top].mean(axis=0)])
+    bottom = [i for i in ring if vertices[i, 2] < 0]
+    # the +x face as a fan about its lower corner b0 through m, wound outward (+x)
+    b0, b1 = sorted(bottom, key=lambda i: vertices[i, 1])
+    t0, t1 = sorted(top, key=lambda i: vertices[i, 1])
+    # counter-clockwise seen from +x: b0 (y-, z-) -> b1 (y+, z-) -> t1 (y+, z+) -> t0 (y-, z+)
+    fan = [[b0, b1, t1], [b0, t1, m], [b0, m, t0]]
+    faces = [f for f in faces if f not in on_x] + fan
+    return vertices, np.array(faces), m
+
+
+def test_a_t_junction_crack_is_closed_and_its_vertex_flattened():
+    vertices, faces, m = t_junction_box()
+    with pytest.raises(MeshValidationError):
+        Polyhedron.from_arrays(vertices, faces)          # open along the crack
+    prepared = prepare_object(vertices, faces)
+    assert counts(prepared, 'tjunctions') == {'junction_vertices': 1, 'split_faces': 1,
+                                             'refused_faces': 0}
+    message, = prepared.report.step('tjunctions').messages
+    assert f'input vertices {m};' in message
+    assert counts(prepared, 'holes')['holes'] == 0
+    # m is then the midpoint of a straight box edge: a crease vertex, removed
+    assert counts(prepared, 'flatten')['removed_crease'] == 1
+    body = prepared.bodies[0]
+    assert (body.n_vertices, body.n_faces) == (8, 12)
+    assert body.trimesh.volume == pytest.approx(1.0, rel=VOLUME_RTOL)
+
+
+def test_a_crack_with_vertices_on_both_sides_is_closed():
+    # both sides of the crack carry a vertex the other lacks (at 1/3 and 2/3 of the edge)
+    vertices, faces, m = t_junction_box()
+    t0, t1 = (i for i in range(8) if vertices[i, 0] > 0 and vertices[i, 2] > 0)
+    vertices[m] = vertices[t0] + (vertices[t1] - vertices[t0]) / 3
+    n = len(vertices)
+    vertices = np.vstack([vertices, vertices[t0] + 2 * (vertices[t1] - vertices[t0]) / 3])
+    # split the +z triangle holding edge t0-t1 at the new vertex n
+    for k, f in enumerate(faces.tolist()):
+        if t0 in f and t1 in f and all(vertices[i, 2] > 0.4 for i in f):
+            apex = next(i for i in f if i not in (t0, t1))
+            first, second = (t0, t1) if f[(f.index(t0) + 1) % 3] == t1 else (t1, t0)
+            faces[k] = [first, n, apex]
+            faces = np.vstack([faces, [n, second, apex]])
+            break
+    prepared = prepare_object(vertices, faces)
+    assert counts(prepared, 'tjunctions')['junction_vertices'] == 2
+    body = prepared.bodies[0]
+    assert (body.n_vertices, body.n_faces) == (8, 12)
+    assert body.trimesh.volume == pytest.approx(1.0, rel=VOLUME_RTOL)
+
+
+def test_a_vertex_off_the_edge_is_no_junction_the_gap_is_a_hole():
+    # m moved out by 10 weld tolerances: no T-junction, the gap is a small planar triangle,
+    # which the holes step caps (with a fan about its centroid, which flatten then removes)
+    vertices, faces, m = t_junction_box()
+    vertices[m, 0] += 10 * weld_length(vertices)
+    prepared = prepare_object(vertices, faces)
+    assert counts(prepared, 'tjunctions')['junction_vertices'] == 0
+    assert counts(prepared, 'holes')['filled'] == 1
+    assert counts(prepared, 'flatten')['removed_planar'] == 1
+    assert prepared.bodies[0].n_vertices == 9

@@ -12,6 +12,11 @@ each step did:
 2. ``normalise``: weld vertices by position within the weld tolerance
    (texture seams), drop degenerate, duplicate and unreferenced elements,
    and cancel coincident opposite faces (two pieces glued along a face).
+2b. ``tjunctions``: close the cracks of T-junctions (:mod:`t_junctions`): an
+   open edge passing through another open edge's vertex (within the weld
+   tolerance) is split there, its face re-triangulated in its plane, so
+   independently triangulated neighbouring faces (CAD exports) meet edge
+   to edge.
 3. ``pieces``: split into shells connected by shared edges (pieces that
    share only a vertex or an edge are separate shells: the vertex is copied
    per fan of faces).
@@ -32,7 +37,7 @@ each step did:
 7. ``clean``: weld what the union leaves (near-duplicate vertices, tiny
    edges: collapsed onto their first vertex, moving the surface by less
    than the tolerance), drop the faces that degenerate.
-8. ``flatten``: remove flat vertices (:mod:`flat_vertices`): a vertex whose
+7b. ``flatten``: remove flat vertices (:mod:`flat_vertices`): a vertex whose
    triangles all lie in one plane (a fan centre, a subdivision point
    inside a face), or in two planes with the vertex on their straight
    crease (a subdivided edge's midpoint), is no corner of the solid; its
@@ -42,7 +47,7 @@ each step did:
    flipped or zero-area triangle is skipped: the vertex stays, counted
    and named. So coplanar triangles meet only at the solid's own corners
    and edges, as Section II's convex faces need.
-9. ``validate``: :meth:`Polyhedron.from_arrays` on each body, largest first.
+8. ``validate``: :meth:`Polyhedron.from_arrays` on each body, largest first.
 
 A mesh that already is one valid closed polyhedron without a flat vertex
 is passed through :meth:`Polyhedron.from_arrays` unchanged (same
@@ -73,6 +78,7 @@ import trimesh
 from .exceptions import GraspRequestError, MeshValidationError
 from .flat_vertices import describe as describe_flatten, flatten
 from .polyhedron import Polyhedron
+from .t_junctions import split_t_junctions
 from .tolerances import TOL, Tolerances
 
 #: Metres per unit of each accepted ``units`` name.
@@ -264,6 +270,8 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
         raise MeshValidationError('normalise: all vertices coincide: the mesh has no extent')
     mesh, step = normalise(vertices, faces, tol, size)
     steps.append(step)
+    mesh, step = close_t_junctions(mesh, tol, size)
+    steps.append(step)
     shells, step = split_pieces(mesh)
     steps.append(step)
     shells, step = fill_holes(shells, tol, size)
@@ -446,6 +454,41 @@ def normalise(vertices, faces, tol: Tolerances, size: float) -> tuple:
               'glued_faces': glued, 'unreferenced_vertices': unreferenced,
               'vertices': len(mesh.vertices), 'faces': len(mesh.faces)}
     return mesh, StepReport('normalise', counts, tuple(messages))
+
+
+def close_t_junctions(mesh: _Mesh, tol: Tolerances, size: float) -> tuple:
+    """
+    Split open edges at the open vertices on them (:func:`t_junctions.split_t_junctions`).
+
+    A vertex within ``tol.weld * size`` of an open edge (and farther than
+    that from its ends) splits it; the edge's face is re-triangulated.
+
+    Returns
+    -------
+    mesh : _Mesh
+        With the cracks closed (a split face's pieces keep its input number).
+    step : StepReport
+        Counts: ``junction_vertices``, ``split_faces``, ``refused_faces``.
+
+    """
+    result = split_t_junctions(mesh.vertices, mesh.faces, tol.weld * size)
+    messages = []
+    if len(result.split_faces):
+        messages.append(
+            f'closed T-junction cracks: split {len(result.split_faces)} faces at '
+            f'{len(result.junctions)} vertices lying on their open edges (input vertices '
+            f'{_some(mesh.vertex_origin[result.junctions])}; input faces '
+            f'{_some(mesh.face_origin[result.split_faces])})')
+        mesh = _Mesh(mesh.vertices, result.faces, mesh.vertex_origin,
+                     mesh.face_origin[result.face_index])
+    if len(result.refused_faces):
+        messages.append(f'{len(result.refused_faces)} faces with vertices on their open edges '
+                        'could not be split (input faces '
+                        f'{_some(mesh.face_origin[result.refused_faces])})')
+    counts = {'junction_vertices': len(result.junctions),
+              'split_faces': len(result.split_faces),
+              'refused_faces': len(result.refused_faces)}
+    return mesh, StepReport('tjunctions', counts, tuple(messages))
 
 
 def split_pieces(mesh: _Mesh) -> tuple:
