@@ -309,3 +309,22 @@ def test_random_blocks_in_random_poses_flatten_to_their_corners(shape, seed, k):
 def test_remove_flat_vertices_honours_a_zero_tolerance_on_exact_input():
     vertices, faces = voxel_block(BOX, ([0, 1], [0, 1], [0, 1]), k=2)
     assert len(remove_flat_vertices(vertices, faces, 0.0).vertices) == 8   # exact planes
+
+
+def test_a_flattened_body_that_would_not_validate_is_left_as_it_was(monkeypatch):
+    # a stand-in for an unforeseen failure: the flattened mesh loses a face (not closed)
+    import dataclasses
+    from cage_planner.core import object_pipeline
+    real = object_pipeline.flatten
+
+    def broken(vertices, faces, tol, size, max_rounds=10_000):
+        result = real(vertices, faces, tol, size, max_rounds)
+        return dataclasses.replace(result, faces=result.faces[:-1])
+
+    monkeypatch.setattr(object_pipeline, 'flatten', broken)
+    vertices, faces = fan_box()
+    prepared = prepare_object(vertices, faces)
+    assert np.array_equal(prepared.bodies[0].faces, faces)      # the valid input, unchanged
+    step = prepared.report.step('flatten')
+    assert step.counts['bodies_left_as_they_were'] == 1
+    assert step.messages[-1].startswith('body 0: without its 6 flat vertices it would not be')

@@ -617,7 +617,8 @@ def remove_flat_vertices(vertices, faces, tolerance: float, area_eps: float = 0.
 
 
 # ------------------------------------------------------------ pipeline use
-def flatten(vertices, faces, tol: Tolerances = TOL, size: float | None = None) -> FlattenResult:
+def flatten(vertices, faces, tol: Tolerances = TOL, size: float | None = None,
+            max_rounds: int = 10_000) -> FlattenResult:
     """
     Remove flat vertices with the pipeline's tolerances (``flatten`` step).
 
@@ -635,13 +636,16 @@ def flatten(vertices, faces, tol: Tolerances = TOL, size: float | None = None) -
     size : float, optional
         Length the tolerances are relative to (the object's bounding-box
         diagonal); default this mesh's own.
+    max_rounds : int
+        As :func:`remove_flat_vertices` (0: remove nothing).
 
     """
     vertices = np.asarray(vertices, dtype=np.float64)
     if size is None:
         size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     return remove_flat_vertices(vertices, faces, tol.hole_plane * size,
-                                area_eps=tol.area * size ** 2, angle=tol.flat_angle)
+                                area_eps=tol.area * size ** 2, angle=tol.flat_angle,
+                                max_rounds=max_rounds)
 
 
 def describe(results, tolerance: float, shown: int = 5) -> tuple:

@@ -259,7 +259,7 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
         if not (step.counts['removed_planar'] or step.counts['removed_crease']):
             steps.append(StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
                 'already one closed polyhedron: passed through unchanged',)))
-            steps += [step] if step.counts['kept_unsafe'] else []
+            steps += [step] if step.messages else []
             return PreparedObject([body], PipelineReport(tuple(steps)), units, factor)
         steps.append(StepReport('validate', {'valid_as_given': 1}, (
             'already one closed polyhedron, with flat vertices: flattening',)))
@@ -771,15 +771,22 @@ def flatten_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
     -------
     bodies : list of _Mesh
         Without their removable flat vertices (a body with none is returned
-        as it is).
+        as it is, and so is one whose flattened mesh would not validate).
     step : StepReport
         Counts: ``removed_planar``, ``removed_crease``, ``kept_unsafe``,
-        ``vertices``, ``faces``, ``max_move`` (m).
+        ``vertices``, ``faces``, ``max_move`` (m), ``bodies_left_as_they_were``.
 
     """
-    out, results = [], []
-    for body in bodies:
+    out, results, left = [], [], []
+    for index, body in enumerate(bodies):
         result = flatten(body.vertices, body.faces, tol, size)
+        if result.n_removed:
+            try:  # a flattened body that would not validate is left as it was
+                Polyhedron.from_arrays(result.vertices, result.faces, tol=tol)
+            except MeshValidationError as exc:
+                left.append(f'body {index}: without its {result.n_removed} flat vertices it '
+                            f'would not be a valid polyhedron ({exc}): left as it was')
+                result = flatten(body.vertices, body.faces, tol, size, max_rounds=0)
         results.append((result, body.vertex_origin))
         if not result.n_removed:
             out.append(body)
@@ -789,7 +796,8 @@ def flatten_bodies(bodies: list, tol: Tolerances, size: float) -> tuple:
         out.append(_Mesh(result.vertices, result.faces, body.vertex_origin[result.vertex_index],
                          face_origin))
     counts, messages = describe_flatten(results, tol.hole_plane * size)
-    return out, StepReport('flatten', counts, messages)
+    counts['bodies_left_as_they_were'] = len(left)
+    return out, StepReport('flatten', counts, messages + tuple(left))
 
 
 def _valid_mesh(body: Polyhedron, vertices) -> _Mesh:
