@@ -44,7 +44,7 @@ import threading
 import time
 
 from cage_planner.core import find_immobilizing_grasps, plan_cage, Polyhedron
-from cage_planner.objects import bundled as bundled_meshes
+from cage_planner.objects import bundled as bundled_meshes, families
 from cage_planner.objects.test_solids import ragged_cup
 from cage_planner.ros import conversions
 from cage_planner_interfaces.msg import ObjectMesh
@@ -363,11 +363,19 @@ def bad_requests(clients):
     return f'{len(cases)} failed with their reason; max_results 2**32-1 gave every grasp'
 
 
+#: Faces of the long requests (families.worst_case: seconds of search).
+LONG_FACES = 3000
+
+
 def killed_worker(clients, node):
     """Kill the worker of a long request while another runs; return the outcome."""
-    big = bundled_meshes.load('pocket_block').subdivide().subdivide().subdivide()
+    # a search of seconds (a subdivided pocket_block no longer is one: the object
+    # pipeline's flatten step turns it back into the 32-face block)
+    big, (p1, p2) = families.worst_case(LONG_FACES)
     medium_name = 'dimpled_dumbbell'
-    long_future = clients.compute[0].call_async(compute_request('pocket_block', big))
+    long_future = clients.compute[0].call_async(ComputeCagingSets.Request(
+        finger1=conversions.array_to_point(p1), finger2=conversions.array_to_point(p2),
+        object=mesh_msg(big, 'worst_case')))
     deadline = time.monotonic() + 10.0
     busy = set()
     while len(busy) != 1 and time.monotonic() < deadline:
@@ -402,8 +410,8 @@ def killed_worker(clients, node):
 
 
 def deadline_answer(clients, node, slack):
-    """Run find on a 2,048-face mesh with a 0.5 s limit; return the answer's latency."""
-    big = bundled_meshes.load('pocket_block').subdivide().subdivide().subdivide()
+    """Run find on a 3,000-face mesh with a 0.5 s limit; return the answer's latency."""
+    big, _ = families.worst_case(LONG_FACES)
     request = FindImmobilizingGrasps.Request(object=mesh_msg(big, 'big'))
     before = worker_pids(node.pid)
     clients.set_time_limit(0.5)
