@@ -3,8 +3,9 @@ Benchmark of the node's responsiveness while a long query runs.
 
 Starts the cage_planner node in-process (a MultiThreadedExecutor in a
 thread, as ``main`` does), sends one long ``compute_caging_sets`` request
-(pocket_block subdivided three times: 2,048 faces, a search that runs into
-its time limit), and while it runs publishes small objects on ``objects``
+(``families.worst_case`` at 3,000 faces, a search that runs into its time
+limit; a subdivided pocket_block no longer is one: the object pipeline's
+flatten step turns it back into the 32-face block), and while it runs publishes small objects on ``objects``
 one after the other, recording for each the time from ``publish`` to the
 object being stored (the subscription callback done). It also times a short
 request sent during the long one.
@@ -40,7 +41,7 @@ import time
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cage_planner.objects import bundled as bundled_meshes  # noqa: E402
+from cage_planner.objects import bundled as bundled_meshes, families  # noqa: E402
 from cage_planner.ros import conversions  # noqa: E402
 from cage_planner.ros.node import CagePlannerNode, executor_threads  # noqa: E402
 from cage_planner_interfaces.msg import ObjectMesh  # noqa: E402
@@ -52,7 +53,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Header  # noqa: E402
 
-LONG = 'pocket_block'
+LONG_FACES = 3000
 SHORT = 'crossed_grooves'
 LATCHED = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -63,8 +64,8 @@ def mesh_msg(mesh, object_id):
                                           object_id)
 
 
-def request(name, object_id):
-    p1, p2 = bundled_meshes.BUNDLED[name].demo_grasp
+def request(name, object_id, grasp=None):
+    p1, p2 = bundled_meshes.BUNDLED[name].demo_grasp if grasp is None else grasp
     return ComputeCagingSets.Request(object_id=object_id, finger1=conversions.array_to_point(p1),
                                      finger2=conversions.array_to_point(p2))
 
@@ -96,7 +97,7 @@ def measure(worker_processes, seconds):
     compute = client_node.create_client(ComputeCagingSets, 'compute_caging_sets')
     try:
         assert compute.wait_for_service(timeout_sec=30.0)
-        big = bundled_meshes.load(LONG).subdivide().subdivide().subdivide()
+        big, long_grasp = families.worst_case(LONG_FACES)
         objects.publish(mesh_msg(big, 'big'))
         objects.publish(mesh_msg(bundled_meshes.load(SHORT), SHORT))
         spin_until(client, lambda: node.has_object('big') and node.has_object(SHORT))
@@ -104,7 +105,7 @@ def measure(worker_processes, seconds):
         spin_until(client, warm.done)
 
         started = time.monotonic()
-        long_query = compute.call_async(request(LONG, 'big'))
+        long_query = compute.call_async(request(SHORT, 'big', long_grasp))
         time.sleep(0.2)
         short_started = time.monotonic()
         short_query = compute.call_async(request(SHORT, SHORT))

@@ -328,3 +328,28 @@ def test_a_flattened_body_that_would_not_validate_is_left_as_it_was(monkeypatch)
     step = prepared.report.step('flatten')
     assert step.counts['bodies_left_as_they_were'] == 1
     assert step.messages[-1].startswith('body 0: without its 6 flat vertices it would not be')
+
+
+def test_a_subdivided_crossed_grooves_block_searches_like_the_block(tmp_path, capsys):
+    # subdivided twice (576 triangles): flattened back to the block's 20 corners, the same
+    # hand-derived cage (sigma_0 = 0.022 m, sigma_max = 0.030 m), and about the block's 14
+    # search steps (308 unflattened); the faces' diagonals may differ from the block's own
+    from cage_planner.app import cli
+    from cage_planner.core import plan_cage
+    from cage_planner.objects import bundled
+    block = bundled.load('crossed_grooves')
+    grasp = bundled.BUNDLED['crossed_grooves'].demo_grasp
+    fine = block.subdivide().subdivide()
+    body = prepare_object(np.array(fine.vertices), np.array(fine.faces)).bodies[0]
+    assert (body.n_vertices, body.n_faces) == (20, 36)
+    result = plan_cage(body, *grasp)
+    assert result.immobilizing.distance == pytest.approx(bundled.CROSSED_GROOVES.sigma_0,
+                                                         abs=1e-12)
+    assert result.maximal.sigma == pytest.approx(bundled.CROSSED_GROOVES.sigma_max, abs=1e-12)
+    assert result.steps <= 16
+    # the command line shows the step (feature numbers are the flattened mesh's)
+    path = tmp_path / 'fine.obj'
+    fine.export(path)
+    assert cli.main(['solve', str(path), '--grasp', *[str(c) for p in grasp for c in p]]) == 0
+    out = capsys.readouterr().out
+    assert 'pipeline: flatten: removed 270 flat vertices (180 inside a planar face' in out

@@ -160,7 +160,8 @@ def _title(loaded, body=None) -> str:
     lines = [loaded.describe()]
     if body is not None and len(loaded.bodies) > 1:
         lines.append(f'the grasp is on body {body}')
-    if not loaded.prepared.report.step('validate').counts.get('valid_as_given', 0):
+    steps = [step.name for step in loaded.prepared.report.steps]
+    if steps != ['units', 'validate']:  # repaired, or flattened (feature numbers changed)
         lines += [f'  pipeline: {line}' for line in loaded.prepared.report.lines()]
     return '\n'.join(lines)
 
