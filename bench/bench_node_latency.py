@@ -5,10 +5,10 @@ Starts the cage_planner node in-process (a MultiThreadedExecutor in a
 thread, as ``main`` does), sends one long ``compute_caging_sets`` request
 (``families.worst_case`` at 3,000 faces, a search that runs into its time
 limit; a subdivided pocket_block no longer is one: the object pipeline's
-flatten step turns it back into the 32-face block), and while it runs publishes small objects on ``objects``
-one after the other, recording for each the time from ``publish`` to the
-object being stored (the subscription callback done). It also times a short
-request sent during the long one.
+flatten step turns it back into the 32-face block), and while it runs
+publishes small objects on ``objects`` one after the other, recording for
+each the time from ``publish`` to the object being stored (the subscription
+callback done). It also times a short request sent during the long one.
 
 Two configurations in the same run:
 

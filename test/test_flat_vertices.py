@@ -81,7 +81,8 @@ def hausdorff(a, b, samples=20_000, seed=0):
     pa, _ = trimesh.sample.sample_surface(ma, samples, seed=seed)
     pb, _ = trimesh.sample.sample_surface(mb, samples, seed=seed + 1)
     pa, pb = np.vstack([pa, ma.vertices]), np.vstack([pb, mb.vertices])
-    return max(float(mb.nearest.on_surface(pa)[1].max()), float(ma.nearest.on_surface(pb)[1].max()))
+    return max(float(mb.nearest.on_surface(pa)[1].max()),
+               float(ma.nearest.on_surface(pb)[1].max()))
 
 
 # ------------------------------------------------------------------ blocks
