@@ -354,3 +354,22 @@ def test_a_subdivided_crossed_grooves_block_searches_like_the_block(tmp_path, ca
     assert cli.main(['solve', str(path), '--grasp', *[str(c) for p in grasp for c in p]]) == 0
     out = capsys.readouterr().out
     assert 'pipeline: flatten: removed 270 flat vertices (180 inside a planar face' in out
+
+
+def test_a_float32_stl_export_of_a_rotated_subdivided_block_flattens_to_its_corners(tmp_path):
+    # STL stores float32: the points of a face or an edge are coplanar or collinear only to
+    # ~1e-6 of the size here (a 3 cm part 30 cm from the origin); the ear clipper treats
+    # points that close to a line as collinear, so no sliver is made along the creases
+    from cage_planner.core.object_pipeline import prepare_mesh_file
+    cells = {(0, 0, 0), (1, 0, 0), (0, 1, 0)}
+    vertices, faces = voxel_block(cells, ([0, 0.01, 0.03], [0, 0.02, 0.03], [0, 0.015]), 12)
+    motion = Rotation.from_euler('xyz', [0.3, 0.5, 0.7]).as_matrix()
+    vertices = vertices @ motion.T + [0.1, 0.2, 0.3]
+    path = tmp_path / 'block.stl'
+    trimesh.Trimesh(vertices, faces, process=False).export(path)
+    prepared = prepare_mesh_file(path)
+    body = prepared.bodies[0]
+    assert (body.n_vertices, body.n_faces) == (12, 20)
+    assert prepared.report.step('flatten').counts['kept_unsafe'] == 0
+    assert body.trimesh.volume == pytest.approx(0.03 * 0.03 * 0.015 - 0.02 * 0.01 * 0.015,
+                                                rel=1e-5)

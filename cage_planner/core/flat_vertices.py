@@ -61,6 +61,15 @@ from .tolerances import TOL, Tolerances
 #: plane test proper is the height test against ``tolerance``.
 PLANE_ANGLE = TOL.flat_angle
 
+#: Largest difference (radians) of a fan's total turn from 2 pi (planar) or of each
+#: half-fan's from pi (crease).
+SWEEP = 1e-3
+
+#: A new triangle's smallest height must exceed this fraction of the tolerance
+#: (no slivers: float32 and scan noise put "collinear" points on a crease up to
+#: ~1e-6 of the size apart, and such points are never ear tips).
+SLIVER = 0.1
+
 #: Ear clipping tests this many concave vertices one by one, more with arrays.
 _VECTOR_TEST = 48
 
@@ -247,9 +256,12 @@ def _classify(vertices, cross, face_error, tolerance, cv, cx, cy, cf, group, swi
     n_switch = np.bincount(cv[switch], minlength=n_v)
     fan_error = np.zeros(n_v)
     np.maximum.at(fan_error, cv, face_error[cf])
-    planar = one_plane & ~negative & (np.abs(swept[:, 0] - 2 * np.pi) < 1e-6)
+    # a star-shaped fan turns once (2 pi); a crease's half-fans each turn about pi, less
+    # or more by the angle under which the vertex's offset from the crease segment is seen
+    # (measured exactly by the line test below; float32 noise makes ~1e-6 rad of it)
+    planar = one_plane & ~negative & (np.abs(swept[:, 0] - 2 * np.pi) < SWEEP)
     crease = (two_planes & ~negative & (n_switch == 2)
-              & (np.abs(swept - np.pi) < 1e-6).all(axis=1))
+              & (np.abs(swept - np.pi) < SWEEP).all(axis=1))
     # the crease segment: the two neighbours where the runs meet
     line = np.full(n_v, np.inf)
     sw = np.flatnonzero(switch & crease[cv])
@@ -273,7 +285,7 @@ def _cross(o, a, b):
     return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
 
 
-def ear_clip(points, forbidden=None):
+def ear_clip(points, forbidden=None, height=0.0):
     """
     Triangulate a simple counter-clockwise polygon by ear clipping, best ear first.
 
@@ -284,6 +296,13 @@ def ear_clip(points, forbidden=None):
     forbidden : callable (i, j) -> bool, optional
         A diagonal between polygon vertices ``i`` and ``j`` that must not be
         made (an edge the mesh already has).
+    height : float
+        Slivers: a triangle is made only if its smallest height (twice its
+        area over its longest side) exceeds this (a length; 0: only float
+        noise, :data:`COLLINEAR`, counts as degenerate); a vertex nearer
+        than this to the line through its neighbours is no ear tip, and one
+        nearer than this to an ear's triangle blocks it. Scanned and
+        float32 data put "collinear" points that far apart.
 
     Returns
     -------
@@ -306,16 +325,26 @@ def ear_clip(points, forbidden=None):
     xs, ys = [p[0] for p in pts], [p[1] for p in pts]
     diam2 = (max(xs) - min(xs)) ** 2 + (max(ys) - min(ys)) ** 2
     eps = COLLINEAR * diam2
+
+    def fat(pa, pb, pc):
+        """Whether the triangle is counter-clockwise and no sliver."""
+        longest = math.sqrt(max((pa[0] - pb[0]) ** 2 + (pa[1] - pb[1]) ** 2,
+                                (pb[0] - pc[0]) ** 2 + (pb[1] - pc[1]) ** 2,
+                                (pc[0] - pa[0]) ** 2 + (pc[1] - pa[1]) ** 2))
+        return _cross(pa, pb, pc) > max(eps, height * longest)
+
     if n < 3:
         return None
     if n == 3:
-        return [(0, 1, 2)] if _cross(*pts) > eps else None
+        return [(0, 1, 2)] if fat(*pts) else None
     prev = [(i - 1) % n for i in range(n)]
     nxt = [(i + 1) % n for i in range(n)]
     alive = [True] * n
 
     def convex(i):
-        return _cross(pts[prev[i]], pts[i], pts[nxt[i]]) > eps
+        pa, pb, pc = pts[prev[i]], pts[i], pts[nxt[i]]
+        base = math.sqrt((pc[0] - pa[0]) ** 2 + (pc[1] - pa[1]) ** 2)
+        return _cross(pa, pb, pc) > max(eps, height * base)
 
     concave = {i for i in range(n) if not convex(i)}
     # many concave vertices: test them with arrays, not one by one
@@ -324,30 +353,34 @@ def ear_clip(points, forbidden=None):
     mask[list(concave)] = True
 
     def holds_concave(a, b, c, pa, pb, pc):
-        """Whether a concave vertex other than a, b, c lies in or on triangle (a, b, c)."""
+        """Whether a concave vertex other than a, b, c lies in, on or near triangle (a, b, c)."""
+        # margins: the cross product of an edge with a point is its length times the distance
+        mab = eps + height * math.sqrt((pb[0] - pa[0]) ** 2 + (pb[1] - pa[1]) ** 2)
+        mbc = eps + height * math.sqrt((pc[0] - pb[0]) ** 2 + (pc[1] - pb[1]) ** 2)
+        mca = eps + height * math.sqrt((pa[0] - pc[0]) ** 2 + (pa[1] - pc[1]) ** 2)
         if len(concave) <= _VECTOR_TEST:
             for j in concave:
                 if j == a or j == c or j == b:
                     continue
                 p = pts[j]
-                if (_cross(pa, pb, p) >= -eps and _cross(pb, pc, p) >= -eps
-                        and _cross(pc, pa, p) >= -eps):
+                if (_cross(pa, pb, p) >= -mab and _cross(pb, pc, p) >= -mbc
+                        and _cross(pc, pa, p) >= -mca):
                     return True
             return False
         js = np.flatnonzero(mask)
         js = js[(js != a) & (js != b) & (js != c)]
         qx, qy = px[js], py[js]
-        inside = (((pb[0] - pa[0]) * (qy - pa[1]) - (pb[1] - pa[1]) * (qx - pa[0]) >= -eps)
-                  & ((pc[0] - pb[0]) * (qy - pb[1]) - (pc[1] - pb[1]) * (qx - pb[0]) >= -eps)
-                  & ((pa[0] - pc[0]) * (qy - pc[1]) - (pa[1] - pc[1]) * (qx - pc[0]) >= -eps))
+        inside = (((pb[0] - pa[0]) * (qy - pa[1]) - (pb[1] - pa[1]) * (qx - pa[0]) >= -mab)
+                  & ((pc[0] - pb[0]) * (qy - pb[1]) - (pc[1] - pb[1]) * (qx - pb[0]) >= -mbc)
+                  & ((pa[0] - pc[0]) * (qy - pc[1]) - (pa[1] - pc[1]) * (qx - pc[0]) >= -mca))
         return bool(inside.any())
 
     def ear(i):
         a, c = prev[i], nxt[i]
         pa, pb, pc = pts[a], pts[i], pts[c]
-        area = _cross(pa, pb, pc)
-        if area <= eps:
+        if not fat(pa, pb, pc):
             return None
+        area = _cross(pa, pb, pc)
         if forbidden is not None and forbidden(a, c):
             return None
         if holds_concave(a, i, c, pa, pb, pc):
@@ -390,7 +423,7 @@ def ear_clip(points, forbidden=None):
             push(j)
     i = next(k for k in range(n) if alive[k])
     last = (prev[i], i, nxt[i])
-    if _cross(pts[last[0]], pts[last[1]], pts[last[2]]) <= eps:
+    if not fat(pts[last[0]], pts[last[1]], pts[last[2]]):
         return None
     triangles.append(last)
     return triangles
@@ -420,9 +453,9 @@ def _normal3(p, q, r):
 class _Round:
     """One round's removals on the current mesh (private)."""
 
-    def __init__(self, points, faces, fans, edges, area_eps):
+    def __init__(self, points, faces, fans, edges, area_eps, sliver):
         self.points, self.faces, self.fans = points, faces, fans
-        self.edges, self.area_eps = edges, area_eps
+        self.edges, self.area_eps, self.sliver = edges, area_eps, sliver
         self.made = set()            # faces made this round, as sorted vertex triples
         self.n_v = len(points)
         self.cx = fans.corner_x.tolist()
@@ -456,11 +489,17 @@ class _Round:
         points = [((q[0] - cx) * u[0] + (q[1] - cy) * u[1] + (q[2] - cz) * u[2],
                    (q[0] - cx) * w[0] + (q[1] - cy) * w[1] + (q[2] - cz) * w[2]) for q in p]
         forbidden = (lambda i, j: self._key(polygon[i], polygon[j]) in self.edges)
-        tris = ear_clip(points, forbidden)
+        tris = ear_clip(points, forbidden, self.sliver)
         if tris is None:
             # tell a forbidden diagonal from a hole that cannot be clipped at all
-            return None, ('duplicate_edge' if ear_clip(points) is not None
+            return None, ('duplicate_edge' if ear_clip(points, None, self.sliver) is not None
                           else 'no_triangulation')
+        # the ears must tile the polygon: their areas add up to its own (no overlap)
+        area = 0.5 * sum(points[i - 1][0] * points[i][1] - points[i][0] * points[i - 1][1]
+                         for i in range(len(points)))
+        ears = 0.5 * sum(_cross(points[a], points[b], points[c]) for a, b, c in tris)
+        if not abs(ears - area) <= 1e-9 * abs(area):
+            return None, 'no_triangulation'
         out = []
         for a, b, c in tris:
             n = _normal3(p[a], p[b], p[c])
@@ -577,7 +616,7 @@ def remove_flat_vertices(vertices, faces, tolerance: float, area_eps: float = 0.
         chosen = _independent(candidates, fans, unsafe)
         if not chosen:
             break
-        work = _Round(points, faces, fans, _edge_keys(faces, n_v), area_eps)
+        work = _Round(points, faces, fans, _edge_keys(faces, n_v), area_eps, SLIVER * tolerance)
         dead = np.zeros(len(faces), dtype=bool)
         new_faces, new_error = [], []
         for v in chosen:

@@ -140,7 +140,8 @@ def split_t_junctions(vertices, faces, tolerance: float) -> JunctionResult:
         u /= np.linalg.norm(u)
         w = np.cross(normal, u)
         centred = p - p.mean(axis=0)
-        triangles = ear_clip(np.column_stack([centred @ u, centred @ w]))
+        # the points on an edge are collinear within the tolerance: never ear tips
+        triangles = ear_clip(np.column_stack([centred @ u, centred @ w]), height=tolerance)
         if triangles is None:
             refused.append(f)
             continue
