@@ -289,8 +289,8 @@ def test_noise_below_the_tolerance_is_flattened_within_it():
 # ------------------------------------------------------------- properties
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(shape=st.sampled_from(sorted(CORNERS)), seed=st.integers(0, 2 ** 32 - 1),
-       k=st.integers(1, 4))
-def test_random_blocks_in_random_poses_flatten_to_their_corners(shape, seed, k):
+       k=st.integers(1, 4), float32=st.booleans())
+def test_random_blocks_in_random_poses_flatten_to_their_corners(shape, seed, k, float32):
     cells, corners = CORNERS[shape]
     rng = np.random.default_rng(seed)
     extent = np.array([max(c[a] for c in cells) + 2 for a in range(3)])
@@ -300,10 +300,16 @@ def test_random_blocks_in_random_poses_flatten_to_their_corners(shape, seed, k):
     exact = volume(vertices, faces)
     motion = Rotation.random(random_state=rng.integers(2 ** 32)).as_matrix()
     vertices = vertices @ motion.T + rng.uniform(-10, 10, 3)
+    if float32:   # as an STL file stores them
+        vertices = vertices.astype(np.float32).astype(np.float64)
     result = flatten(vertices, faces)
     assert len(result.vertices) == corners
     assert result.n_kept == 0
-    assert volume(result.vertices, result.faces) == pytest.approx(exact, rel=1e-9)
+    # the volume moves by at most the surface area times the surface's move (the bound)
+    area = trimesh.Trimesh(vertices, faces, process=False).area
+    moved = abs(volume(result.vertices, result.faces) - volume(vertices, faces))
+    assert moved <= area * result.deviation + 1e-12 * abs(exact)
+    assert volume(vertices, faces) == pytest.approx(exact, rel=1e-5 if float32 else 1e-9)
     Polyhedron.from_arrays(result.vertices, result.faces)
 
 
