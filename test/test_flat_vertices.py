@@ -155,8 +155,11 @@ def test_a_sphere_and_a_prism_without_flat_vertices_are_unchanged():
         assert np.array_equal(result.vertices, mesh.vertices)
 
 
-def test_a_cylinder_loses_only_its_two_cap_centres():
-    cylinder = trimesh.creation.cylinder(radius=0.2, height=1.0, sections=32)  # fan caps
+@pytest.mark.parametrize('sections', [32, 2000])
+def test_a_cylinder_loses_only_its_two_cap_centres(sections):
+    # 2,000 sections: the rim bends by ~1e-6 per vertex, less than the sliver height, so its
+    # ears are all slivers: unavoidable, the cap is clipped down to float noise instead
+    cylinder = trimesh.creation.cylinder(radius=0.2, height=1.0, sections=sections)
     result = flatten(cylinder.vertices, cylinder.faces)
     centres = np.flatnonzero(np.linalg.norm(cylinder.vertices[:, :2], axis=1) < 1e-12)
     assert sorted(result.removed_planar) == sorted(centres) and len(centres) == 2

@@ -67,7 +67,9 @@ SWEEP = 1e-3
 
 #: A new triangle's smallest height must exceed this fraction of the tolerance
 #: (no slivers: float32 and scan noise put "collinear" points on a crease up to
-#: ~1e-6 of the size apart, and such points are never ear tips).
+#: ~1e-6 of the size apart, and such points are never ear tips). Only a hole
+#: that cannot be ear-clipped so (a convex polygon of many nearly collinear
+#: sides, such as a finely divided circle) is clipped down to float noise.
 SLIVER = 0.1
 
 #: Ear clipping tests this many concave vertices one by one, more with arrays.
@@ -490,9 +492,11 @@ class _Round:
                    (q[0] - cx) * w[0] + (q[1] - cy) * w[1] + (q[2] - cz) * w[2]) for q in p]
         forbidden = (lambda i, j: self._key(polygon[i], polygon[j]) in self.edges)
         tris = ear_clip(points, forbidden, self.sliver)
+        if tris is None:  # slivers where unavoidable (a finely divided convex hole)
+            tris = ear_clip(points, forbidden)
         if tris is None:
             # tell a forbidden diagonal from a hole that cannot be clipped at all
-            return None, ('duplicate_edge' if ear_clip(points, None, self.sliver) is not None
+            return None, ('duplicate_edge' if ear_clip(points) is not None
                           else 'no_triangulation')
         # the ears must tile the polygon: their areas add up to its own (no overlap)
         area = 0.5 * sum(points[i - 1][0] * points[i][1] - points[i][0] * points[i - 1][1]
