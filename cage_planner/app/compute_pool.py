@@ -79,8 +79,11 @@ from ..core import Tolerances
 from ..core.immobilizing import find_grasps_on_bodies
 from ..core.object_pipeline import body_of_grasp
 
-#: Modules the forkserver imports once, before it forks any worker.
-PRELOAD = ['cage_planner.core', 'cage_planner.app.compute_pool']
+#: Modules the forkserver imports once, before it forks any worker: what a worker uses
+#: (:mod:`cage_planner.app.worker_preload`: the core, this module, scipy, rtree, trimesh's
+#: ray casts, the compiled kernels when numba's cache holds them), so a first query pays no
+#: import.
+PRELOAD = ['cage_planner.app.worker_preload']
 
 #: Polyhedra a worker keeps by key (feature tables and ray index warm),
 #: at most WORKER_CACHE_SIZE of them and WORKER_CACHE_FACES faces in all
@@ -196,10 +199,7 @@ def _worker_bodies(job):
     if job.vertices is None:
         raise RuntimeError(f'worker has no polyhedron {job.key} and the job carries no arrays')
     if job.validated:
-        vertices, faces = job.vertices, job.faces
-        vertices.setflags(write=False)
-        faces.setflags(write=False)
-        bodies = [Polyhedron(vertices, faces, job.tol)]
+        bodies = [Polyhedron.prevalidated(job.vertices, job.faces, job.tol)]
     else:
         bodies = prepare_object(job.vertices, job.faces, tol=job.tol).bodies
     with _worker_lock:
@@ -207,7 +207,7 @@ def _worker_bodies(job):
         _worker_polyhedra.move_to_end(job.key)
         while len(_worker_polyhedra) > 1 and (
                 len(_worker_polyhedra) > WORKER_CACHE_SIZE
-                or sum(b.n_faces for held in _worker_polyhedra.values() for b in held)
+                or sum(len(b.faces) for held in _worker_polyhedra.values() for b in held)
                 > WORKER_CACHE_FACES):
             _worker_polyhedra.popitem(last=False)
     return bodies
@@ -231,6 +231,26 @@ def _time_left(deadline):
 def _ready():
     """Do nothing: a job that shows a worker is up."""
     return True
+
+
+#: Modules that cost a tenth of a second or more to import (test/test_startup.py).
+HEAVY_MODULES = ('dask', 'distributed', 'llvmlite', 'manifold3d', 'matplotlib', 'networkx',
+                 'numba', 'PIL', 'rclpy', 'rtree', 'scipy', 'shapely', 'trimesh')
+
+
+def loaded_modules():
+    """
+    Return the heavy top-level modules imported in this process, sorted.
+
+    :data:`HEAVY_MODULES`, and ``'kernels'`` when the compiled search
+    kernels are loaded. A job (``pool.submit(loaded_modules)``) shows what a
+    worker starts with.
+    """
+    import sys
+    names = {m.split('.')[0] for m in sys.modules} & set(HEAVY_MODULES)
+    if 'cage_planner.core.kernels' in sys.modules:
+        names.add('kernels')
+    return sorted(names)
 
 
 class _Channel:
@@ -301,7 +321,7 @@ def run_find(job, max_results, options, deadline=None):
 def run_validate(job, deadline=None):
     """Worker side of :meth:`ComputePool.validate`: (vertices, faces) counts once valid."""
     bodies = _worker_bodies(job)
-    return sum(b.n_vertices for b in bodies), sum(b.n_faces for b in bodies)
+    return sum(b.n_vertices for b in bodies), sum(len(b.faces) for b in bodies)
 
 
 def _worker_main(conn):

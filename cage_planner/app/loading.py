@@ -7,6 +7,13 @@ object pipeline (:mod:`cage_planner.core.object_pipeline`: units, weld,
 pieces, holes, orientation, union, clean, validation), so a multi-piece,
 seamed or millimetre mesh is planned on as the solid it describes. A mesh
 that already is one valid polyhedron passes through unchanged.
+
+A bundled single solid in metres skips the pipeline's validation, which
+needs scipy (its import alone is 0.3 s, most of what ``solve`` took): its
+arrays are fixed, and test/test_startup.py checks that :func:`bundled_solid`
+gives exactly what ``prepare_object`` gives for each (the same arrays and
+polygon faces, the same report), as a worker trusts a validated polyhedron
+(``Polyhedron.prevalidated``).
 """
 
 from __future__ import annotations
@@ -15,10 +22,9 @@ import argparse
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from ..core import CagePlannerError, Polyhedron
-from ..core.object_pipeline import prepare_mesh_file, prepare_object, PreparedObject, UNITS
+from ..core import CagePlannerError, Polyhedron, TOL
+from ..core.object_pipeline import (convert_units, PipelineReport, prepare_mesh_file,
+                                    prepare_object, PreparedObject, StepReport, UNITS)
 from ..objects import bundled
 
 
@@ -46,7 +52,8 @@ class LoadedObject:
 
     def describe(self) -> str:
         """Return one line: name, bodies, their sizes, the unit."""
-        sizes = ', '.join(f'{b.n_vertices} vertices, {b.n_faces} faces' for b in self.bodies)
+        sizes = ', '.join(f'{b.n_vertices} vertices, {len(b.faces)} triangles, '
+                          f'{b.n_faces} faces' for b in self.bodies)
         unit = self.prepared.input_unit
         scaled = '' if unit == 'm' and self.prepared.factor == 1.0 else (
             f'; input in {unit}, x{self.prepared.factor:g} to metres')
@@ -57,7 +64,8 @@ class LoadedObject:
         """Return the JSON form: name, unit, bodies and the pipeline report."""
         return {'name': self.name, 'unit': 'm', 'input_unit': self.prepared.input_unit,
                 'factor': self.prepared.factor,
-                'bodies': [{'vertices': b.n_vertices, 'faces': b.n_faces}
+                'bodies': [{'vertices': b.n_vertices, 'triangles': len(b.faces),
+                            'faces': b.n_faces}
                            for b in self.bodies],
                 'pipeline': self.prepared.report.to_dict()}
 
@@ -93,10 +101,11 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     path = Path(name)
     if path.is_file():
         prepared = prepare_mesh_file(path, units=args.units, scale=args.scale)
+    elif name in bundled.names() and args.units in (None, 'm') and args.scale == 1.0:
+        prepared = bundled_solid(name)
     elif name in bundled.names() + bundled.piece_names():
-        mesh = bundled.load(name)
-        prepared = prepare_object(np.array(mesh.vertices), np.array(mesh.faces),
-                                  units=args.units or 'm', scale=args.scale)
+        vertices, faces = bundled.arrays(name)  # numpy alone for most (no trimesh import)
+        prepared = prepare_object(vertices, faces, units=args.units or 'm', scale=args.scale)
     else:
         known = ', '.join(bundled.names() + bundled.piece_names())
         raise CagePlannerError(
@@ -105,3 +114,18 @@ def load_object(args: argparse.Namespace) -> LoadedObject:
     if getattr(args, 'save_mesh', None):
         prepared.write(args.save_mesh)
     return loaded
+
+
+def bundled_solid(name: str) -> PreparedObject:
+    """
+    Return what ``prepare_object`` gives for bundled single solid ``name``, in metres.
+
+    Its pass-through (one valid closed polyhedron, unchanged), without
+    validating again (module doc): no scipy, no trimesh import.
+    """
+    vertices, faces = bundled.arrays(name)
+    _, units = convert_units('m', 1.0)
+    validate = StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
+        'already one closed polyhedron: passed through unchanged',))
+    return PreparedObject([Polyhedron.prevalidated(vertices, faces, TOL)],
+                          PipelineReport((units, validate)), 'm', 1.0)

@@ -265,12 +265,13 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     -1 if max_steps is None else max_steps,
                     0 if deadline is None and progress is None else YIELD_EVERY,
                     at_minimum is not None,
-                    state.per_node], dtype=np.int64)
+                    state.per_node, state.max_pairs], dtype=np.int64)
     geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
     reported, peak = 0, 0.0  # for progress: pops already scanned for their largest opening
     while True:
         status, state.h, state.seen, state.ptab, *x = kernels.run(
-            state.floats, state.ints, state.inc_ptr, state.inc_faces, graph.tunnel_nodes(), geo,
+            state.floats, state.ints, *state.polygon, state.inc_ptr, state.inc_faces,
+            graph.tunnel_nodes(), geo,
             cfg, state.h, st, state.seen, state.ptab, *state.x)
         state.x = x_nodes, x_d, x_parent, x_min = tuple(x)
         if status in (kernels.DONE, kernels.ESCAPED):
@@ -336,6 +337,35 @@ def warm_up() -> None:
     start = graph.key(1, 2)
     best_first_search(graph, start, graph.record(start).d, engine='compiled',
                       at_minimum=lambda key, d: [])
+
+
+def load_cached_kernels() -> bool:
+    """
+    Load the compiled engine when numba's cache holds it, without compiling; True if loaded.
+
+    For processes that fork workers (``app/worker_preload.py``): with the
+    kernels loaded, ``engine='auto'`` searches compiled from the first pop
+    and no worker pays numba's import. When the cache lacks the main loop
+    (or numba is missing) nothing is compiled (about 10 s) and the kernels
+    module is unloaded again, so ``'auto'`` still hands over after
+    :data:`HANDOFF` pops; numba itself may stay imported.
+    """
+    if importlib.util.find_spec('numba') is None:
+        return False
+    name = f'{__package__}.kernels'
+    loaded = name in sys.modules
+    from . import kernels
+    try:  # numba's own check: its index for this source (a stale one reads as empty)
+        cached = bool(kernels.run._cache._cache_file._load_index())
+    except Exception:  # noqa: B902  numba internals of another version: do not guess
+        cached = False
+    if not cached:
+        if not loaded:
+            sys.modules.pop(name, None)
+            vars(sys.modules[__package__]).pop('kernels', None)
+        return False
+    warm_up()
+    return True
 
 
 def _lowest_neighbour(graph: SearchGraph, node: int, d: float, eps: float, at_minimum,
