@@ -98,7 +98,7 @@ def test_a_fan_triangulated_box_becomes_8_vertices_and_12_triangles():
     assert [s.name for s in prepared.report.steps] == ['units', 'validate', 'flatten',
                                                         'validate']
     body = prepared.bodies[0]
-    assert (body.n_vertices, body.n_faces) == (8, 12)
+    assert (body.n_vertices, len(body.faces)) == (8, 12)
     assert body.trimesh.volume == pytest.approx(6.0, rel=VOLUME_RTOL)
 
 
@@ -351,7 +351,7 @@ def test_a_subdivided_crossed_grooves_block_searches_like_the_block(tmp_path, ca
     grasp = bundled.BUNDLED['crossed_grooves'].demo_grasp
     fine = block.subdivide().subdivide()
     body = prepare_object(np.array(fine.vertices), np.array(fine.faces)).bodies[0]
-    assert (body.n_vertices, body.n_faces) == (20, 36)
+    assert (body.n_vertices, len(body.faces)) == (20, 36)
     result = plan_cage(body, *grasp)
     assert result.immobilizing.distance == pytest.approx(bundled.CROSSED_GROOVES.sigma_0,
                                                          abs=1e-12)
@@ -378,7 +378,7 @@ def test_a_float32_stl_export_of_a_rotated_subdivided_block_flattens_to_its_corn
     trimesh.Trimesh(vertices, faces, process=False).export(path)
     prepared = prepare_mesh_file(path)
     body = prepared.bodies[0]
-    assert (body.n_vertices, body.n_faces) == (12, 20)
+    assert (body.n_vertices, len(body.faces)) == (12, 20)
     assert prepared.report.step('flatten').counts['kept_unsafe'] == 0
     assert body.trimesh.volume == pytest.approx(0.03 * 0.03 * 0.015 - 0.02 * 0.01 * 0.015,
                                                 rel=1e-5)

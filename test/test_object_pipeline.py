@@ -291,7 +291,7 @@ def test_a_fan_triangulated_cad_block_is_welded_and_rewound():
     # the block's own 8 corners and 12 triangles are left
     flat = counts(prepared, 'flatten')
     assert (flat['removed_planar'], flat['removed_crease'], flat['kept_unsafe']) == (6, 48, 0)
-    assert (prepared.bodies[0].n_vertices, prepared.bodies[0].n_faces) == (8, 12)
+    assert (prepared.bodies[0].n_vertices, len(prepared.bodies[0].faces)) == (8, 12)
 
 
 # -- units, files, URDF -----------------------------------------------------------------------
@@ -432,7 +432,7 @@ def test_a_t_junction_crack_is_closed_and_its_vertex_flattened():
     # m is then the midpoint of a straight box edge: a crease vertex, removed
     assert counts(prepared, 'flatten')['removed_crease'] == 1
     body = prepared.bodies[0]
-    assert (body.n_vertices, body.n_faces) == (8, 12)
+    assert (body.n_vertices, len(body.faces)) == (8, 12)
     assert body.trimesh.volume == pytest.approx(1.0, rel=VOLUME_RTOL)
 
 
@@ -454,7 +454,7 @@ def test_a_crack_with_vertices_on_both_sides_is_closed():
     prepared = prepare_object(vertices, faces)
     assert counts(prepared, 'tjunctions')['junction_vertices'] == 2
     body = prepared.bodies[0]
-    assert (body.n_vertices, body.n_faces) == (8, 12)
+    assert (body.n_vertices, len(body.faces)) == (8, 12)
     assert body.trimesh.volume == pytest.approx(1.0, rel=VOLUME_RTOL)
 
 
