@@ -382,3 +382,20 @@ def test_a_float32_stl_export_of_a_rotated_subdivided_block_flattens_to_its_corn
     assert prepared.report.step('flatten').counts['kept_unsafe'] == 0
     assert body.trimesh.volume == pytest.approx(0.03 * 0.03 * 0.015 - 0.02 * 0.01 * 0.015,
                                                 rel=1e-5)
+
+
+def test_with_polygon_faces_a_subdivided_block_searches_exactly_like_the_block():
+    # issue 8 item 4: flattened, then grouped into convex polygon faces, the twice-subdivided
+    # crossed_grooves block (576 triangles) has the block's 20 vertices and 16 faces and its
+    # search takes the block's own steps and nodes (unflattened: 217 steps)
+    from cage_planner.core import plan_cage
+    from cage_planner.objects import bundled
+    block = bundled.load('crossed_grooves')
+    grasp = bundled.BUNDLED['crossed_grooves'].demo_grasp
+    fine = block.subdivide().subdivide()
+    body = prepare_object(np.array(fine.vertices), np.array(fine.faces)).bodies[0]
+    own = Polyhedron.from_trimesh(block)
+    assert (body.n_vertices, body.n_faces) == (own.n_vertices, own.n_faces) == (20, 16)
+    result, expected = plan_cage(body, *grasp), plan_cage(own, *grasp)
+    assert (result.steps, result.nodes_evaluated) == (expected.steps, expected.nodes_evaluated)
+    assert result.maximal.sigma == pytest.approx(expected.maximal.sigma, abs=1e-15)
