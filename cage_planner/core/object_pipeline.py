@@ -12,6 +12,11 @@ each step did:
 2. ``normalise``: weld vertices by position within the weld tolerance
    (texture seams), drop degenerate, duplicate and unreferenced elements,
    and cancel coincident opposite faces (two pieces glued along a face).
+2b. ``tjunctions``: close the cracks of T-junctions (:mod:`t_junctions`): an
+   open edge passing through another open edge's vertex (within the weld
+   tolerance) is split there, its face re-triangulated in its plane, so
+   independently triangulated neighbouring faces (CAD exports) meet edge
+   to edge.
 3. ``pieces``: split into shells connected by shared edges (pieces that
    share only a vertex or an edge are separate shells: the vertex is copied
    per fan of faces).
@@ -32,11 +37,23 @@ each step did:
 7. ``clean``: weld what the union leaves (near-duplicate vertices, tiny
    edges: collapsed onto their first vertex, moving the surface by less
    than the tolerance), drop the faces that degenerate.
+7b. ``flatten``: remove flat vertices (:mod:`flat_vertices`): a vertex whose
+   triangles all lie in one plane (a fan centre, a subdivision point
+   inside a face), or in two planes with the vertex on their straight
+   crease (a subdivided edge's midpoint), is no corner of the solid; its
+   hole is re-triangulated in its plane(s) by ear clipping, moving the
+   surface by at most ``tol.hole_plane`` of the size (cumulative bound).
+   A removal that would make a duplicate edge, a non-manifold edge, a
+   flipped or zero-area triangle is skipped: the vertex stays, counted
+   and named. So coplanar triangles meet only at the solid's own corners
+   and edges, as Section II's convex faces need.
 8. ``validate``: :meth:`Polyhedron.from_arrays` on each body, largest first.
 
-A mesh that already is one valid closed polyhedron is passed through
-:meth:`Polyhedron.from_arrays` unchanged (same vertices, same faces, same
-order), so every existing answer stays bit-identical.
+A mesh that already is one valid closed polyhedron without a flat vertex
+is passed through :meth:`Polyhedron.from_arrays` unchanged (same
+vertices, same faces, same order), so every existing answer stays
+bit-identical. One with flat vertices goes through ``flatten`` (only) and
+``validate``.
 
 Boolean engine: manifold3d is called directly with ``Mesh64`` (float64)
 rather than through ``trimesh.boolean.union``, whose trimesh 5.2.5 adapter
@@ -55,9 +72,11 @@ from pathlib import Path
 import numpy as np
 
 from .exceptions import GraspRequestError, MeshValidationError
+from .flat_vertices import describe as describe_flatten, flatten
 from .lazy_imports import lazy_function, lazy_module
 from .limits import Limit, never
 from .polyhedron import Polyhedron
+from .t_junctions import split_t_junctions
 from .tolerances import TOL, Tolerances
 
 # scipy and trimesh load on first use: a valid mesh passes through without them
@@ -217,7 +236,8 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     scale : float
         Extra factor applied to ``vertices`` (e.g. a URDF mesh scale).
     tol : Tolerances
-        Tolerances; the pipeline uses ``tol.weld`` and ``tol.hole_plane``.
+        Tolerances; the pipeline uses ``tol.weld``, ``tol.hole_plane`` and
+        ``tol.flat_angle``.
     time_limit : float, optional
         Seconds for the whole pipeline: checked between pieces of work of a
         few milliseconds (per piece, per hole, per pair of pieces snapped,
@@ -246,20 +266,31 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     vertices, faces = _as_arrays(vertices, faces)
     vertices = vertices * factor if factor != 1.0 else vertices
     steps = [step]
+    size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
     try:  # already one valid closed polyhedron: bit-identical pass-through
         body = Polyhedron.from_arrays(vertices, faces, tol=tol, check=check)
     except MeshValidationError as exc:
         steps.append(StepReport('validate', {'valid_as_given': 0},
                                 (f'not one closed polyhedron as given ({exc}): repairing',)))
     else:
-        steps.append(StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
-            'already one closed polyhedron: passed through unchanged',)))
-        return PreparedObject([body], PipelineReport(tuple(steps)), units, factor)
-    size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+        flat, step = flatten_bodies([_valid_mesh(body, vertices)], tol, size, check=check)
+        if not (step.counts['removed_planar'] or step.counts['removed_crease']):
+            steps.append(StepReport('validate', {'valid_as_given': 1, 'bodies': 1}, (
+                'already one closed polyhedron: passed through unchanged',)))
+            steps += [step] if step.messages else []
+            return PreparedObject([body], PipelineReport(tuple(steps)), units, factor)
+        steps.append(StepReport('validate', {'valid_as_given': 1}, (
+            'already one closed polyhedron, with flat vertices: flattening',)))
+        polys, last = validate_bodies(flat, tol, check=check)
+        steps += [step, last]
+        return PreparedObject(polys, PipelineReport(tuple(steps)), units, factor)
     if not size > 0:
         raise MeshValidationError('normalise: all vertices coincide: the mesh has no extent')
     mesh, step = normalise(vertices, faces, tol, size, check=check)
     steps.append(step)
+    mesh, step = close_t_junctions(mesh, tol, size)
+    steps.append(step)
+    check('tjunctions')
     shells, step = split_pieces(mesh, check=check)
     steps.append(step)
     shells, step = fill_holes(shells, tol, size, check=check)
@@ -269,6 +300,8 @@ def prepare_object(vertices, faces, *, units: str = 'm', scale: float = 1.0,
     bodies, step = union_pieces(shells, tol, size, check=check)
     steps.append(step)
     bodies, step = clean_bodies(bodies, tol, size, check=check)
+    steps.append(step)
+    bodies, step = flatten_bodies(bodies, tol, size, check=check)
     steps.append(step)
     polys, step = validate_bodies(bodies, tol, check=check)
     steps.append(step)
@@ -449,6 +482,41 @@ def normalise(vertices, faces, tol: Tolerances, size: float, *, check=never) -> 
               'glued_faces': glued, 'unreferenced_vertices': unreferenced,
               'vertices': len(mesh.vertices), 'faces': len(mesh.faces)}
     return mesh, StepReport('normalise', counts, tuple(messages))
+
+
+def close_t_junctions(mesh: _Mesh, tol: Tolerances, size: float) -> tuple:
+    """
+    Split open edges at the open vertices on them (:func:`t_junctions.split_t_junctions`).
+
+    A vertex within ``tol.weld * size`` of an open edge (and farther than
+    that from its ends) splits it; the edge's face is re-triangulated.
+
+    Returns
+    -------
+    mesh : _Mesh
+        With the cracks closed (a split face's pieces keep its input number).
+    step : StepReport
+        Counts: ``junction_vertices``, ``split_faces``, ``refused_faces``.
+
+    """
+    result = split_t_junctions(mesh.vertices, mesh.faces, tol.weld * size)
+    messages = []
+    if len(result.split_faces):
+        messages.append(
+            f'closed T-junction cracks: split {len(result.split_faces)} faces at '
+            f'{len(result.junctions)} vertices lying on their open edges (input vertices '
+            f'{_some(mesh.vertex_origin[result.junctions])}; input faces '
+            f'{_some(mesh.face_origin[result.split_faces])})')
+        mesh = _Mesh(mesh.vertices, result.faces, mesh.vertex_origin,
+                     mesh.face_origin[result.face_index])
+    if len(result.refused_faces):
+        messages.append(f'{len(result.refused_faces)} faces with vertices on their open edges '
+                        'could not be split (input faces '
+                        f'{_some(mesh.face_origin[result.refused_faces])})')
+    counts = {'junction_vertices': len(result.junctions),
+              'split_faces': len(result.split_faces),
+              'refused_faces': len(result.refused_faces)}
+    return mesh, StepReport('tjunctions', counts, tuple(messages))
 
 
 def split_pieces(mesh: _Mesh, *, check=never) -> tuple:
@@ -739,6 +807,55 @@ def clean_bodies(bodies: list, tol: Tolerances, size: float, *, check=never) -> 
                         f'the union and dropped {dropped} faces that degenerated')
     return out, StepReport('clean', {'collapsed_vertices': collapsed, 'dropped_faces': dropped},
                            tuple(messages))
+
+
+def flatten_bodies(bodies: list, tol: Tolerances, size: float, check=never) -> tuple:
+    """
+    Remove the flat vertices of each body (:func:`flat_vertices.flatten`).
+
+    ``check('flatten')`` runs before each body (the deadline, :mod:`limits`).
+
+    Returns
+    -------
+    bodies : list of _Mesh
+        Without their removable flat vertices (a body with none is returned
+        as it is, and so is one whose flattened mesh would not validate).
+    step : StepReport
+        Counts: ``removed_planar``, ``removed_crease``, ``kept_unsafe``,
+        ``vertices``, ``faces``, ``max_move`` (m), ``bodies_left_as_they_were``.
+
+    """
+    out, results, left = [], [], []
+    for index, body in enumerate(bodies):
+        check('flatten')
+        result = flatten(body.vertices, body.faces, tol, size)
+        if result.n_removed:
+            try:  # a flattened body that would not validate is left as it was
+                Polyhedron.from_arrays(result.vertices, result.faces, tol=tol)
+            except MeshValidationError as exc:
+                left.append(f'body {index}: without its {result.n_removed} flat vertices it '
+                            f'would not be a valid polyhedron ({exc}): left as it was')
+                result = flatten(body.vertices, body.faces, tol, size, max_rounds=0)
+        results.append((result, body.vertex_origin))
+        if not result.n_removed:
+            out.append(body)
+            continue
+        made = result.face_index < 0
+        face_origin = np.where(made, -1, body.face_origin[np.where(made, 0, result.face_index)])
+        out.append(_Mesh(result.vertices, result.faces, body.vertex_origin[result.vertex_index],
+                         face_origin))
+    counts, messages = describe_flatten(results, tol.hole_plane * size)
+    counts['bodies_left_as_they_were'] = len(left)
+    return out, StepReport('flatten', counts, messages + tuple(left))
+
+
+def _valid_mesh(body: Polyhedron, vertices) -> _Mesh:
+    """Return a valid input's polyhedron as a working mesh, vertices mapped to the input's."""
+    if len(body.vertices) == len(vertices) and np.array_equal(body.vertices, vertices):
+        origin = np.arange(len(vertices))
+    else:  # from_arrays dropped unreferenced vertices or merged coincident ones
+        origin = cKDTree(vertices).query(body.vertices)[1]
+    return _Mesh(np.array(body.vertices), np.array(body.faces), origin, np.arange(len(body.faces)))
 
 
 def validate_bodies(bodies: list, tol: Tolerances, *, check=never) -> tuple:
