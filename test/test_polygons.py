@@ -171,3 +171,46 @@ def test_polygon_and_triangle_models_give_the_same_answers(name, vertices, faces
         assert len(CagingGraph(polygons).all_nodes()[0]) < len(CagingGraph(triangles).all_nodes()[0])
     else:
         assert polygons.n_faces == triangles.n_faces
+
+
+def test_a_5120_triangle_box_through_the_pipeline_is_the_box():
+    # issue 8 item 4: a 2 x 2 x 4 block of cells, every cell side split 8 x 8 (40 sides x
+    # 128 = 5,120 triangles), flattened (object pipeline) and grouped, against the same box
+    # as 12 triangles: the same 36 critical points (vertex pairs, hand count above) and the
+    # same search, step for step
+    from cage_planner.core import prepare_object
+    from cage_planner.objects.test_solids import voxel_block
+    breaks = ([0.0, 0.01, 0.02], [0.0, 0.015, 0.03], [0.0, 0.01, 0.02, 0.03, 0.04])
+    cells = {(i, j, k) for i in range(2) for j in range(2) for k in range(4)}
+    vertices, faces = voxel_block(cells, breaks, k=8)
+    assert len(faces) == 5120
+    fine = prepare_object(vertices, faces).bodies[0]
+    corners, quads = box_triangles((0,) * 6)
+    unit = (corners - corners.min(axis=0)) / np.ptp(corners, axis=0)
+    box = Polyhedron.from_arrays(unit * [0.02, 0.03, 0.04], quads)
+    assert (fine.n_vertices, fine.n_edges, fine.n_faces) == (8, 12, 6)
+    assert count_nodes(fine) == count_nodes(box) == {
+        'vertex-vertex': 36, 'vertex-edge': 0, 'vertex-face': 0, 'edge-edge': 0, 'total': 36}
+    grasp = ([0.012, 0.01, 0.04], [0.005, 0.02, 0.0])   # top and bottom faces
+    a, b = plan_cage(fine, *grasp), plan_cage(box, *grasp)
+    assert not a.caged and not b.caged
+    assert a.closed_list_openings == b.closed_list_openings
+    assert (a.steps, a.nodes_evaluated, a.pairs_evaluated) == (
+        b.steps, b.nodes_evaluated, b.pairs_evaluated)
+
+
+def test_a_fan_triangulated_box_through_the_pipeline_is_the_box():
+    from cage_planner.core import prepare_object
+    corners, quads = box_triangles((0,) * 6)
+    vertices, faces = list(corners), []
+    for quad in QUADS:                       # every face a fan of 4 about its centre
+        vertices.append(corners[quad].mean(axis=0))
+        faces += [[quad[k], quad[(k + 1) % 4], len(vertices) - 1] for k in range(4)]
+    fan = prepare_object(np.array(vertices), np.array(faces)).bodies[0]
+    box = Polyhedron.from_arrays(corners, quads)
+    assert (fan.n_vertices, len(fan.faces), fan.n_faces) == (8, 12, 6)
+    assert count_nodes(fan)['total'] == 36
+    grasp = ([0.3, 0.1, 0.25], [-0.2, 0.0, -0.25])
+    a, b = plan_cage(fan, *grasp), plan_cage(box, *grasp)
+    assert (a.steps, a.nodes_evaluated, a.closed_list_openings) == (
+        b.steps, b.nodes_evaluated, b.closed_list_openings)
