@@ -16,8 +16,8 @@ import time
 import numpy as np
 
 from .analysis import analyse_closed_list, ClosedListAnalysis
-from .caging_graph import CagingGraph
-from .critical_points import evaluate_pairs
+from .caging_graph import CagingGraph, NodeRecord
+from .critical_points import evaluate_pairs, NODE_TYPE_NAMES
 from .polyhedron import KIND_NAMES
 from .search import best_first_search, SearchTrace
 from .squeeze import SqueezeResult
@@ -308,9 +308,24 @@ def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> list[Gras
         positions.append(position)
         position = int(trace.parent[position])
     path = [q0]
-    for position in reversed(positions[:-1]):  # positions[-1] is v0 itself
-        path.append(_grasp_near(graph, int(trace.nodes[position]), path[-1]))
+    nodes = [int(trace.nodes[position]) for position in reversed(positions[:-1])]  # not v0
+    for node, record in zip(nodes, _records(graph, nodes)):
+        path.append(_grasp_near(graph, node, path[-1], record))
     return path
+
+
+def _records(graph, nodes: list[int]) -> list:
+    """Return ``graph.record`` of each node: on a CagingGraph from one batch of closed forms."""
+    if not isinstance(graph, CagingGraph) or not nodes:
+        return [graph.record(k) for k in nodes]
+    keys = np.asarray(nodes, dtype=np.int64)
+    x, y = np.divmod(keys, graph.n_features)
+    batch = evaluate_pairs(graph.poly, x, y)   # the same values as one at a time
+    if not batch.valid.all():
+        raise ValueError(f'node {int(keys[~batch.valid][0])} is not a node of G')
+    names = [NODE_TYPE_NAMES[t] for t in batch.node_type.tolist()]
+    return [NodeRecord(k, a, b, name, d, p1, p2) for k, a, b, name, d, p1, p2 in zip(
+        nodes, x.tolist(), y.tolist(), names, batch.d.tolist(), batch.p1, batch.p2)]
 
 
 def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> np.ndarray:
@@ -356,9 +371,9 @@ def _tunnel_report(graph: CagingGraph, tunnel: Tunnel, reference: Grasp) -> dict
             'hit': None if tunnel.hit is None else tunnel.hit.tolist()}
 
 
-def _grasp(graph: CagingGraph, node: int, swapped: bool) -> Grasp:
+def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
     poly = graph.poly
-    record = graph.record(node)
+    record = graph.record(node) if record is None else record
     x, y, a, b = record.x, record.y, record.p1, record.p2
     if swapped:
         x, y, a, b = y, x, b, a
@@ -367,10 +382,10 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool) -> Grasp:
                  (poly.feature_label(x), poly.feature_label(y)), f'{kinds[0]}-{kinds[1]}', node)
 
 
-def _grasp_near(graph: CagingGraph, node: int, reference: Grasp) -> Grasp:
-    """Orient a node so its fingers lie nearest the reference grasp's fingers."""
-    record = graph.record(node)
+def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) -> Grasp:
+    """Orient a node so its fingers lie nearest the reference grasp's (``record``: if known)."""
+    record = graph.record(node) if record is None else record
     a, b = record.p1, record.p2
     direct = np.linalg.norm(a - reference.p1) + np.linalg.norm(b - reference.p2)
     swapped = np.linalg.norm(b - reference.p1) + np.linalg.norm(a - reference.p2)
-    return _grasp(graph, node, bool(swapped < direct))
+    return _grasp(graph, node, bool(swapped < direct), record)

@@ -197,11 +197,11 @@ class Polyhedron:
         return cls.from_trimesh(mesh, tol=tol, max_faces=max_faces)
 
     # ------------------------------------------------------------ sizes, ids
-    @property
+    @cached_property
     def n_vertices(self) -> int:
         return len(self.vertices)
 
-    @property
+    @cached_property
     def n_faces(self) -> int:
         """Return the number of (polygon) faces; ``len(faces)`` counts the triangles."""
         return self.polygons.n_faces
@@ -211,11 +211,11 @@ class Polyhedron:
         """Tell whether every face is a triangle of ``faces`` (the triangle model)."""
         return self.polygon_table is None
 
-    @property
+    @cached_property
     def n_edges(self) -> int:
         return len(self.edges)
 
-    @property
+    @cached_property
     def n_features(self) -> int:
         return self.n_vertices + self.n_edges + self.n_faces
 
@@ -256,14 +256,21 @@ class Polyhedron:
 
     def feature_kind(self, ids) -> np.ndarray:
         """Kind (VERTEX, EDGE, FACE) of global feature ids, shape of ``ids``."""
+        if isinstance(ids, (int, np.integer)):   # one id: no array arithmetic
+            return np.int8(self.kind_of(ids))
         ids = np.asarray(ids)
         return (np.asarray(ids >= self.n_vertices, dtype=np.int8)
                 + np.asarray(ids >= self.n_vertices + self.n_edges, dtype=np.int8))
 
+    def kind_of(self, fid: int) -> int:
+        """Kind (VERTEX, EDGE, FACE) of one global feature id, as an int."""
+        fid = int(fid)
+        return VERTEX if fid < self.n_vertices else (
+            EDGE if fid < self.n_vertices + self.n_edges else FACE)
+
     def feature_label(self, fid: int) -> str:
         """Human-readable name of one global feature id, e.g. ``"edge 12"``."""
-        kind = int(self.feature_kind(fid))
-        return f'{KIND_NAMES[kind]} {self.local_index(fid)}'
+        return f'{KIND_NAMES[self.kind_of(fid)]} {self.local_index(fid)}'
 
     def local_index(self, fid: int) -> int:
         """Index of a global feature id within its own kind's table."""
