@@ -267,17 +267,18 @@ def test_grasps_json_counts_duplicates(capsys):
 
 
 def test_grasps_time_limit_is_partial_with_exit_0(capsys, tmp_path):
-    # the limit covers preparing the object too: a 988-face object passes the
-    # pipeline in milliseconds, its enumeration takes seconds
-    from cage_planner.objects import families
-    mesh, _ = families.worst_case(1000)
-    path = tmp_path / "worst_case.obj"
+    # the limit covers preparing the object too: a scan-like 5,120-face blob passes the
+    # pipeline in a fraction of a second, its enumeration (2,116 minima) takes seconds
+    import numpy as np
+    mesh = trimesh.creation.icosphere(subdivisions=4)
+    mesh.vertices *= 1 + np.random.default_rng(3).uniform(-0.02, 0.02, len(mesh.vertices))[:, None]
+    path = tmp_path / "blob.obj"
     mesh.export(path, digits=17)
-    code, out, _ = run(capsys, "grasps", str(path), "--json", "--time-limit", "0.5")
+    code, out, _ = run(capsys, "grasps", str(path), "--json", "--time-limit", "1.5")
     assert code == 0
     data = json.loads(out)
     assert data["partial"] is True
-    code, out, _ = run(capsys, "grasps", str(path), "--time-limit", "0.5")
+    code, out, _ = run(capsys, "grasps", str(path), "--time-limit", "1.5")
     assert code == 0 and "partial" in out
     _, out, _ = run(capsys, "grasps", "crossed_grooves", "--json")
     assert json.loads(out)["partial"] is False
