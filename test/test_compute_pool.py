@@ -429,3 +429,28 @@ def test_a_cancel_during_the_object_pipeline_stops_it_without_a_kill():
         assert pool.terminated == 0   # stopped by itself, not killed
     finally:
         pool.shutdown(terminate=True)
+
+
+def test_a_cancel_during_the_grasp_enumeration_stops_it_without_a_kill():
+    # issue 9: find_immobilizing_grasps calls the pool's cancel check at every
+    # screening block, plateau, classification and search (a 5,120-face scan-like
+    # blob: 2,116 minima, seconds of work)
+    mesh = trimesh.creation.icosphere(subdivisions=4)
+    mesh.vertices *= 1 + np.random.default_rng(3).uniform(-0.02, 0.02, len(mesh.vertices))[:, None]
+    job = mesh_job(np.array(mesh.vertices), np.array(mesh.faces), Tolerances())
+    pool = ComputePool(1)
+    try:
+        assert pool.validate(job).result(timeout=TIMEOUT)   # prepared and held by the worker
+        for wait in (0.1, 1.0):   # in the screen, then among the searches
+            query = pool.find(job)
+            _wait_for(lambda: pool.busy_pids())
+            time.sleep(wait)
+            asked = time.monotonic()
+            assert pool.cancel(query)
+            with pytest.raises(compute_pool.QueryCancelledError, match='while it ran'):
+                query.result(timeout=30.0)
+            print(f'the enumeration stopped {1000 * (time.monotonic() - asked):.0f} ms '
+                  f'after the cancel ({wait:g} s in)')
+        assert pool.terminated == 0   # stopped by itself, not killed
+    finally:
+        pool.shutdown(terminate=True)

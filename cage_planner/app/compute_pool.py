@@ -62,6 +62,7 @@ is testable without rclpy.
 from collections import deque, OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
+import functools
 import hashlib
 import itertools
 import math
@@ -335,6 +336,9 @@ def run_find(job, max_results, options, deadline=None):
     """Worker side of :meth:`ComputePool.find`: the grasps of every body, ranked together."""
     bodies = _worker_bodies(job, deadline)
     options = dict(options)
+    channel = getattr(_running, 'channel', None)
+    if channel is not None:   # a cancel stops the enumeration by itself (no kill)
+        options['check'] = functools.partial(channel, {})
     left = _time_left(deadline)
     if left is not None:
         given = options.get('time_limit')

@@ -145,7 +145,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
                              prune: bool = True, fast: bool = True,
-                             chunk: int = BLOCK_ELEMENTS) -> 'RankedCages':
+                             chunk: int = BLOCK_ELEMENTS, check=None) -> 'RankedCages':
     """
     All immobilizing grasps of ``poly``, ranked by robustness.
 
@@ -186,6 +186,10 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     chunk : int
         Elements (pairs x directions x corners) per screening block: the
         screen's memory is O(n) tables plus a few arrays of this size.
+    check : callable, optional
+        Called with no argument where the time limit is checked (every
+        screening block, plateau, classification and search); what it
+        raises propagates: a caller's cooperative cancel (the worker pool's).
 
     Returns
     -------
@@ -197,7 +201,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if poly.working is not poly:   # an extreme size or a far frame (polyhedron module doc)
         return _in_working_frame(poly, max_results, time_limit=time_limit, tunnels=tunnels,
                                  min_depth=min_depth, dedupe_copies=dedupe_copies, prune=prune,
-                                 fast=fast, chunk=chunk)
+                                 fast=fast, chunk=chunk, check=check)
     t0 = time.perf_counter()
     deadline = None if time_limit is None else t0 + time_limit
     if min_depth is None:
@@ -212,13 +216,13 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     partial = False
     found: list[_Found] = []
     try:
-        keys, openings = screen_minima(poly, graph, chunk, deadline, prune)
+        keys, openings = screen_minima(poly, graph, chunk, deadline, prune, check=check)
         stats['screened'] = len(keys)
         minima, covered = [], set()
         for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
             if key in covered:
                 continue
-            _check_deadline(deadline, time_limit)
+            _check_deadline(deadline, time_limit, check)
             way_down, plateau = plateau_exit(graph, key, level, eps)
             if way_down is None:
                 minima.append(key)
@@ -227,7 +231,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         if tunnels:
             true_minima = []
             for key in minima:
-                _check_deadline(deadline, time_limit)
+                _check_deadline(deadline, time_limit, check)
                 if not classify_node(graph, key).false_immobilizing:
                     true_minima.append(key)
             stats['false'] = len(minima) - len(true_minima)
@@ -238,6 +242,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         search = _Searches(graph, tunnels, clear if fast else None,
                            defer=fast and max_results is not None, stats=stats)
         for key in minima:
+            if check is not None:
+                check()
             remaining = None if deadline is None else max(0.0, deadline - time.perf_counter())
             if fast:
                 entry = search(key, remaining)
@@ -539,23 +545,24 @@ def dedupe(ranked: list[RankedCage], eps: float) -> list[RankedCage]:
 
 def screen_minima(poly: Polyhedron, graph: CagingGraph | None = None,
                   chunk: int = BLOCK_ELEMENTS, deadline: float | None = None,
-                  prune: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                  prune: bool = True, check=None) -> tuple[np.ndarray, np.ndarray]:
     """
     Keys and openings of the nodes of G that pass the first-order screen.
 
     The order is that of :func:`iter_screened` (kind, then key), and only
     passing nodes are kept: O(n) of them on the meshes measured, never the
-    O(n^2) candidate pairs. ``graph`` is accepted for old callers and unused.
+    O(n^2) candidate pairs. ``graph`` is accepted for old callers and unused;
+    ``check`` as in :func:`iter_screened`.
     """
     keys, openings = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
-    for block_keys, block_d in iter_screened(poly, chunk, deadline, prune):
+    for block_keys, block_d in iter_screened(poly, chunk, deadline, prune, check):
         keys.append(block_keys)
         openings.append(block_d)
     return np.concatenate(keys), np.concatenate(openings)
 
 
 def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
-                  deadline: float | None = None, prune: bool = True):
+                  deadline: float | None = None, prune: bool = True, check=None):
     """
     Yield ``(keys, openings)`` of screened nodes, block by block.
 
@@ -564,7 +571,8 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     order. With ``prune`` each kind is screened tile by tile
     (:func:`_tiled_job`: rows against Morton-ordered tiles of columns, its
     few survivors yielded at the end of the kind); without, as rows against
-    ranges of columns. The deadline is checked before every block of rows
+    ranges of columns. The deadline is checked, and ``check()`` called (a
+    caller's cancel: what it raises propagates), before every block of rows
     (a few milliseconds of work).
 
     *Pruning* (``prune``, exact as a necessary condition). The screen asks,
@@ -616,7 +624,7 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
             yield from _tiled_job(poly, kind, tables[row_kind], tables[col_kind],
                                   row_kind == col_kind, slack, chunk, deadline,
                                   _Exact(poly, rates, kind, row_kind, col_kind, offsets, chunk,
-                                         exact_width))
+                                         exact_width), check)
             continue
         upper = row_kind == col_kind
         t_rows, corners_rows = tables[row_kind]
@@ -627,7 +635,7 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
         exact = _Exact(poly, rates, kind, row_kind, col_kind, offsets, chunk, exact_width)
         start = 0
         while start < n_rows:
-            _check_deadline(deadline, None)
+            _check_deadline(deadline, None, check)
             c0 = start + 1 if upper else 0
             n_c = n_cols - c0
             rows = max(1, chunk // max(1, n_c * width))
@@ -671,7 +679,8 @@ class _Exact:
                    + self.offsets[self.col_kind], d[ok])
 
 
-def _tiled_job(poly, kind, row_table, col_table, upper, slack, chunk, deadline, exact):
+def _tiled_job(poly, kind, row_table, col_table, upper, slack, chunk, deadline, exact,
+               check=None):
     """
     Screen one kind pair (VV, VE, VF or EE) with the pruning bound, tile by tile.
 
@@ -708,7 +717,7 @@ def _tiled_job(poly, kind, row_table, col_table, upper, slack, chunk, deadline, 
     piece = max(1, chunk // (3 * (k_rows + k_cols) + 3 * corners_cols.shape[1] + 16))
     found_keys, found_d = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
     for start in range(0, len(corners_rows), rows):
-        _check_deadline(deadline, None)
+        _check_deadline(deadline, None, check)
         a_ids = np.arange(start, min(len(corners_rows), start + rows))
         t = t_rows[a_ids].reshape(-1, 3)
         bound = np.einsum('rj,tj->rt', t, centre)   # (einsum: BLAS is slow at inner size 3)
@@ -909,7 +918,9 @@ class _RateTables:
         return (rate >= -bound).all(axis=1)
 
 
-def _check_deadline(deadline, time_limit):
+def _check_deadline(deadline, time_limit, check=None):
+    if check is not None:
+        check()   # the caller's cancel first: what it raises propagates
     if deadline is not None and time.perf_counter() > deadline:
         raise SearchLimitError(
             'enumerating immobilizing grasps exceeded the time limit'
