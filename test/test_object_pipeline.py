@@ -531,3 +531,30 @@ def test_a_vertex_off_the_edge_is_no_junction_the_gap_is_a_hole():
     assert counts(prepared, 'holes')['filled'] == 1
     assert counts(prepared, 'flatten')['removed_planar'] == 1
     assert prepared.bodies[0].n_vertices == 9
+
+
+def test_the_unions_faces_and_kept_vertices_name_the_input_ones():
+    # issue 8: messages after the union name the user's faces and vertices; manifold3d
+    # carries each triangle's id through the boolean (face_id), and a vertex the union
+    # kept where an input vertex was names it
+    from cage_planner.core import object_pipeline as pipeline
+    vertices, faces = soup(box((0.0, 0.0, 0.0)), box((0.5, 0.3, 0.2)))
+    mesh, _ = pipeline.normalise(vertices, faces, TOL, 2.0)
+    shells, _ = pipeline.split_pieces(mesh)
+    bodies, _ = pipeline.union_pieces(shells, TOL, 2.0)
+    body, = bodies
+    assert body.unioned and (body.face_origin >= 0).all()
+    # each output triangle lies in the plane of the input face it names
+    tri = body.vertices[body.faces]
+    source = vertices[faces[body.face_origin]]
+    normal = np.cross(source[:, 1] - source[:, 0], source[:, 2] - source[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    heights = np.einsum('tvk,tk->tv', tri - source[:, :1], normal)
+    assert np.abs(heights).max() < 1e-12
+    # each box has exactly one corner inside the other: the other 7 of each keep their
+    # input numbers; the vertices the boolean made (where the surfaces cross) are new
+    kept = body.vertex_origin >= 0
+    np.testing.assert_array_equal(body.vertices[kept], vertices[body.vertex_origin[kept]])
+    assert kept.sum() == 14
+    gaps = np.linalg.norm(body.vertices[~kept][:, None] - vertices[None], axis=2).min(axis=1)
+    assert (gaps > 0).all()

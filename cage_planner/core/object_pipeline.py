@@ -371,6 +371,7 @@ class _Mesh:
     faces: np.ndarray             # (nf, 3) int
     vertex_origin: np.ndarray     # (nv,) int: input vertex, -1 when made here
     face_origin: np.ndarray       # (nf,) int: input face, -1 when made here
+    unioned: bool = False         # output of the boolean union (to be cleaned)
 
     def trimesh(self) -> trimesh.Trimesh:
         return trimesh.Trimesh(self.vertices, self.faces, process=False)
@@ -750,6 +751,8 @@ def union_pieces(shells: list, tol: Tolerances, size: float, *, check=never) -> 
         check('union')
         unioned += len(group)
         parts = _components(merged, check)
+        for part in parts:
+            part.unioned = True
         out = [part for part in parts if _volume(part.vertices, part.faces) > 0]
         voids += len(parts) - len(out)
         bodies.extend(out)
@@ -790,7 +793,7 @@ def clean_bodies(bodies: list, tol: Tolerances, size: float, *, check=never) -> 
     out, collapsed, dropped = [], 0, 0
     for body in bodies:
         check('clean')
-        if (body.face_origin >= 0).all():
+        if not body.unioned and (body.face_origin >= 0).all():
             out.append(body)
             continue
         n_faces = len(body.faces)
@@ -1087,7 +1090,30 @@ def _manifold_union(members) -> _Mesh:
     result = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).to_mesh64()
     vertices = np.array(result.vert_properties, dtype=np.float64)[:, :3]
     faces = np.array(result.tri_verts, dtype=np.int64)
-    return _Mesh(vertices, faces, np.full(len(vertices), -1), np.full(len(faces), -1))
+    return _Mesh(vertices, faces, *_union_origins(members, vertices, faces), unioned=True)
+
+
+def _union_origins(members, vertices, faces) -> tuple:
+    """
+    Return ``(vertex_origin, face_origin)`` of a union's output: the input ones it lies on.
+
+    Found after the boolean, so they do not change it (manifold3d's own
+    face ids would: distinct ids stop it merging coplanar triangles). A
+    triangle of the union lies in an input face, the one nearest its
+    centroid; a vertex the union kept where an input vertex was names it.
+    Made ones, and anything farther than float noise, get -1.
+    """
+    size = float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    shift = np.cumsum([0] + [len(m.vertices) for m in members])[:-1]
+    joined = trimesh.Trimesh(np.concatenate([m.vertices for m in members]),
+                             np.concatenate([m.faces + k for m, k in zip(members, shift)]),
+                             process=False)
+    _, distance, triangle = joined.nearest.on_surface(vertices[faces].mean(axis=1))
+    face_origin = np.concatenate([m.face_origin for m in members])[triangle]
+    face_origin = np.where(distance <= 1e-12 * size, face_origin, -1)
+    distance, index = cKDTree(joined.vertices).query(vertices)
+    vertex_origin = np.concatenate([m.vertex_origin for m in members])[index]
+    return np.where(distance == 0.0, vertex_origin, -1), face_origin
 
 
 def _components(mesh: _Mesh, check=never) -> list:
