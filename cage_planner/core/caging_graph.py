@@ -25,7 +25,8 @@ pairs share one arithmetic (the closed-form kernels of critical_points and
 
 * per polychoron (:meth:`CagingGraph.polychoron_node_lists`, the search's
   hot path): fixed 3 x 3 blocks of per-face tables, one kernel call per kind
-  pair for a whole batch of polychora;
+  pair for a whole batch of polychora (triangle faces; polygon faces,
+  :mod:`polygons`, go through the product of the two faces' closures);
 * per product of stars (:meth:`CagingGraph.neighbours`,
   :meth:`CagingGraph.nodes_among`): a whole neighbourhood in a handful of
   numpy calls.
