@@ -254,7 +254,7 @@ class CagingGraph:
     def face_tables(self) -> '_FaceTables':
         """Return the packed per-face constants of the closed forms (built once)."""
         if self._face_tables is None:
-            self._face_tables = _FaceTables(self.poly)
+            self._face_tables = self.poly.derived('_caging_face_tables', _FaceTables)
         return self._face_tables
 
     def incidence(self) -> tuple[np.ndarray, np.ndarray]:
@@ -271,16 +271,7 @@ class CagingGraph:
 
         """
         if self._incidence is None:
-            poly = self.poly
-            indptr, indices = poly.vertex_faces
-            counts = np.concatenate([np.diff(indptr), np.full(poly.n_edges, 2),
-                                     np.ones(poly.n_faces, dtype=np.int64)])
-            ptr = np.zeros(poly.n_features + 1, dtype=np.int64)
-            np.cumsum(counts, out=ptr[1:])
-            faces = np.concatenate([np.asarray(indices, dtype=np.int64)[indptr[0]:indptr[-1]],
-                                    np.asarray(poly.edge_faces, dtype=np.int64).ravel(),
-                                    np.arange(poly.n_faces, dtype=np.int64)])
-            self._incidence = ptr, faces
+            self._incidence = self.poly.derived('_caging_incidence', _incidence)
         return self._incidence
 
     def tunnel_nodes(self) -> np.ndarray:
@@ -468,6 +459,19 @@ class CagingGraph:
                 ds.append(d)
         key, index = np.unique(np.concatenate(keys), return_index=True)
         return key, np.concatenate(ds)[index]
+
+
+def _incidence(poly: Polyhedron) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`CagingGraph.incidence` of a polyhedron (built once per polyhedron)."""
+    indptr, indices = poly.vertex_faces
+    counts = np.concatenate([np.diff(indptr), np.full(poly.n_edges, 2),
+                             np.ones(poly.n_faces, dtype=np.int64)])
+    ptr = np.zeros(poly.n_features + 1, dtype=np.int64)
+    np.cumsum(counts, out=ptr[1:])
+    faces = np.concatenate([np.asarray(indices, dtype=np.int64)[indptr[0]:indptr[-1]],
+                            np.asarray(poly.edge_faces, dtype=np.int64).ravel(),
+                            np.arange(poly.n_faces, dtype=np.int64)])
+    return ptr, faces
 
 
 def _products(first: list[np.ndarray], second: list[np.ndarray], period: int):

@@ -819,7 +819,7 @@ class LoopState:
             self.max_pairs = 42
         else:
             self.floats, self.ints = np.empty((0, 49)), np.empty((0, 13), dtype=np.int64)
-            self.polygon = polygon_tables(poly)
+            self.polygon = poly.derived('_kernel_polygon_tables', polygon_tables)
             k = int(poly.face_sizes.max())
             self.max_pairs = 4 * k * k + 2 * k
         self.inc_ptr, self.inc_faces = graph.incidence()

@@ -425,6 +425,19 @@ class Polyhedron:
         return np.unique(np.concatenate([self.face_corners[slots], self.face_edge_ids[slots] + nv,
                                          faces + nv + self.n_edges]))
 
+    def derived(self, name: str, build):
+        """
+        Return ``build(self)``, computed once per polyhedron and kept under ``name``.
+
+        For tables other modules derive from the (immutable) polyhedron, e.g.
+        the caging graph's packed face constants: every graph of one object
+        (one per request) then shares them.
+        """
+        value = self.__dict__.get(name)
+        if value is None:
+            value = self.__dict__[name] = build(self)
+        return value
+
     def _require_triangles(self, name: str) -> None:
         if self.polygon_table is not None:
             raise ValueError(f'{name} is a table of the triangle model; this polyhedron has '
