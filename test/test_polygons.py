@@ -63,7 +63,8 @@ def test_every_triangulation_searches_alike():
 
 
 def test_grouping_is_frame_invariant():
-    vertices, faces = bundled.load('crossed_grooves').vertices, bundled.load('crossed_grooves').faces
+    mesh = bundled.load('crossed_grooves')
+    vertices, faces = mesh.vertices, mesh.faces
     base = Polyhedron.from_arrays(vertices, faces)
     assert base.n_faces == 16 and len(base.faces) == 36
     rng = np.random.default_rng(3)

@@ -244,16 +244,18 @@ def polygon_height(poly, point, u, f):
     k (``GeometryTables.corner_width``), the barycentric test's meaning.
     """
     geo, tol = poly.geometry, poly.tol.interior
-    normal = poly.face_normals[f]
-    height = dot(point - geo.face_origin[f], normal)
     sizes = poly.face_sizes[f]
     ok = np.zeros(len(f), dtype=bool)
+    height = np.zeros(len(f))
     small = np.flatnonzero(sizes == 3)
     if len(small):
-        ok[small] = face_height(tol, point[small], u[small], face_data(poly, f[small]))[0]
+        ok[small], height[small] = face_height(tol, point[small], u[small],
+                                               face_data(poly, f[small]))
     big = np.flatnonzero(sizes > 3)
     if len(big):
-        first, size, p, v = poly.face_ptr[f[big]], sizes[big], point[big], u[big]
+        fb = f[big]
+        height[big] = dot(point[big] - geo.face_origin[fb], poly.face_normals[fb])
+        first, size, p, v = poly.face_ptr[fb], sizes[big], point[big], u[big]
         inside = np.ones(len(big), dtype=bool)
         for k in range(int(size.max())):   # faces with fewer corners repeat their last edge
             slot = first + np.minimum(k, size - 1)

@@ -78,6 +78,66 @@ def _key(x, y, n):
 
 
 @njit(cache=True)
+def _edge_edge(ax, ay, az, ux, uy, uz, big_a, a0, a1, cx, cy, cz, vx, vy, vz, big_c, b0, b1,
+               interior, parallel2):
+    """
+    ``(ok, opening)`` of two edges' closest points (``critical_points.edge_parameters``).
+
+    Edge 1 starts at a with vector u, ``|u|^2 = big_a``, ends a0, a1 (vertex
+    ids); edge 2 likewise with c, v, big_c, b0, b1.
+    """
+    upper = 1.0 - interior
+    wx, wy, wz = ax - cx, ay - cy, az - cz
+    big_b = _dot(ux, uy, uz, vx, vy, vz)
+    big_d = _dot(ux, uy, uz, wx, wy, wz)
+    big_e = _dot(vx, vy, vz, wx, wy, wz)
+    den = big_a * big_c - big_b * big_b
+    shared = a0 == b0 or a0 == b1 or a1 == b0 or a1 == b1
+    not_parallel = den > parallel2 * big_a * big_c
+    safe = den if not_parallel else 1.0
+    s = (big_b * big_e - big_c * big_d) / safe
+    t = (big_a * big_e - big_b * big_d) / safe
+    if (not shared and not_parallel and s > interior and s < upper
+            and t > interior and t < upper):
+        dx = (ax + s * ux) - (cx + t * vx)
+        dy = (ay + s * uy) - (cy + t * vy)
+        dz = (az + s * uz) - (cz + t * vz)
+        return True, math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+    return False, 0.0
+
+
+@njit(cache=True)
+def _vertex_edge(px, py, pz, u, sx, sy, sz, vx, vy, vz, inv_length2, e0, e1, interior):
+    """``(ok, opening)`` of vertex u at p and its foot on an edge (``edge_parameter``)."""
+    t = _dot(px - sx, py - sy, pz - sz, vx, vy, vz) * inv_length2
+    if u != e0 and u != e1 and t > interior and t < 1.0 - interior:
+        dx = px - (sx + t * vx)
+        dy = py - (sy + t * vy)
+        dz = pz - (sz + t * vz)
+        return True, math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+    return False, 0.0
+
+
+@njit(cache=True)
+def _in_triangle(rx, ry, rz, e0x, e0y, e0z, e1x, e1y, e1z, g00, g01, g11, inv_det, interior):
+    """Whether the foot of ``origin + r`` lies strictly inside a triangle (``face_height``)."""
+    d20 = _dot(rx, ry, rz, e0x, e0y, e0z)
+    d21 = _dot(rx, ry, rz, e1x, e1y, e1z)
+    beta = (g11 * d20 - g01 * d21) * inv_det
+    gamma = (g00 * d21 - g01 * d20) * inv_det
+    return beta > interior and gamma > interior and 1.0 - beta - gamma > interior
+
+
+@njit(cache=True)
+def _foot_opening(px, py, pz, height, nx, ny, nz):
+    """Return the opening of a point and its foot ``p - height n`` on a face plane."""
+    dx = px - (px - height * nx)
+    dy = py - (py - height * ny)
+    dz = pz - (pz - height * nz)
+    return math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+
+
+@njit(cache=True)
 def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
     """
     Write the nodes on polychoron ``pid``'s boundary into ``keys``, ``d``; return their number.
@@ -105,7 +165,6 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
     i = pid // nf
     j = pid - i * nf
     c = 0
-    upper = 1.0 - interior
     # VV: the corners of face i against those of face j
     for p in range(3):
         for q in range(3):
@@ -122,27 +181,14 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
         big_a = floats[i, 27 + p]
         a0, a1 = ints[i, 7 + p], ints[i, 10 + p]
         for q in range(3):
-            cx, cy, cz = floats[j, 9 + 3 * q], floats[j, 10 + 3 * q], floats[j, 11 + 3 * q]
-            vx, vy, vz = floats[j, 18 + 3 * q], floats[j, 19 + 3 * q], floats[j, 20 + 3 * q]
-            big_c = floats[j, 27 + q]
-            b0, b1 = ints[j, 7 + q], ints[j, 10 + q]
-            wx, wy, wz = ax - cx, ay - cy, az - cz
-            big_b = _dot(ux, uy, uz, vx, vy, vz)
-            big_d = _dot(ux, uy, uz, wx, wy, wz)
-            big_e = _dot(vx, vy, vz, wx, wy, wz)
-            den = big_a * big_c - big_b * big_b
-            shared = a0 == b0 or a0 == b1 or a1 == b0 or a1 == b1
-            not_parallel = den > parallel2 * big_a * big_c
-            safe = den if not_parallel else 1.0
-            s = (big_b * big_e - big_c * big_d) / safe
-            t = (big_a * big_e - big_b * big_d) / safe
-            if (not shared and not_parallel and s > interior and s < upper
-                    and t > interior and t < upper):
-                dx = (ax + s * ux) - (cx + t * vx)
-                dy = (ay + s * uy) - (cy + t * vy)
-                dz = (az + s * uz) - (cz + t * vz)
+            ok, value = _edge_edge(
+                ax, ay, az, ux, uy, uz, big_a, a0, a1,
+                floats[j, 9 + 3 * q], floats[j, 10 + 3 * q], floats[j, 11 + 3 * q],
+                floats[j, 18 + 3 * q], floats[j, 19 + 3 * q], floats[j, 20 + 3 * q],
+                floats[j, 27 + q], ints[j, 7 + q], ints[j, 10 + q], interior, parallel2)
+            if ok:
                 keys[c] = _key(ints[i, 3 + p], ints[j, 3 + q], n)
-                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                d[c] = value
                 c += 1
     for side in range(2):
         fa, fb = (i, j) if side == 0 else (j, i)
@@ -151,16 +197,14 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
             px, py, pz = floats[fa, 3 * p], floats[fa, 3 * p + 1], floats[fa, 3 * p + 2]
             u = ints[fa, p]
             for q in range(3):
-                sx, sy, sz = floats[fb, 9 + 3 * q], floats[fb, 10 + 3 * q], floats[fb, 11 + 3 * q]
-                vx, vy, vz = floats[fb, 18 + 3 * q], floats[fb, 19 + 3 * q], floats[fb, 20 + 3 * q]
-                t = _dot(px - sx, py - sy, pz - sz, vx, vy, vz) * floats[fb, 30 + q]
-                if (u != ints[fb, 7 + q] and u != ints[fb, 10 + q] and t > interior
-                        and t < upper):
-                    dx = px - (sx + t * vx)
-                    dy = py - (sy + t * vy)
-                    dz = pz - (sz + t * vz)
+                ok, value = _vertex_edge(
+                    px, py, pz, u,
+                    floats[fb, 9 + 3 * q], floats[fb, 10 + 3 * q], floats[fb, 11 + 3 * q],
+                    floats[fb, 18 + 3 * q], floats[fb, 19 + 3 * q], floats[fb, 20 + 3 * q],
+                    floats[fb, 30 + q], ints[fb, 7 + q], ints[fb, 10 + q], interior)
+                if ok:
                     keys[c] = u * n + ints[fb, 3 + q]
-                    d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                    d[c] = value
                     c += 1
         # VF: a corner of face fa against face fb (critical_points.face_height)
         ox, oy, oz = floats[fb, 33], floats[fb, 34], floats[fb, 35]
@@ -171,17 +215,12 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
             u = ints[fa, p]
             rx, ry, rz = px - ox, py - oy, pz - oz
             height = _dot(rx, ry, rz, nx, ny, nz)
-            d20 = _dot(rx, ry, rz, floats[fb, 39], floats[fb, 40], floats[fb, 41])
-            d21 = _dot(rx, ry, rz, floats[fb, 42], floats[fb, 43], floats[fb, 44])
-            beta = (g11 * d20 - g01 * d21) * inv_det
-            gamma = (g00 * d21 - g01 * d20) * inv_det
-            if (beta > interior and gamma > interior and 1.0 - beta - gamma > interior
+            if (_in_triangle(rx, ry, rz, floats[fb, 39], floats[fb, 40], floats[fb, 41],
+                             floats[fb, 42], floats[fb, 43], floats[fb, 44], g00, g01, g11,
+                             inv_det, interior)
                     and ints[fb, 0] != u and ints[fb, 1] != u and ints[fb, 2] != u):
-                dx = px - (px - height * nx)
-                dy = py - (py - height * ny)
-                dz = pz - (pz - height * nz)
                 keys[c] = u * n + ints[fb, 6]
-                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
                 c += 1
     # sort by key (insertion sort: at most 42) and drop repeats (the same value)
     for a in range(1, c):
@@ -239,7 +278,6 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
     i = pid // nf
     j = pid - i * nf
     c = 0
-    upper = 1.0 - interior
     for a in range(fptr[i], fptr[i + 1]):       # VV: corners of face i against those of j
         for b in range(fptr[j], fptr[j + 1]):
             dx = pf[a, 0] - pf[b, 0]
@@ -256,27 +294,13 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
         a0, a1 = ei[e1, 0], ei[e1, 1]
         for b in range(fptr[j], fptr[j + 1]):
             e2 = pi[b, 1]
-            cx, cy, cz = ef[e2, 0], ef[e2, 1], ef[e2, 2]
-            vx, vy, vz = ef[e2, 3], ef[e2, 4], ef[e2, 5]
-            big_c = ef[e2, 6]
-            b0, b1 = ei[e2, 0], ei[e2, 1]
-            wx, wy, wz = ax - cx, ay - cy, az - cz
-            big_b = _dot(ux, uy, uz, vx, vy, vz)
-            big_d = _dot(ux, uy, uz, wx, wy, wz)
-            big_e = _dot(vx, vy, vz, wx, wy, wz)
-            den = big_a * big_c - big_b * big_b
-            shared = a0 == b0 or a0 == b1 or a1 == b0 or a1 == b1
-            not_parallel = den > parallel2 * big_a * big_c
-            safe = den if not_parallel else 1.0
-            s = (big_b * big_e - big_c * big_d) / safe
-            t = (big_a * big_e - big_b * big_d) / safe
-            if (not shared and not_parallel and s > interior and s < upper
-                    and t > interior and t < upper):
-                dx = (ax + s * ux) - (cx + t * vx)
-                dy = (ay + s * uy) - (cy + t * vy)
-                dz = (az + s * uz) - (cz + t * vz)
+            ok, value = _edge_edge(ax, ay, az, ux, uy, uz, big_a, a0, a1,
+                                   ef[e2, 0], ef[e2, 1], ef[e2, 2], ef[e2, 3], ef[e2, 4],
+                                   ef[e2, 5], ef[e2, 6], ei[e2, 0], ei[e2, 1], interior,
+                                   parallel2)
+            if ok:
                 keys[c] = _key(nv + e1, nv + e2, n)
-                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                d[c] = value
                 c += 1
     for side in range(2):
         fa, fb = (i, j) if side == 0 else (j, i)
@@ -285,15 +309,12 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
             px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
             for b in range(fptr[fb], fptr[fb + 1]):
                 e = pi[b, 1]
-                sx, sy, sz = ef[e, 0], ef[e, 1], ef[e, 2]
-                vx, vy, vz = ef[e, 3], ef[e, 4], ef[e, 5]
-                t = _dot(px - sx, py - sy, pz - sz, vx, vy, vz) * ef[e, 7]
-                if u != ei[e, 0] and u != ei[e, 1] and t > interior and t < upper:
-                    dx = px - (sx + t * vx)
-                    dy = py - (sy + t * vy)
-                    dz = pz - (sz + t * vz)
+                ok, value = _vertex_edge(px, py, pz, u, ef[e, 0], ef[e, 1], ef[e, 2], ef[e, 3],
+                                         ef[e, 4], ef[e, 5], ef[e, 7], ei[e, 0], ei[e, 1],
+                                         interior)
+                if ok:
                     keys[c] = u * n + nv + e
-                    d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                    d[c] = value
                     c += 1
         ox, oy, oz = ff[fb, 0], ff[fb, 1], ff[fb, 2]   # VF: a corner of fa against fb
         nx, ny, nz = ff[fb, 3], ff[fb, 4], ff[fb, 5]
@@ -304,11 +325,9 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
             rx, ry, rz = px - ox, py - oy, pz - oz
             height = _dot(rx, ry, rz, nx, ny, nz)
             if last - first == 3:   # a triangle: barycentric (critical_points.face_height)
-                d20 = _dot(rx, ry, rz, ff[fb, 6], ff[fb, 7], ff[fb, 8])
-                d21 = _dot(rx, ry, rz, ff[fb, 9], ff[fb, 10], ff[fb, 11])
-                beta = (ff[fb, 14] * d20 - ff[fb, 13] * d21) * ff[fb, 15]
-                gamma = (ff[fb, 12] * d21 - ff[fb, 13] * d20) * ff[fb, 15]
-                ok = (beta > interior and gamma > interior and 1.0 - beta - gamma > interior
+                ok = (_in_triangle(rx, ry, rz, ff[fb, 6], ff[fb, 7], ff[fb, 8], ff[fb, 9],
+                                   ff[fb, 10], ff[fb, 11], ff[fb, 12], ff[fb, 13], ff[fb, 14],
+                                   ff[fb, 15], interior)
                       and pi[first, 0] != u and pi[first + 1, 0] != u and pi[first + 2, 0] != u)
             else:                   # the edge lines (critical_points.polygon_height)
                 ok = True
@@ -319,11 +338,8 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
                         ok = False
                         break
             if ok:
-                dx = px - (px - height * nx)
-                dy = py - (py - height * ny)
-                dz = pz - (pz - height * nz)
                 keys[c] = u * n + nv + ne + fb
-                d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
+                d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
                 c += 1
     order = np.argsort(keys[:c])
     sorted_keys = keys[:c][order]

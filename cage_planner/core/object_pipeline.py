@@ -751,8 +751,6 @@ def union_pieces(shells: list, tol: Tolerances, size: float, *, check=never) -> 
         check('union')
         unioned += len(group)
         parts = _components(merged, check)
-        for part in parts:
-            part.unioned = True
         out = [part for part in parts if _volume(part.vertices, part.faces) > 0]
         voids += len(parts) - len(out)
         bodies.extend(out)
@@ -1121,6 +1119,8 @@ def _components(mesh: _Mesh, check=never) -> list:
     if len(mesh.faces) == 0:
         return []
     shells, _ = split_pieces(mesh, check=lambda _: check('union'))
+    for shell in shells:
+        shell.unioned = mesh.unioned
     return shells
 
 
