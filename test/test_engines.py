@@ -140,7 +140,10 @@ def test_set_order_is_cpythons(seed):
         if seed >= 3:  # colliding low bits: the perturbed probes
             values = values * 4096
         out = np.empty(count, dtype=np.int64)
-        m = kernels.set_order(values, count, out)
+        size = kernels.set_table_size(count)
+        # scratch tables left dirty by an earlier call: set_order clears what it uses
+        table, spare = rng.integers(0, span, size=size), rng.integers(0, span, size=size)
+        m = kernels.set_order(values, count, out, table, spare)
         assert out[:m].tolist() == list(set(values.tolist()))
 
 

@@ -33,9 +33,17 @@ The loop returns to Python (a status code) when a popped node has tunnel
 edges, when a contact-space minimum needs the ``at_minimum`` hook
 (Section IX.E: rare), at ``max_steps`` and every ``yield_every`` pops (the
 time limit). Its state lives in numpy arrays (:class:`LoopState`), grown
-by doubling inside the loop: the heap, open addressing tables for the seen
-set and the polychoron states (8 bytes a slot, at most half full), the
-closed list; no per-node Python objects.
+by doubling inside the loop: the heap, the seen set and the polychoron
+states (bit-group tables: open addressing on ``value >> shift``, a tag and
+a 64-bit word per slot, at most half full: the keys of one node's
+polychora, and the nodes of one polychoron, share few slots and cache
+lines), the closed list; no per-node Python objects.
+
+The helpers called once per push or pop are compiled without numba's
+reference counting (``_nrt=False``: they allocate nothing), and the seen
+test is made before the call to :func:`push`: a call passes every array
+as about seven machine words, and a counted one adds two atomic operations
+per array (measured: a third of the loop's time before).
 
 numba compiles each function once per install into its cache directory
 (``cache=True``): lazily, on the first compiled search, or ahead by
@@ -54,12 +62,19 @@ import numpy as np
 DONE, ESCAPED, EXTRA, MINIMUM, LIMIT, YIELD = range(6)
 
 # st[] slots: the loop's scalar state
-(S_HEAP, S_COUNTER, S_NX, S_SEEN, S_POLY, S_PAIRS, S_STATUS_NODE) = range(7)
-N_SCALARS = 7
+(S_HEAP, S_COUNTER, S_NX, S_SEEN, S_POLY, S_PAIRS, S_STATUS_NODE, S_PGROUPS,
+ S_SGROUPS) = range(9)
+N_SCALARS = 9
 
 EMPTY = -1
-#: A polychoron table slot holds ``pid`` once evaluated, ``pid | PUSHED`` once pushed.
-PUSHED = np.int64(1 << 62)
+#: Polychoron states of :func:`insert_polychora`: evaluated, or evaluated and pushed.
+EVALUATED, PUSHED = 1, 3
+#: The seen set and the polychoron table are bit-group tables: a slot holds a tag
+#: ``value >> shift`` and a 64-bit word of the ``1 << shift`` values sharing it, one
+#: bit each for a node key ``x n + y`` (shift 6: the same x, 64 consecutive y) and two
+#: bits for a polychoron ``i nf + j`` (shift 5). The values of one node's polychora,
+#: and of one polychoron's nodes, share few slots.
+SEEN_SHIFT, POLY_SHIFT = 6, 5
 
 
 # ------------------------------------------------------------ closed forms
@@ -372,11 +387,12 @@ def _set_insert(table, mask, value, check):
 
 
 @njit(cache=True)
-def set_order(values, count, out):
+def set_order(values, count, out, table, spare):
     """
     Write the iteration order of a Python set of ``values[:count]`` into ``out``; return m.
 
-    ``values`` are non-negative ints (so their hash is their value).
+    ``values`` are non-negative ints (so their hash is their value);
+    ``table`` and ``spare`` are scratch of ``set_table_size(count)`` slots.
 
     A port of CPython 3.11's set of small ints (setobject.c): a table of 8
     slots, 10 linear probes then perturbed probing, resized to the next
@@ -384,7 +400,7 @@ def set_order(values, count, out):
     iteration in slot order. test_engines checks it against CPython.
     """
     size = 8
-    table = np.full(size, EMPTY, dtype=np.int64)
+    table[:size] = EMPTY
     used = 0
     for a in range(count):
         value = values[a]
@@ -398,11 +414,11 @@ def set_order(values, count, out):
             new_size = 8
             while new_size <= minused:
                 new_size <<= 1
-            new_table = np.full(new_size, EMPTY, dtype=np.int64)
+            spare[:new_size] = EMPTY
             for e in range(size):
                 if table[e] != EMPTY:
-                    new_table[_set_insert(new_table, new_size - 1, table[e], False)] = table[e]
-            table, size = new_table, new_size
+                    spare[_set_insert(spare, new_size - 1, table[e], False)] = table[e]
+            table, spare, size = spare, table, new_size
     m = 0
     for e in range(size):
         if table[e] != EMPTY:
@@ -411,8 +427,13 @@ def set_order(values, count, out):
     return m
 
 
+def set_table_size(count):
+    """Slots :func:`set_order` may use for ``count`` values (the largest resize, and 8)."""
+    return 8 * max(int(count), 1) + 16
+
+
 @njit(cache=True)
-def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out):
+def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out, table, spare):
     """
     Write the polychora at node ``key``, in ``CagingGraph.polychora`` order, into ``out``.
 
@@ -428,7 +449,7 @@ def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out):
             j = inc_faces[b]
             scratch[c] = i * nf + j if i <= j else j * nf + i
             c += 1
-    return set_order(scratch, c, out)
+    return set_order(scratch, c, out, table, spare)
 
 
 @njit(cache=True)
@@ -475,50 +496,73 @@ def _polygon_star_counts(fid, nv, ne, inc_ptr, inc_faces, fptr, pi):
     return counts
 
 
-# ------------------------------------------------------ hash tables (int64)
+# --------------------------------------------------- bit-group tables (int64)
 @njit(cache=True)
-def _slot(table, value):
-    """Slot of ``value`` in an open addressing table (linear probes), or of the empty end."""
-    mask = len(table) - 1
-    h = np.uint64(value) * np.uint64(0x9E3779B97F4A7C15)
+def _gslot(table, tag):
+    """
+    Slot of ``tag`` in a bit-group table, or of the empty slot where it goes.
+
+    ``table`` is ``2 S`` int64 (S a power of two): slot s has its tag at
+    ``2 s`` (EMPTY if free) and its bits at ``2 s + 1``; linear probes.
+    """
+    mask = (len(table) >> 1) - 1
+    h = np.uint64(tag) * np.uint64(0x9E3779B97F4A7C15)
     i = np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
-    while table[i] != EMPTY and table[i] != value:
+    while table[2 * i] != EMPTY and table[2 * i] != tag:
         i = (i + 1) & mask
     return i
 
 
 @njit(cache=True)
+def _set_bits(table, tag, bits):
+    """OR ``bits`` into the word of ``tag``; return 1 if its slot was new (else 0)."""
+    s = _gslot(table, tag)
+    if table[2 * s] == EMPTY:
+        table[2 * s], table[2 * s + 1] = tag, bits
+        return 1
+    table[2 * s + 1] |= bits
+    return 0
+
+
+@njit(cache=True)
+def regroup(table, slots):
+    """Return the bit-group ``table`` moved into ``slots`` slots (a power of two)."""
+    new = np.full(2 * slots, EMPTY, dtype=np.int64)
+    for e in range(len(table) // 2):
+        if table[2 * e] != EMPTY:
+            s = _gslot(new, table[2 * e])
+            new[2 * s], new[2 * s + 1] = table[2 * e], table[2 * e + 1]
+    return new
+
+
+@njit(cache=True)
+def _seen(seen, key):
+    """Whether node ``key`` is in the seen set."""
+    s = _gslot(seen, key >> SEEN_SHIFT)
+    return seen[2 * s] != EMPTY and (seen[2 * s + 1] >> (key & 63)) & 1 == 1
+
+
+@njit(cache=True)
 def insert_keys(table, keys):
-    """Insert ``keys`` into a set table."""
+    """Insert node ``keys`` into the seen set (it must have room); return the new slots."""
+    slots = 0
     for a in range(len(keys)):
-        table[_slot(table, keys[a])] = keys[a]
+        slots += _set_bits(table, keys[a] >> SEEN_SHIFT, np.int64(1) << (keys[a] & 63))
+    return slots
 
 
 @njit(cache=True)
-def insert_polychora(table, pids, bit):
-    """Insert polychora ``pids`` into the polychoron table, with ``bit`` (0 or PUSHED)."""
+def insert_polychora(table, pids, state):
+    """
+    Give polychora ``pids`` the ``state`` (EVALUATED or PUSHED); return the new slots.
+
+    The table must have room (:func:`regroup`).
+    """
+    slots = 0
     for a in range(len(pids)):
-        table[_pslot(table, pids[a])] = pids[a] | bit
-
-
-@njit(cache=True)
-def rehash_polychora(table, size):
-    """Return the polychoron table moved into ``size`` slots."""
-    new = np.full(size, EMPTY, dtype=np.int64)
-    for e in range(len(table)):
-        if table[e] != EMPTY:
-            new[_pslot(new, table[e] & ~PUSHED)] = table[e]
-    return new
-
-
-@njit(cache=True)
-def _rehash_set(table, size):
-    """Return the set ``table`` moved into ``size`` slots."""
-    new = np.full(size, EMPTY, dtype=np.int64)
-    for e in range(len(table)):
-        if table[e] != EMPTY:
-            new[_slot(new, table[e])] = table[e]
-    return new
+        slots += _set_bits(table, pids[a] >> POLY_SHIFT,
+                           np.int64(state) << (2 * (pids[a] & 31)))
+    return slots
 
 
 @njit(cache=True)
@@ -550,7 +594,7 @@ def _move(h, a, b):
     hd[b], hc[b], hk[b], hp[b], hv[b] = hd[a], hc[a], hk[a], hp[a], hv[a]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _siftdown(h, start, pos, tmp):
     """``heapq._siftdown``: move the entry at pos up; slot ``tmp`` is scratch."""
     hd, hc = h[0], h[1]
@@ -565,7 +609,7 @@ def _siftdown(h, start, pos, tmp):
     _move(h, tmp, pos)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _siftup(h, pos, end, tmp):
     """``heapq._siftup``: down to a leaf by the smaller child, then ``_siftdown``."""
     hd, hc = h[0], h[1]
@@ -583,13 +627,18 @@ def _siftup(h, pos, end, tmp):
     _siftdown(h, start, pos, tmp)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def push(h, st, seen, key, value, parent):
     """Push node ``key`` (opening ``value``) with ``parent`` unless seen; mark it seen."""
-    s = _slot(seen, key)
-    if seen[s] == key:
+    s = _gslot(seen, key >> SEEN_SHIFT)
+    bit = np.int64(1) << (key & 63)
+    if seen[2 * s] == EMPTY:
+        seen[2 * s], seen[2 * s + 1] = key >> SEEN_SHIFT, bit
+        st[S_SGROUPS] += 1
+    elif seen[2 * s + 1] & bit:
         return
-    seen[s] = key
+    else:
+        seen[2 * s + 1] |= bit
     st[S_SEEN] += 1
     pos = st[S_HEAP]
     tmp = len(h[0]) - 2
@@ -606,7 +655,7 @@ def push_many(h, st, seen, keys, values, parent):
         push(h, st, seen, keys[a], values[a], parent)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _pop(h, st):
     """``heapq.heappop``: return the slot-0 entry's (d, key, parent), the heap restored."""
     hd, hk, hp = h[0], h[2], h[3]
@@ -623,23 +672,29 @@ def _pop(h, st):
 
 # ------------------------------------------------------------ the loop
 @njit(cache=True)
-def _pslot(table, pid):
-    """Slot of polychoron ``pid`` in the polychoron table (its PUSHED bit ignored)."""
-    mask = len(table) - 1
-    h = np.uint64(pid) * np.uint64(0x9E3779B97F4A7C15)
-    i = np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
-    while table[i] != EMPTY and (table[i] & ~PUSHED) != pid:
-        i = (i + 1) & mask
-    return i
+def _pstate(ptab, pid):
+    """``(slot, shift)`` of polychoron ``pid``: its state, ``(ptab[2 slot + 1] >> shift) & 3``."""
+    return _gslot(ptab, pid >> POLY_SHIFT), 2 * (pid & 31)
 
 
 @njit(cache=True)
-def _mark(pid, ptab, st, nf, fptr):
-    """Count polychoron ``pid`` as evaluated unless it was (42 pairs, or 4 p q + p + q)."""
-    s = _pslot(ptab, pid)
-    if ptab[s] != EMPTY:
-        return
-    ptab[s] = pid
+def _mark(pid, ptab, st):
+    """Mark polychoron ``pid`` evaluated; True if it was not (then :func:`_count` it)."""
+    s = _gslot(ptab, pid >> POLY_SHIFT)
+    bit = np.int64(1) << (2 * (pid & 31))
+    if ptab[2 * s] == EMPTY:
+        ptab[2 * s], ptab[2 * s + 1] = pid >> POLY_SHIFT, bit
+        st[S_PGROUPS] += 1
+        return True
+    if ptab[2 * s + 1] & bit:
+        return False
+    ptab[2 * s + 1] |= bit
+    return True
+
+
+@njit(cache=True)
+def _count(pid, st, nf, fptr):
+    """Count polychoron ``pid`` as evaluated: 42 candidate pairs, or 4 p q + p + q."""
     st[S_POLY] += 1
     if len(fptr) <= 1:
         st[S_PAIRS] += 42
@@ -678,9 +733,9 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         The open list: d, counter, key, parent, covered (2 spare slots at the end).
     st : (N_SCALARS,) int64
         Scalar state (S_* slots).
-    seen, ptab : (2^k,) int64
-        The seen set and the polychoron table (ids, with the PUSHED bit once
-        pushed).
+    seen, ptab : (2 S,) int64
+        The seen set (one bit per node key) and the polychoron table (two
+        per polychoron: evaluated, pushed), bit-group tables (:func:`_gslot`).
     x_nodes, x_d, x_parent, x_min : arrays
         The closed list and what the trace keeps of it.
 
@@ -700,6 +755,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     per_node = cfg[8]
     scratch = np.empty(per_node, dtype=np.int64)
     plist = np.empty(per_node, dtype=np.int64)
+    set_table = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)  # set_table_size
+    set_spare = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)
     polygons = len(fptr) > 1
     keys = np.empty(max(48, cfg[9]), dtype=np.int64)
     values = np.empty(max(48, cfg[9]))
@@ -723,17 +780,19 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             break
         # the polychora at the node not pushed before; evaluate (count) those not
         # evaluated, with the look-ahead's (PolychoronBatcher.fresh_nodes)
-        m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist)
+        m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist, set_table, set_spare)
         missing = False
         for a in range(m):
-            if ptab[_pslot(ptab, plist[a])] == EMPTY:
+            s, shift = _pstate(ptab, plist[a])
+            if ptab[2 * s] == EMPTY or not (ptab[2 * s + 1] >> shift) & 1:
                 missing = True
                 break
         if missing:
-            while 2 * (st[S_POLY] + m) > len(ptab):
-                ptab = rehash_polychora(ptab, 2 * len(ptab))
+            while 2 * (st[S_PGROUPS] + m) > len(ptab) >> 1:
+                ptab = regroup(ptab, len(ptab))
             for a in range(m):
-                _mark(plist[a], ptab, st, nf, fptr)
+                if _mark(plist[a], ptab, st):
+                    _count(plist[a], st, nf, fptr)
             for e in range(min(window - 1, st[S_HEAP])):
                 if hv[e]:
                     continue
@@ -741,18 +800,20 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 x = hk[e] // n
                 y = hk[e] - x * n
                 more = (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
-                while 2 * (st[S_POLY] + more) > len(ptab):
-                    ptab = rehash_polychora(ptab, 2 * len(ptab))
+                while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
+                    ptab = regroup(ptab, len(ptab))
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
                     for ja in range(inc_ptr[y], inc_ptr[y + 1]):
                         j = inc_faces[ja]
-                        _mark(i * nf + j if i <= j else j * nf + i, ptab, st, nf, fptr)
+                        pid = i * nf + j if i <= j else j * nf + i
+                        if _mark(pid, ptab, st):
+                            _count(pid, st, nf, fptr)
         for a in range(m):  # Definition 9 edges, in the Python engine's order
-            s = _pslot(ptab, plist[a])
-            if ptab[s] & PUSHED:
+            s, shift = _pstate(ptab, plist[a])  # evaluated above
+            if (ptab[2 * s + 1] >> shift) & 2:
                 continue
-            ptab[s] = plist[a] | PUSHED
+            ptab[2 * s + 1] |= np.int64(2) << shift
             if polygons:
                 c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
                                   parallel2, keys, values)
@@ -762,10 +823,11 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             if st[S_HEAP] + c + 2 > len(h[0]) - 2:
                 h = _heap_grown(h, st[S_HEAP])
                 hk, hv = h[2], h[4]
-            if 2 * (st[S_SEEN] + c) > len(seen):
-                seen = _rehash_set(seen, 2 * len(seen))
+            if 2 * (st[S_SGROUPS] + c) > len(seen) >> 1:
+                seen = regroup(seen, len(seen))
             for b in range(c):
-                push(h, st, seen, keys[b], values[b], position)
+                if not _seen(seen, keys[b]):  # push's own test, without its call
+                    push(h, st, seen, keys[b], values[b], position)
         if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
             at = np.searchsorted(extra_keys, node)
             if at < len(extra_keys) and extra_keys[at] == node:
@@ -842,8 +904,8 @@ class LoopState:
         self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
         self.st = np.zeros(N_SCALARS, dtype=np.int64)
         self.h = _heap(1024)
-        self.seen = np.full(4096, EMPTY, dtype=np.int64)
-        self.ptab = np.full(4096, EMPTY, dtype=np.int64)
+        self.seen = np.full(2 * 2048, EMPTY, dtype=np.int64)  # bit-group tables of 2048 slots
+        self.ptab = np.full(2 * 2048, EMPTY, dtype=np.int64)
         self.x = (np.empty(1024, dtype=np.int64), np.empty(1024), np.empty(1024, dtype=np.int64),
                   np.empty(1024))
 
@@ -872,15 +934,16 @@ class LoopState:
             for array, column in zip(self.h, (d, c, k, p)):
                 array[:len(open_list)] = column
         st[S_HEAP] = len(open_list)
-        insert_keys(self.seen, np.fromiter(seen, dtype=np.int64))
+        st[S_SGROUPS] = insert_keys(self.seen, np.fromiter(seen, dtype=np.int64))
         st[S_SEEN] = len(seen)
         st[S_COUNTER] = counter
-        size = len(self.ptab)
-        while 2 * len(evaluated) + 2 > size:
-            size *= 2
-        self.ptab = rehash_polychora(self.ptab, size)
-        insert_polychora(self.ptab, np.fromiter(evaluated - pushed, dtype=np.int64), 0)
-        insert_polychora(self.ptab, np.fromiter(pushed, dtype=np.int64), PUSHED)
+        slots = len(self.ptab) // 2
+        while 2 * len(evaluated) + 2 > slots:  # groups <= polychora
+            slots *= 2
+        self.ptab = regroup(self.ptab, slots)
+        unpushed = np.fromiter(evaluated - pushed, dtype=np.int64)
+        st[S_PGROUPS] = insert_polychora(self.ptab, unpushed, EVALUATED)
+        st[S_PGROUPS] += insert_polychora(self.ptab, np.fromiter(pushed, dtype=np.int64), PUSHED)
         st[S_POLY] = len(evaluated)
         count = len(closed[0])
         size = len(self.x[0])
@@ -897,11 +960,11 @@ class LoopState:
         st = self.st
         if st[S_HEAP] + more + 2 > len(self.h[0]) - 2:
             self.h = _heap(2 * (len(self.h[0]) + more), self.h, st[S_HEAP])
-        if 2 * (st[S_SEEN] + more) > len(self.seen):
-            size = len(self.seen)
-            while 2 * (st[S_SEEN] + more) > size:
-                size *= 2
-            self.seen = _rehash_set(self.seen, size)
+        slots = len(self.seen) // 2
+        if 2 * (st[S_SGROUPS] + more) > slots:  # each push adds at most one slot
+            while 2 * (st[S_SGROUPS] + more) > slots:
+                slots *= 2
+            self.seen = regroup(self.seen, slots)
 
     def push(self, keys, values, parent: int) -> None:
         """Push ``keys`` (openings ``values``) in order, unless seen (the Python hooks' pushes)."""
