@@ -755,6 +755,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     per_node = cfg[8]
     scratch = np.empty(per_node, dtype=np.int64)
     plist = np.empty(per_node, dtype=np.int64)
+    pstate = np.empty(per_node, dtype=np.int64)
     set_table = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)  # set_table_size
     set_spare = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)
     polygons = len(fptr) > 1
@@ -781,17 +782,21 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         # the polychora at the node not pushed before; evaluate (count) those not
         # evaluated, with the look-ahead's (PolychoronBatcher.fresh_nodes)
         m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist, set_table, set_spare)
-        missing = False
+        missing = False  # their states, read once (the tag of the last read kept)
+        last = EMPTY
         for a in range(m):
-            s, shift = _pstate(ptab, plist[a])
-            if ptab[2 * s] == EMPTY or not (ptab[2 * s + 1] >> shift) & 1:
-                missing = True
-                break
+            if plist[a] >> POLY_SHIFT != last:
+                last = plist[a] >> POLY_SHIFT
+                s = _gslot(ptab, last)
+                word = ptab[2 * s + 1] if ptab[2 * s] != EMPTY else 0
+            pstate[a] = (word >> (2 * (plist[a] & 31))) & 3
+            missing |= pstate[a] == 0
         if missing:
             while 2 * (st[S_PGROUPS] + m) > len(ptab) >> 1:
                 ptab = regroup(ptab, len(ptab))
             for a in range(m):
-                if _mark(plist[a], ptab, st):
+                if pstate[a] == 0:
+                    _mark(plist[a], ptab, st)
                     _count(plist[a], st, nf, fptr)
             for e in range(min(window - 1, st[S_HEAP])):
                 if hv[e]:
@@ -802,17 +807,26 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 more = (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
                 while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
                     ptab = regroup(ptab, len(ptab))
+                last = EMPTY
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
                     for ja in range(inc_ptr[y], inc_ptr[y + 1]):
                         j = inc_faces[ja]
                         pid = i * nf + j if i <= j else j * nf + i
-                        if _mark(pid, ptab, st):
+                        if pid >> POLY_SHIFT != last:  # _mark, its slot kept for the tag
+                            last = pid >> POLY_SHIFT
+                            s = _gslot(ptab, last)
+                            if ptab[2 * s] == EMPTY:
+                                ptab[2 * s], ptab[2 * s + 1] = last, 0
+                                st[S_PGROUPS] += 1
+                        bit = np.int64(1) << (2 * (pid & 31))
+                        if not ptab[2 * s + 1] & bit:
+                            ptab[2 * s + 1] |= bit
                             _count(pid, st, nf, fptr)
         for a in range(m):  # Definition 9 edges, in the Python engine's order
-            s, shift = _pstate(ptab, plist[a])  # evaluated above
-            if (ptab[2 * s + 1] >> shift) & 2:
+            if pstate[a] & 2:
                 continue
+            s, shift = _pstate(ptab, plist[a])  # evaluated by now
             ptab[2 * s + 1] |= np.int64(2) << shift
             if polygons:
                 c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
