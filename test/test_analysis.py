@@ -14,7 +14,7 @@ power of two, so that openings like ``3 - EPS`` and the analysis's own
 import numpy as np
 import pytest
 
-from cage_planner.core.analysis import analyse_closed_list
+from cage_planner.core.analysis import _positions_near_levels, analyse_closed_list
 from cage_planner.core.search import best_first_search, SearchTrace
 from support.graph_stub import GraphStub
 
@@ -265,3 +265,20 @@ def test_the_first_descent_after_a_rise_has_its_saddle_as_parent():
             if trace.d[i] > running_max:
                 running_max, rose = trace.d[i], True
     assert checked >= 200  # every search ends with a descent: the drop to its escape
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_positions_near_levels_is_the_floods_test_on_every_node(seed):
+    # the index _minima's plateau flood reads: every node within eps of some level
+    # (by the flood's own test, brute force over all levels), none other
+    rng = np.random.default_rng(seed)
+    count = 2000
+    shifts = [0.0, EPS, -EPS, EPS / 2, 2 * EPS]
+    d = np.round(rng.uniform(0, 1, count), 2) + rng.choice(shifts, count)
+    nodes = rng.permutation(10 * count)[:count]
+    levels = d[rng.choice(count, size=int(rng.integers(1, 40)), replace=False)]
+    expected = {int(nodes[q]): q for q in range(count)
+                if any(not abs(d[q] - level) > EPS for level in levels)}
+    assert _positions_near_levels(nodes, d, levels, EPS) == expected
+    assert _positions_near_levels(nodes, d, levels[:0], EPS) == {}
+

@@ -128,10 +128,11 @@ def _minima(graph: SearchGraph, trace: SearchTrace, eps: float) -> np.ndarray:
     is_candidate[0] = True  # v0 is an immobilizing grasp by construction
     if trace.escaped:
         is_candidate[-1] = False  # the escape ends the search; it is not a grasp
-    position_of = {node: p for p, node in enumerate(trace.nodes.tolist())}
+    candidates = np.flatnonzero(is_candidate)
+    position_of = _positions_near_levels(trace.nodes, d, d[candidates], eps)
     visited: set[int] = set()
     keep = []
-    for p in np.flatnonzero(is_candidate).tolist():
+    for p in candidates.tolist():
         node = int(trace.nodes[p])
         if node in visited:
             continue
@@ -151,3 +152,25 @@ def _minima(graph: SearchGraph, trace: SearchTrace, eps: float) -> np.ndarray:
         if all_candidates:
             keep.append(p)
     return np.asarray(keep, dtype=np.int64)
+
+
+def _positions_near_levels(nodes: np.ndarray, d: np.ndarray, levels: np.ndarray,
+                           eps: float) -> dict[int, int]:
+    """
+    ``{node: position}`` of the closed-list nodes whose opening is within ``eps`` of a level.
+
+    The plateau flood of :func:`_minima` only steps to nodes within ``eps``
+    of the candidate's opening, so the others need no entry: on a search of
+    10^6 pops this indexes a handful of nodes instead of all of them. The
+    test is the flood's own (``not abs(d[q] - d[p]) > eps``), against the
+    nearest level below and above each opening (the rounded difference is
+    monotonic in the level, so no other level can be nearer).
+    """
+    if len(levels) == 0:
+        return {}
+    sorted_levels = np.sort(levels)
+    right = np.clip(np.searchsorted(sorted_levels, d), 0, len(sorted_levels) - 1)
+    left = np.clip(right - 1, 0, len(sorted_levels) - 1)
+    near = ~(np.abs(d - sorted_levels[right]) > eps) | ~(np.abs(d - sorted_levels[left]) > eps)
+    positions = np.flatnonzero(near)
+    return dict(zip(nodes[positions].tolist(), positions.tolist()))
