@@ -11,6 +11,7 @@ reads the closed list (:mod:`analysis`, Definitions 11-13) and assembles a
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+import math
 import time
 
 import numpy as np
@@ -386,6 +387,11 @@ def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) ->
     """Orient a node so its fingers lie nearest the reference grasp's (``record``: if known)."""
     record = graph.record(node) if record is None else record
     a, b = record.p1, record.p2
-    direct = np.linalg.norm(a - reference.p1) + np.linalg.norm(b - reference.p2)
-    swapped = np.linalg.norm(b - reference.p1) + np.linalg.norm(a - reference.p2)
+    direct = _length(a - reference.p1) + _length(b - reference.p2)
+    swapped = _length(b - reference.p1) + _length(a - reference.p2)
     return _grasp(graph, node, bool(swapped < direct), record)
+
+
+def _length(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a float vector ``(3,)``: its ``sqrt(v.dot(v))``, without its checks."""
+    return math.sqrt(v.dot(v))
