@@ -146,27 +146,58 @@ def test_load_is_cached_but_returns_copies():
     assert np.array_equal(b.vertices, bm.BUNDLED["pocket_block"].build().vertices)
 
 
-# Digest (dtype, shape, bytes of vertices then faces, as compute_pool.mesh_digest) and
-# demo grasp of each bundled mesh as built before the numpy-only arrays path existed
-# (main at bf7f83e, trimesh.Trimesh(process=False) of the generators' arrays).
+# Each bundled mesh as built before the numpy-only arrays path existed (main at bf7f83e,
+# trimesh.Trimesh(process=False) of the generators' arrays): the digest of its faces
+# (dtype, shape, bytes), its vertex count, vertex moments (sums, sums of squares, and
+# a sum weighted by k % 7 - 3 of vertex k, per axis, metres) and demo grasp. The
+# vertices are pinned to 1e-12 relative, not bit for bit: numpy's sin and cos differ
+# in the last bit between CPUs (x86-64-v4 with AVX-512 and -v3 without give meshes
+# 1 ulp apart; the pins were taken on a -v4 machine, this tolerance on a -v3 one).
+# Within one machine the numpy and trimesh builds are compared bit for bit below.
 PINNED = {
-    "crossed_grooves": ("1e2d62e2d5ae2cddcb8451dd94bff08b",
-                        ((0.005, 0.0, 0.01), (0.0, -0.005, -0.012))),
-    "convex_generic": ("15efa309ac31917fcfb85250afb9e3d2",
-                       ((-0.0422449053332514, 0.012939451240832288, 0.006263774400581649),
-                        (0.04105183869423338, -0.0005695489024996161, -0.0015865807178078678))),
-    "pocket_block": ("137e79002ae890cb0f498308939718a6",
-                     ((-8.049116928532384e-20, 0.0023999999999999994, 0.012),
-                      (0.002999999999999999, -1.387778780781447e-20, -0.015200000000000002))),
-    "ring": ("e1606b69a970a55956b20062ff279e2e",
-             ((0.056755908292634806, 0.021964882920502714, -0.0025168301636066693),
-              (0.03337870383302344, 0.012957362520157754, 0.0028379184984861547))),
-    "dimpled_dumbbell": ("0849ba03fd85a2e0c62b1574bacb3033",
-                         ((0.016396324043806365, -1.8992138906996993e-05, -0.0016778874408451907),
-                          (-0.016379291314420445, -9.533786226601715e-06, 0.0016442108667487246))),
-    "grooved_pieces": ("1549f77ac1563a21b40d2648693199e9",
-                       ((0.005, 0.0, 0.01), (0.0, -0.005, -0.012))),
+    "crossed_grooves": (
+        "4cdd9ef7102ee199a3ccd3a5f2c6a4ca", 20,
+        [-3.469446951953614e-18, 0.0, -0.004000000000000024, 0.013175999999999998,
+         0.013499999999999998, 0.006888000000000002, -0.07799999999999999, 0.03, -0.25],
+        ((0.005, 0.0, 0.01),
+         (0.0, -0.005, -0.012))),
+    "convex_generic": (
+        "698450713d71e0f99687960a8aab76c3", 14,
+        [-0.03163990636255748, -0.1495758585473832, 0.02391956378361261,
+         0.01494807588923081, 0.01222969386030963, 0.004665292088245728,
+         0.08982559581797564, 0.4079667354686277, 0.04513759852350223],
+        ((-0.0422449053332514, 0.012939451240832288, 0.006263774400581649),
+         (0.04105183869423338, -0.0005695489024996161, -0.0015865807178078678))),
+    "pocket_block": (
+        "10d8b79eb95bcb1f9e8bc2d63255e2b8", 18,
+        [0.0, 0.0, -0.0040000000000000105, 0.008676000000000001, 0.008676000000000001,
+         0.006696000000000002, -0.16800000000000004, 0.005999999999999978, -0.072],
+        ((-8.049116928532384e-20, 0.0023999999999999994, 0.012),
+         (0.002999999999999999, -1.387778780781447e-20, -0.015200000000000002))),
+    "ring": (
+        "cd54f241d242a0d7c05131705503ee07", 72,
+        [0.003113963577422399, 0.002009392070690348, -0.0008031773371876341,
+         0.09275554258804719, 0.09560570718555635, 0.008098062035158808,
+         -0.17237980932400757, 0.06777010925711041, 0.13269522904469871],
+        ((0.056755908292634806, 0.021964882920502714, -0.0025168301636066693),
+         (0.03337870383302344, 0.012957362520157754, 0.0028379184984861547))),
+    "dimpled_dumbbell": (
+        "2620470a799051d5f7b980ede1438ade", 338,
+        [0.0012024570147910595, 0.009573651203432326, -1.5011072817040565,
+         0.10866253152639671, 0.09854460441369309, 0.7129494400673765,
+         -0.0315173206167595, -0.008981450151163112, 0.23653066735655778],
+        ((0.016396324043806365, -1.8992138906996993e-05, -0.0016778874408451907),
+         (-0.016379291314420445, -9.533786226601715e-06, 0.0016442108667487246))),
+    "grooved_pieces": (
+        "d94c2585c312303fec851d3a136f6f4d", 40,
+        [-2.42861286636753e-17, -2.7755575615628914e-17, -0.007999999999999986,
+         0.02577600000000001, 0.026100000000000012, 0.007776000000000002,
+         0.30600000000000005, -0.32999999999999996, -0.44900000000000007],
+        ((0.005, 0.0, 0.01),
+         (0.0, -0.005, -0.012))),
 }
+#: Tolerances of the pinned vertex moments and grasps (metres, metres squared).
+PIN_RTOL, PIN_ATOL = 1e-12, 1e-15
 
 
 def _digest(vertices, faces):
@@ -177,22 +208,36 @@ def _digest(vertices, faces):
     return digest.hexdigest()
 
 
+def _face_digest(faces):
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(str(faces.dtype).encode() + str(faces.shape).encode())
+    digest.update(np.ascontiguousarray(faces).tobytes())
+    return digest.hexdigest()
+
+
+def _moments(vertices):
+    weights = (np.arange(len(vertices)) % 7 - 3).astype(float)
+    return np.concatenate([vertices.sum(axis=0), (vertices * vertices).sum(axis=0),
+                           weights @ vertices])
+
+
 @pytest.mark.parametrize("name", sorted(PINNED))
 def test_arrays_are_bit_identical_to_the_trimesh_build_and_pinned(name):
-    digest, grasp = PINNED[name]
+    face_digest, count, moments, grasp = PINNED[name]
     vertices, faces = bm.arrays(name)
     mesh = bm.load(name)
     assert vertices.dtype == np.float64 and faces.dtype == np.int64
     assert vertices.flags.c_contiguous and faces.flags.c_contiguous
     assert np.array_equal(vertices.view(np.int64), np.asarray(mesh.vertices).view(np.int64))
     assert np.array_equal(faces, mesh.faces)
-    assert _digest(vertices, faces) == _digest(mesh.vertices, mesh.faces) == digest
-    assert bm.entry(name).demo_grasp == grasp
+    assert _face_digest(faces) == face_digest and len(vertices) == count
+    assert np.allclose(_moments(vertices), moments, rtol=PIN_RTOL, atol=PIN_ATOL)
+    assert np.allclose(bm.entry(name).demo_grasp, grasp, rtol=PIN_RTOL, atol=PIN_ATOL)
     # the numpy-only builders give the generators' arrays, the trimesh build validates them
     entry = bm.entry(name)
     if entry.build_arrays is not None:
         fresh = entry.build_arrays()
-        assert _digest(*fresh) == digest
+        assert _digest(*fresh) == _digest(vertices, faces)
 
 
 def test_arrays_returns_copies():

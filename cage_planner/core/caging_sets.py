@@ -393,5 +393,5 @@ def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) ->
 
 
 def _length(v: np.ndarray) -> float:
-    """``np.linalg.norm`` of a float vector ``(3,)``: its ``sqrt(v.dot(v))``, without its checks."""
+    """``np.linalg.norm`` of a float vector ``(3,)``, ``sqrt(v.dot(v))``, without its checks."""
     return math.sqrt(v.dot(v))
