@@ -11,6 +11,7 @@ reads the closed list (:mod:`analysis`, Definitions 11-13) and assembles a
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+import math
 import time
 
 import numpy as np
@@ -377,7 +378,7 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
     x, y, a, b = record.x, record.y, record.p1, record.p2
     if swapped:
         x, y, a, b = y, x, b, a
-    kinds = (KIND_NAMES[int(poly.feature_kind(x))], KIND_NAMES[int(poly.feature_kind(y))])
+    kinds = (KIND_NAMES[poly.kind_of(x)], KIND_NAMES[poly.kind_of(y)])
     return Grasp(a, b, record.d, (x, y),
                  (poly.feature_label(x), poly.feature_label(y)), f'{kinds[0]}-{kinds[1]}', node)
 
@@ -386,6 +387,13 @@ def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) ->
     """Orient a node so its fingers lie nearest the reference grasp's (``record``: if known)."""
     record = graph.record(node) if record is None else record
     a, b = record.p1, record.p2
-    direct = np.linalg.norm(a - reference.p1) + np.linalg.norm(b - reference.p2)
-    swapped = np.linalg.norm(b - reference.p1) + np.linalg.norm(a - reference.p2)
-    return _grasp(graph, node, bool(swapped < direct), record)
+    direct = _norm(a - reference.p1) + _norm(b - reference.p2)
+    swapped = _norm(b - reference.p1) + _norm(a - reference.p2)
+    return _grasp(graph, node, swapped < direct, record)
+
+
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of one float vector, bit for bit (its own ``sqrt(v.dot(v))``), cheaper."""
+    if v.dtype != np.float64:
+        return float(np.linalg.norm(v))
+    return math.sqrt(v.dot(v))

@@ -209,6 +209,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     graph = CagingGraph(poly)
     if fast:
         _memoise_records(graph)
+        _memoise_neighbours(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
                            'duplicates', 'assembled', 'flushes'), 0)
@@ -449,6 +450,40 @@ def _memoise_records(graph: CagingGraph) -> None:
             found.p2.setflags(write=False)
         return found
     graph.record = record
+
+
+def _memoise_neighbours(graph: CagingGraph) -> None:
+    """
+    Make ``graph.neighbours`` remember a node's Definition 9 neighbourhood (this graph only).
+
+    The plateau test of every screened node asks for its neighbourhood, and
+    so does the closed-list analysis of every search from it (v0 is a
+    minimum candidate; :func:`analysis._minima`): the same star product
+    evaluated twice, about 0.45 ms each on a 5k-face scan. A neighbourhood
+    is a pure function of the key until a tunnel edge is added at the node,
+    so a node with tunnel edges goes the plain way (its answer includes
+    them) and the memo holds only neighbourhoods without. A remembered call
+    adds the pairs the evaluation counted to ``pairs_evaluated``, as the
+    evaluation would: every count is the same. The arrays are read-only.
+    """
+    plain, extra_edges = graph.neighbours, graph._extra_edges
+    memo: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+
+    def neighbours(key: int) -> tuple[np.ndarray, np.ndarray]:
+        key = int(key)
+        if extra_edges.get(key):
+            return plain(key)
+        found = memo.get(key)
+        if found is None:
+            before = graph.pairs_evaluated
+            keys, d = plain(key)
+            keys.setflags(write=False)
+            d.setflags(write=False)
+            found = memo[key] = (keys, d, graph.pairs_evaluated - before)
+        else:
+            graph.pairs_evaluated += found[2]
+        return found[0], found[1]
+    graph.neighbours = neighbours
 
 
 def _load_compiled_engine(searches: int) -> None:
