@@ -378,9 +378,19 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
     x, y, a, b = record.x, record.y, record.p1, record.p2
     if swapped:
         x, y, a, b = y, x, b, a
-    kinds = (KIND_NAMES[poly.kind_of(x)], KIND_NAMES[poly.kind_of(y)])
-    return Grasp(a, b, record.d, (x, y),
-                 (poly.feature_label(x), poly.feature_label(y)), f'{kinds[0]}-{kinds[1]}', node)
+    names = poly.derived('_feature_names', _no_names)   # fid -> (kind name, label)
+    first, second = names.get(x), names.get(y)
+    if first is None:
+        first = names[x] = (KIND_NAMES[poly.kind_of(x)], poly.feature_label(x))
+    if second is None:
+        second = names[y] = (KIND_NAMES[poly.kind_of(y)], poly.feature_label(y))
+    return Grasp(a, b, record.d, (x, y), (first[1], second[1]), f'{first[0]}-{second[0]}',
+                 node)
+
+
+def _no_names(poly) -> dict:
+    """The empty per-polyhedron table of feature names :func:`_grasp` fills."""
+    return {}
 
 
 def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) -> Grasp:

@@ -360,15 +360,26 @@ def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
     kind = int(poly.feature_kind(fid))
     index = poly.local_index(fid)
     _check_on_feature(poly, kind, index, point)
-    if kind == VERTEX:
-        directions, faces = _vertex_link(poly, index)
-    elif kind == EDGE:
-        directions, faces = _edge_link(poly, index)
-    else:
-        directions, faces = _face_link(poly, index)
-    directions.setflags(write=False)
-    faces.setflags(write=False)
-    return LinkLoop(point, kind, directions, faces)
+    # the loop depends on the feature only: built once per polyhedron and feature
+    # (an enumeration classifies thousands of minima, many sharing a feature)
+    links = poly.derived('_link_loops', _no_links)
+    loop = links.get(fid)
+    if loop is None:
+        if kind == VERTEX:
+            directions, faces = _vertex_link(poly, index)
+        elif kind == EDGE:
+            directions, faces = _edge_link(poly, index)
+        else:
+            directions, faces = _face_link(poly, index)
+        directions.setflags(write=False)
+        faces.setflags(write=False)
+        loop = links[fid] = (directions, faces)
+    return LinkLoop(point, kind, *loop)
+
+
+def _no_links(poly: Polyhedron) -> dict:
+    """The empty per-polyhedron table of link loops :func:`local_link` fills."""
+    return {}
 
 
 # ------------------------------------------------------------- link loops

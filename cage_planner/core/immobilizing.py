@@ -506,15 +506,18 @@ def _load_compiled_engine(searches: int) -> None:
 
 def _groups(sigmas: list[tuple[float, float]], eps: float) -> list[list[int]]:
     """Group the indices of near-duplicate cages, the first of each first (:func:`dedupe`)."""
-    kept: list[tuple[float, float]] = []
+    # each cage against every kept one at once: the first kept match (in kept
+    # order) takes it, as a loop over the kept list would (the same float tests)
+    kept_0, kept_max = np.empty(len(sigmas)), np.empty(len(sigmas))
     groups: list[list[int]] = []
     for index, (sigma_0, sigma_max) in enumerate(sigmas):
-        for k, (other_0, other_max) in enumerate(kept):
-            if abs(other_0 - sigma_0) <= eps and abs(other_max - sigma_max) <= eps:
-                groups[k].append(index)
-                break
+        k = len(groups)
+        match = np.flatnonzero((np.abs(kept_0[:k] - sigma_0) <= eps)
+                               & (np.abs(kept_max[:k] - sigma_max) <= eps))
+        if len(match):
+            groups[int(match[0])].append(index)
         else:
-            kept.append((sigma_0, sigma_max))
+            kept_0[k], kept_max[k] = sigma_0, sigma_max
             groups.append([index])
     return groups
 
