@@ -101,6 +101,10 @@ FLOAT_SLACK = 1e-12
 #: Edge directions per vertex the pruning uses (a subset: see :func:`iter_screened`).
 PRUNE_DIRECTIONS = 6
 
+#: Screened nodes whose neighbourhoods the plateau tests evaluate in one batch
+#: (:func:`_memoise_neighbours`).
+PREFETCH = 256
+
 #: Searches from which an enumeration loads the compiled engine up front
 #: (:func:`_load_compiled_engine`).
 COMPILED_FROM = 64
@@ -207,9 +211,10 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
+    prefetch = None
     if fast:
         _memoise_records(graph)
-        _memoise_neighbours(graph)
+        prefetch = _memoise_neighbours(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
                            'duplicates', 'assembled', 'flushes'), 0)
@@ -220,10 +225,14 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune, check=check)
         stats['screened'] = len(keys)
         minima, covered = [], set()
-        for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
+        ordered = sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1])
+        for index, (key, level) in enumerate(ordered):
             if key in covered:
                 continue
             _check_deadline(deadline, time_limit, check)
+            if prefetch is not None:   # the next screened nodes' neighbourhoods, in one batch
+                prefetch(key, [k for k, _ in ordered[index:index + PREFETCH]
+                               if k not in covered])
             way_down, plateau = plateau_exit(graph, key, level, eps)
             if way_down is None:
                 minima.append(key)
@@ -452,7 +461,7 @@ def _memoise_records(graph: CagingGraph) -> None:
     graph.record = record
 
 
-def _memoise_neighbours(graph: CagingGraph) -> None:
+def _memoise_neighbours(graph: CagingGraph):
     """
     Make ``graph.neighbours`` remember a node's Definition 9 neighbourhood (this graph only).
 
@@ -465,9 +474,30 @@ def _memoise_neighbours(graph: CagingGraph) -> None:
     them) and the memo holds only neighbourhoods without. A remembered call
     adds the pairs the evaluation counted to ``pairs_evaluated``, as the
     evaluation would: every count is the same. The arrays are read-only.
+
+    Returns ``prefetch(key, more)``: unless ``key`` is remembered, evaluate
+    the neighbourhoods of ``more`` (nodes about to be asked for, ``key``
+    among them) in one batch (:meth:`CagingGraph.neighbourhoods`: the
+    closed forms are elementwise, so the same values as one at a time) and
+    remember them, counting nothing until each is asked for.
     """
     plain, extra_edges = graph.neighbours, graph._extra_edges
     memo: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+
+    def prefetch(key: int, more) -> None:
+        if int(key) in memo:
+            return
+        wanted = list(dict.fromkeys(k for k in map(int, more)
+                                    if k not in memo and not extra_edges.get(k)))
+        if not wanted:
+            return
+        before = graph.pairs_evaluated
+        found = graph.neighbourhoods(wanted)
+        graph.pairs_evaluated = before
+        for k, (keys, d) in zip(wanted, found):
+            keys.setflags(write=False)
+            d.setflags(write=False)
+            memo[k] = (keys, d, _star_pairs(graph, k))
 
     def neighbours(key: int) -> tuple[np.ndarray, np.ndarray]:
         key = int(key)
@@ -484,6 +514,15 @@ def _memoise_neighbours(graph: CagingGraph) -> None:
             graph.pairs_evaluated += found[2]
         return found[0], found[1]
     graph.neighbours = neighbours
+    return prefetch
+
+
+def _star_pairs(graph: CagingGraph, key: int) -> int:
+    """Candidate pairs ``graph.neighbours(key)`` evaluates (``_nodes_in_products``' blocks)."""
+    x, y = graph.features(key)
+    v1, e1, f1 = map(len, graph._star(x))
+    v2, e2, f2 = map(len, graph._star(y))
+    return v1 * v2 + e1 * e2 + v1 * e2 + v2 * e1 + v1 * f2 + v2 * f1
 
 
 def _load_compiled_engine(searches: int) -> None:
