@@ -281,6 +281,7 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
             closed_list_openings=np.array([q0.distance]), squeeze_path=path,
             tunnels=tunnel_reports)
     analysis = analyse_closed_list(graph, trace)
+    batch = _trace_batch(graph, trace)
     sets = _caging_sets(graph, trace, analysis, q0)
     escape = _grasp_near(graph, int(trace.nodes[-1]), q0) if trace.escaped else None
     request_in = next((s.kind for s in sets if requested['distance'] < s.sigma), None)
@@ -295,12 +296,25 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         nodes_total=nodes_total, seconds=seconds, closed_list_openings=trace.d,
         puncture_steps=[p.position for p in analysis.punctures],
         minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
-        tunnels=tunnel_reports, escape_path=_escape_path(graph, trace, q0),
-        closed_list_points=_closed_list_points(graph, trace, q0))
+        tunnels=tunnel_reports, escape_path=_escape_path(graph, trace, q0, batch),
+        closed_list_points=_closed_list_points(graph, trace, q0, batch))
 
 
-def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> list[Grasp]:
-    """Return the search tree's path from v0 to the escape (parents walked back), as grasps."""
+def _trace_batch(graph, trace: SearchTrace):
+    """The closed forms of the closed list's nodes in one batch (a CagingGraph), else None."""
+    if not isinstance(graph, CagingGraph):
+        return None
+    x, y = np.divmod(trace.nodes, graph.n_features)
+    return evaluate_pairs(graph.poly, x, y)   # elementwise: the same values as one at a time
+
+
+def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None) -> list[Grasp]:
+    """
+    Return the search tree's path from v0 to the escape (parents walked back), as grasps.
+
+    ``batch``: :func:`_trace_batch` of the trace, if evaluated already (the
+    path's records are read off it).
+    """
     if not trace.escaped:
         return []
     positions = []
@@ -309,8 +323,13 @@ def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> list[Gras
         positions.append(position)
         position = int(trace.parent[position])
     path = [q0]
-    nodes = [int(trace.nodes[position]) for position in reversed(positions[:-1])]  # not v0
-    for node, record in zip(nodes, _records(graph, nodes)):
+    positions = positions[-2::-1]   # v0 to the escape, not v0
+    nodes = [int(trace.nodes[position]) for position in positions]
+    if batch is None:
+        records = _records(graph, nodes)
+    else:
+        records = _batch_records(graph, nodes, batch, np.asarray(positions, dtype=np.int64))
+    for node, record in zip(nodes, records):
         path.append(_grasp_near(graph, node, path[-1], record))
     return path
 
@@ -322,18 +341,31 @@ def _records(graph, nodes: list[int]) -> list:
     keys = np.asarray(nodes, dtype=np.int64)
     x, y = np.divmod(keys, graph.n_features)
     batch = evaluate_pairs(graph.poly, x, y)   # the same values as one at a time
-    if not batch.valid.all():
-        raise ValueError(f'node {int(keys[~batch.valid][0])} is not a node of G')
-    names = [NODE_TYPE_NAMES[t] for t in batch.node_type.tolist()]
-    return [NodeRecord(k, a, b, name, d, p1, p2) for k, a, b, name, d, p1, p2 in zip(
-        nodes, x.tolist(), y.tolist(), names, batch.d.tolist(), batch.p1, batch.p2)]
+    return _batch_records(graph, nodes, batch, np.arange(len(nodes)))
 
 
-def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp) -> np.ndarray:
-    """Return the closed list's finger points ``(k, 2, 3)``, finger 1 nearer q0's finger 1."""
-    if isinstance(graph, CagingGraph):  # one vectorised batch of closed forms
-        x, y = np.divmod(trace.nodes, graph.n_features)
-        batch = evaluate_pairs(graph.poly, x, y)
+def _batch_records(graph, nodes: list[int], batch, rows: np.ndarray) -> list:
+    """Return the records of ``nodes``, row ``rows[i]`` of a batch of closed forms each."""
+    valid = batch.valid[rows]
+    if not valid.all():
+        raise ValueError(f'node {nodes[int(np.argmin(valid))]} is not a node of G')
+    x, y = np.divmod(np.asarray(nodes, dtype=np.int64), graph.n_features)
+    names = [NODE_TYPE_NAMES[t] for t in batch.node_type[rows].tolist()]
+    p1, p2 = batch.p1[rows], batch.p2[rows]
+    return [NodeRecord(k, a, b, name, d, u, v) for k, a, b, name, d, u, v in zip(
+        nodes, x.tolist(), y.tolist(), names, batch.d[rows].tolist(), p1, p2)]
+
+
+def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
+                        batch=None) -> np.ndarray:
+    """
+    Return the closed list's finger points ``(k, 2, 3)``, finger 1 nearer q0's finger 1.
+
+    ``batch``: :func:`_trace_batch` of the trace, if evaluated already.
+    """
+    if batch is None:
+        batch = _trace_batch(graph, trace)
+    if batch is not None:  # one vectorised batch of closed forms (a CagingGraph)
         points = np.stack([batch.p1, batch.p2], axis=1)
     else:  # any graph of the protocol (graph_protocol.SqueezeGraph): node by node
         records = [graph.record(int(k)) for k in trace.nodes]

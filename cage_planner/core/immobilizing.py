@@ -231,8 +231,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                 continue
             _check_deadline(deadline, time_limit, check)
             if prefetch is not None:   # the next screened nodes' neighbourhoods, in one batch
-                prefetch(key, [k for k, _ in ordered[index:index + PREFETCH]
-                               if k not in covered])
+                prefetch(key, lambda: [k for k, _ in ordered[index:index + PREFETCH]
+                                       if k not in covered])
             way_down, plateau = plateau_exit(graph, key, level, eps)
             if way_down is None:
                 minima.append(key)
@@ -476,7 +476,7 @@ def _memoise_neighbours(graph: CagingGraph):
     evaluation would: every count is the same. The arrays are read-only.
 
     Returns ``prefetch(key, more)``: unless ``key`` is remembered, evaluate
-    the neighbourhoods of ``more`` (nodes about to be asked for, ``key``
+    the neighbourhoods of ``more()`` (nodes about to be asked for, ``key``
     among them) in one batch (:meth:`CagingGraph.neighbourhoods`: the
     closed forms are elementwise, so the same values as one at a time) and
     remember them, counting nothing until each is asked for.
@@ -487,7 +487,7 @@ def _memoise_neighbours(graph: CagingGraph):
     def prefetch(key: int, more) -> None:
         if int(key) in memo:
             return
-        wanted = list(dict.fromkeys(k for k in map(int, more)
+        wanted = list(dict.fromkeys(k for k in map(int, more())
                                     if k not in memo and not extra_edges.get(k)))
         if not wanted:
             return
