@@ -551,8 +551,9 @@ def _groups(sigmas: list[tuple[float, float]], eps: float) -> list[list[int]]:
     groups: list[list[int]] = []
     for index, (sigma_0, sigma_max) in enumerate(sigmas):
         k = len(groups)
-        match = np.flatnonzero((np.abs(kept_0[:k] - sigma_0) <= eps)
-                               & (np.abs(kept_max[:k] - sigma_max) <= eps))
+        with np.errstate(invalid='ignore'):   # inf - inf: NaN, no match, as in the loop
+            match = np.flatnonzero((np.abs(kept_0[:k] - sigma_0) <= eps)
+                                   & (np.abs(kept_max[:k] - sigma_max) <= eps))
         if len(match):
             groups[int(match[0])].append(index)
         else:
