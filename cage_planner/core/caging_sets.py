@@ -301,7 +301,7 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
 
 
 def _trace_batch(graph, trace: SearchTrace):
-    """The closed forms of the closed list's nodes in one batch (a CagingGraph), else None."""
+    """Return the closed list's closed forms in one batch (on a CagingGraph), else None."""
     if not isinstance(graph, CagingGraph):
         return None
     x, y = np.divmod(trace.nodes, graph.n_features)
@@ -410,6 +410,10 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
     x, y, a, b = record.x, record.y, record.p1, record.p2
     if swapped:
         x, y, a, b = y, x, b, a
+    if not hasattr(poly, 'derived'):   # a stand-in object (graph_protocol): no tables
+        kinds = (KIND_NAMES[int(poly.feature_kind(x))], KIND_NAMES[int(poly.feature_kind(y))])
+        return Grasp(a, b, record.d, (x, y), (poly.feature_label(x), poly.feature_label(y)),
+                     f'{kinds[0]}-{kinds[1]}', node)
     names = poly.derived('_feature_names', _no_names)   # fid -> (kind name, label)
     first, second = names.get(x), names.get(y)
     if first is None:
@@ -421,7 +425,7 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
 
 
 def _no_names(poly) -> dict:
-    """The empty per-polyhedron table of feature names :func:`_grasp` fills."""
+    """Return an empty per-polyhedron table of feature names (:func:`_grasp` fills it)."""
     return {}
 
 
@@ -435,7 +439,7 @@ def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) ->
 
 
 def _norm(v: np.ndarray) -> float:
-    """``np.linalg.norm`` of one float vector, bit for bit (its own ``sqrt(v.dot(v))``), cheaper."""
+    """Return ``np.linalg.norm(v)`` bit for bit (its own ``sqrt(v.dot(v))``), cheaper."""
     if v.dtype != np.float64:
         return float(np.linalg.norm(v))
     return math.sqrt(v.dot(v))

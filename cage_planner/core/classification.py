@@ -378,7 +378,7 @@ def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
 
 
 def _no_links(poly: Polyhedron) -> dict:
-    """The empty per-polyhedron table of link loops :func:`local_link` fills."""
+    """Return an empty per-polyhedron table of link loops (:func:`local_link` fills it)."""
     return {}
 
 
