@@ -101,6 +101,10 @@ FLOAT_SLACK = 1e-12
 #: Edge directions per vertex the pruning uses (a subset: see :func:`iter_screened`).
 PRUNE_DIRECTIONS = 6
 
+#: Screened nodes whose neighbourhoods the plateau tests evaluate in one batch
+#: (:func:`_memoise_neighbours`).
+PREFETCH = 256
+
 #: Searches from which an enumeration loads the compiled engine up front
 #: (:func:`_load_compiled_engine`).
 COMPILED_FROM = 64
@@ -207,8 +211,10 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
+    prefetch = None
     if fast:
         _memoise_records(graph)
+        prefetch = _memoise_neighbours(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
                            'duplicates', 'assembled', 'flushes'), 0)
@@ -219,10 +225,14 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune, check=check)
         stats['screened'] = len(keys)
         minima, covered = [], set()
-        for key, level in sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1]):
+        ordered = sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1])
+        for index, (key, level) in enumerate(ordered):
             if key in covered:
                 continue
             _check_deadline(deadline, time_limit, check)
+            if prefetch is not None:   # the next screened nodes' neighbourhoods, in one batch
+                prefetch(key, lambda: [k for k, _ in ordered[index:index + PREFETCH]
+                                       if k not in covered])
             way_down, plateau = plateau_exit(graph, key, level, eps)
             if way_down is None:
                 minima.append(key)
@@ -451,6 +461,70 @@ def _memoise_records(graph: CagingGraph) -> None:
     graph.record = record
 
 
+def _memoise_neighbours(graph: CagingGraph):
+    """
+    Make ``graph.neighbours`` remember a node's Definition 9 neighbourhood (this graph only).
+
+    The plateau test of every screened node asks for its neighbourhood, and
+    so does the closed-list analysis of every search from it (v0 is a
+    minimum candidate; :func:`analysis._minima`): the same star product
+    evaluated twice, about 0.45 ms each on a 5k-face scan. A neighbourhood
+    is a pure function of the key until a tunnel edge is added at the node,
+    so a node with tunnel edges goes the plain way (its answer includes
+    them) and the memo holds only neighbourhoods without. A remembered call
+    adds the pairs the evaluation counted to ``pairs_evaluated``, as the
+    evaluation would: every count is the same. The arrays are read-only.
+
+    Returns ``prefetch(key, more)``: unless ``key`` is remembered, evaluate
+    the neighbourhoods of ``more()`` (nodes about to be asked for, ``key``
+    among them) in one batch (:meth:`CagingGraph.neighbourhoods`: the
+    closed forms are elementwise, so the same values as one at a time) and
+    remember them, counting nothing until each is asked for.
+    """
+    plain, extra_edges = graph.neighbours, graph._extra_edges
+    memo: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
+
+    def prefetch(key: int, more) -> None:
+        if int(key) in memo:
+            return
+        wanted = list(dict.fromkeys(k for k in map(int, more())
+                                    if k not in memo and not extra_edges.get(k)))
+        if not wanted:
+            return
+        before = graph.pairs_evaluated
+        found = graph.neighbourhoods(wanted)
+        graph.pairs_evaluated = before
+        for k, (keys, d) in zip(wanted, found):
+            keys.setflags(write=False)
+            d.setflags(write=False)
+            memo[k] = (keys, d, _star_pairs(graph, k))
+
+    def neighbours(key: int) -> tuple[np.ndarray, np.ndarray]:
+        key = int(key)
+        if extra_edges.get(key):
+            return plain(key)
+        found = memo.get(key)
+        if found is None:
+            before = graph.pairs_evaluated
+            keys, d = plain(key)
+            keys.setflags(write=False)
+            d.setflags(write=False)
+            found = memo[key] = (keys, d, graph.pairs_evaluated - before)
+        else:
+            graph.pairs_evaluated += found[2]
+        return found[0], found[1]
+    graph.neighbours = neighbours
+    return prefetch
+
+
+def _star_pairs(graph: CagingGraph, key: int) -> int:
+    """Candidate pairs ``graph.neighbours(key)`` evaluates (``_nodes_in_products``' blocks)."""
+    x, y = graph.features(key)
+    v1, e1, f1 = map(len, graph._star(x))
+    v2, e2, f2 = map(len, graph._star(y))
+    return v1 * v2 + e1 * e2 + v1 * e2 + v2 * e1 + v1 * f2 + v2 * f1
+
+
 def _load_compiled_engine(searches: int) -> None:
     """
     Load the compiled search engine up front when many searches will run.
@@ -471,15 +545,19 @@ def _load_compiled_engine(searches: int) -> None:
 
 def _groups(sigmas: list[tuple[float, float]], eps: float) -> list[list[int]]:
     """Group the indices of near-duplicate cages, the first of each first (:func:`dedupe`)."""
-    kept: list[tuple[float, float]] = []
+    # each cage against every kept one at once: the first kept match (in kept
+    # order) takes it, as a loop over the kept list would (the same float tests)
+    kept_0, kept_max = np.empty(len(sigmas)), np.empty(len(sigmas))
     groups: list[list[int]] = []
     for index, (sigma_0, sigma_max) in enumerate(sigmas):
-        for k, (other_0, other_max) in enumerate(kept):
-            if abs(other_0 - sigma_0) <= eps and abs(other_max - sigma_max) <= eps:
-                groups[k].append(index)
-                break
+        k = len(groups)
+        with np.errstate(invalid='ignore'):   # inf - inf: NaN, no match, as in the loop
+            match = np.flatnonzero((np.abs(kept_0[:k] - sigma_0) <= eps)
+                                   & (np.abs(kept_max[:k] - sigma_max) <= eps))
+        if len(match):
+            groups[int(match[0])].append(index)
         else:
-            kept.append((sigma_0, sigma_max))
+            kept_0[k], kept_max[k] = sigma_0, sigma_max
             groups.append([index])
     return groups
 
