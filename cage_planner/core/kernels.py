@@ -823,6 +823,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                         if not ptab[2 * s + 1] & bit:
                             ptab[2 * s + 1] |= bit
                             _count(pid, st, nf, fptr)
+        fresh_lowest = np.inf  # the lowest neighbour on the polychora pushed now
         for a in range(m):  # Definition 9 edges, in the Python engine's order
             if pstate[a] & 2:
                 continue
@@ -842,6 +843,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             for b in range(c):
                 if not _seen(seen, keys[b]):  # push's own test, without its call
                     push(h, st, seen, keys[b], values[b], position)
+                if keys[b] != node and values[b] < fresh_lowest:
+                    fresh_lowest = values[b]
         if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
             at = np.searchsorted(extra_keys, node)
             if at < len(extra_keys) and extra_keys[at] == node:
@@ -850,9 +853,11 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 break
         if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
             x_min[position] = x_d[parent]
-        else:  # the lowest neighbour, over the polychora at the node
-            lowest = np.inf  # the nodes on the polychora at the node, re-evaluated
-            for a in range(m):
+        else:  # the lowest neighbour, over the polychora at the node: those pushed
+            lowest = fresh_lowest  # now gave theirs above, the others are re-evaluated
+            for a in range(m):  # (a minimum: the same in any order)
+                if not pstate[a] & 2:
+                    continue
                 if polygons:
                     c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
                                       interior, parallel2, keys, values)
