@@ -135,6 +135,23 @@ def test_escape_path_from_the_closed_list_batch():
             caging_sets._closed_list_points(graph, trace, q0).tobytes()
 
 
+@pytest.mark.parametrize('name', ['dimpled_dumbbell', 'crossed_grooves', 'pocket_block'])
+def test_closed_list_points_block_by_block_are_the_whole_batchs(name, monkeypatch):
+    # a long closed list (over POINTS_BLOCK nodes) is turned into points in blocks,
+    # and its escape path from its own records: the same bytes as one batch
+    from cage_planner.core import plan_cage
+    from cage_planner.objects import bundled
+    poly = Polyhedron.from_trimesh(bundled.load(name))
+    p1, p2 = (np.asarray(p) for p in bundled.BUNDLED[name].demo_grasp)
+    whole = plan_cage(poly, p1, p2)
+    assert whole.steps > 4
+    monkeypatch.setattr(caging_sets, 'POINTS_BLOCK', 2)
+    blocks = plan_cage(poly, p1, p2)
+    assert blocks.closed_list_points.tobytes() == whole.closed_list_points.tobytes()
+    assert [g.to_dict() for g in blocks.escape_path] == [g.to_dict() for g in whole.escape_path]
+    assert blocks.to_dict() | {'seconds': 0} == whole.to_dict() | {'seconds': 0}
+
+
 def test_norm_is_numpys():
     rng = np.random.default_rng(1)
     for v in rng.normal(size=(2000, 3)) * rng.uniform(1e-3, 1e3, (2000, 1)):
