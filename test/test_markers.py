@@ -6,8 +6,9 @@ from cage_planner.objects import bundled as bundled_meshes
 from cage_planner.ros import markers
 import numpy as np
 import pytest
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import Header
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 SCALE = 0.004
 
@@ -206,3 +207,32 @@ def test_not_caged_result_has_no_path_or_explored_markers(not_caged):
     poly, result = not_caged
     built = markers.result_markers(result, _header(), poly.vertices, poly.faces, SCALE)
     assert not {m.ns for m in built} & {markers.NS_ESCAPE_PATH, markers.NS_EXPLORED}
+
+
+@pytest.mark.parametrize('frame', ['', 'a', 'ab', 'abc', 'abcd', 'world', 'base_link_12'])
+def test_serialized_array_is_the_array_with_the_objects_corners(caged, not_caged, frame):
+    """serialize_replacing: the message serialize_message gives, corners spliced from a cache."""
+    for poly, result in (caged, not_caged):
+        header = _header(frame)
+        corners = markers.ObjectPoints(poly.vertices, poly.faces)
+        assert corners.points == markers.object_points(poly.vertices, poly.faces)
+        full = markers.result_markers(result, header, poly.vertices, poly.faces, SCALE,
+                                      corners.points)
+        expected = deserialize_message(serialize_message(markers.replace_markers(full, header)),
+                                       MarkerArray)
+        standin = markers.result_markers(result, header, poly.vertices, poly.faces, SCALE,
+                                         markers.standin_points())
+        data = markers.serialize_replacing(standin, header, corners)
+        assert standin[0].points == markers.standin_points()  # spliced, not the fallback
+        assert deserialize_message(data, MarkerArray) == expected
+        assert len(expected.markers[len(markers.NAMESPACES)].points) == 3 * len(poly.faces)
+
+
+def test_serialized_array_without_the_standin_is_serialized_whole(caged):
+    poly, result = caged
+    header = _header()
+    corners = markers.ObjectPoints(poly.vertices, poly.faces)
+    full = markers.result_markers(result, header, poly.vertices, poly.faces, SCALE, corners)
+    data = markers.serialize_replacing(full, header, corners)
+    assert deserialize_message(data, MarkerArray) == deserialize_message(
+        serialize_message(markers.replace_markers(full, header)), MarkerArray)

@@ -33,10 +33,23 @@ caged result followed by a non-caged one, a shorter escape path).
 Markers are built from what the core returned (:class:`cage_planner.core.Grasp`
 finger points ``p1``, ``p2``), not read back from the CagingResult message.
 Pure functions building message objects: no ``rclpy.init`` needed.
+
+Serialising the object's TRIANGLE_LIST is most of a MarkerArray's cost (every
+Point goes through Python property getters: 2,016 corners of a 672-face
+mesh took 1.6 ms of a 2.2 ms array). :class:`ObjectPoints` keeps an object's
+corners once as CDR doubles too, and :func:`serialize_replacing` serialises
+the array with a one-point :data:`STANDIN` in the object marker and splices
+the cached doubles in: the same bytes as ``serialize_message`` of the array
+with the corners, for a fraction of the cost (test_markers checks them).
 """
+
+import functools
+import struct
+import threading
 
 from geometry_msgs.msg import Point
 import numpy as np
+from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -87,8 +100,33 @@ def _marker(header, ns, marker_id, marker_type):
 
 def object_points(vertices, faces) -> list:
     """Return the triangle corners of a mesh as Points (3 a triangle) for :func:`object_marker`."""
-    return [Point(x=x, y=y, z=z)
-            for x, y, z in np.asarray(vertices, dtype=float)[faces].reshape(-1, 3).tolist()]
+    return [Point(x=x, y=y, z=z) for x, y, z in _corners(vertices, faces).tolist()]
+
+
+def _corners(vertices, faces):
+    return np.asarray(vertices, dtype=float)[faces].reshape(-1, 3)
+
+
+class ObjectPoints:
+    """
+    The object marker's triangle corners of one mesh, kept for every array that shows it.
+
+    ``points`` (list of Point, built on first use) is what
+    :func:`object_marker` takes; ``count`` and ``doubles`` (the corners as
+    little-endian float64 bytes, x y z per corner: their CDR form) are what
+    :func:`serialize_replacing` splices into a serialised MarkerArray.
+    """
+
+    def __init__(self, vertices, faces):
+        corners = _corners(vertices, faces)
+        self.count = len(corners)
+        self.doubles = corners.astype('<f8').tobytes()
+        self._corners = corners
+
+    @functools.cached_property
+    def points(self) -> list:
+        """Return the corners as Points (:func:`object_points`)."""
+        return [Point(x=x, y=y, z=z) for x, y, z in self._corners.tolist()]
 
 
 def object_marker(header, vertices, faces, points=None):
@@ -103,7 +141,7 @@ def object_marker(header, vertices, faces, points=None):
         Vertex positions, metres, in ``header.frame_id``.
     faces : (m, 3) int
         Vertex indices of each triangle.
-    points : list of Point, optional
+    points : list of Point or ObjectPoints, optional
         ``object_points(vertices, faces)`` computed before (the node keeps
         them per stored object: building them is most of a marker's cost).
 
@@ -111,6 +149,8 @@ def object_marker(header, vertices, faces, points=None):
     marker = _marker(header, NS_OBJECT, 0, Marker.TRIANGLE_LIST)
     marker.scale.x = marker.scale.y = marker.scale.z = 1.0
     marker.color = _color(NS_OBJECT)
+    if isinstance(points, ObjectPoints):
+        points = points.points
     marker.points = object_points(vertices, faces) if points is None else points
     return marker
 
@@ -329,6 +369,104 @@ def replace_markers(markers, header, namespaces=NAMESPACES):
     """
     clear = [Marker(header=header, ns=ns, id=0, action=Marker.DELETEALL) for ns in namespaces]
     return MarkerArray(markers=clear + list(markers))
+
+
+#: Coordinates no mesh has (metres): the one point the object marker carries
+#: in an array given to :func:`serialize_replacing`, found there by value.
+STANDIN = (-1.2345678901234567e300, 8.765432109876543e-300, -3.0e299)
+_STANDIN_CDR = struct.pack('<3d', *STANDIN)
+#: Encapsulation of a little-endian CDR stream (what the splice handles).
+_CDR_LE = b'\x00\x01'
+
+_gaps = {}              # frame_id -> bytes from the points' count to the first point (4 or 8)
+_gaps_lock = threading.Lock()
+_MAX_GAPS = 256
+
+
+def standin_points():
+    """Return the object marker's points for :func:`serialize_replacing`: the STANDIN alone."""
+    x, y, z = STANDIN
+    return [Point(x=x, y=y, z=z)]
+
+
+def serialize_replacing(markers, header, object_points):
+    """
+    Serialise ``replace_markers(markers, header)`` with the object's corners from a cache.
+
+    Parameters
+    ----------
+    markers : list of Marker
+        As for :func:`replace_markers`; ``markers[0]`` is the object marker
+        built with ``points=standin_points()`` (:func:`object_marker`,
+        ``header``'s frame).
+    header : std_msgs.msg.Header
+        Frame and stamp of the DELETEALL markers (the object's).
+    object_points : ObjectPoints
+        The object's corners.
+
+    Returns
+    -------
+    bytes
+        What ``rclpy.serialization.serialize_message`` gives for the same
+        array with ``object_points.points`` as the object marker's points (a
+        Publisher publishes these bytes as that message).
+
+    Notes
+    -----
+    The array is serialised with the one stand-in point; the bytes from its
+    sequence length to its first point depend only on what comes before
+    (the DELETEALLs and the object marker, all in ``header``'s frame), so
+    they are found once per frame (:func:`_gap`, verified by deserialising a
+    probe). Anything unexpected (the stand-in not found exactly once, a
+    big-endian stream, another count) serialises the full array instead.
+
+    """
+    obj = markers[0]
+    array = replace_markers(markers, header)
+    data = serialize_message(array)
+    at = data.find(_STANDIN_CDR)
+    gap = _gap(header) if at > 0 else None
+    if (gap is not None and data[:2] == _CDR_LE and data.find(_STANDIN_CDR, at + 1) < 0
+            and data[at - gap:at - gap + 4] == b'\x01\x00\x00\x00'):
+        return b''.join((data[:at - gap], struct.pack('<I', object_points.count),
+                         data[at - gap + 4:at], object_points.doubles, data[at + 24:]))
+    obj.points = object_points.points   # the stand-in is the caller's marker: the full one
+    return serialize_message(array)
+
+
+def _gap(header):
+    """Return the bytes from the object points' count to the first point (None: unknown)."""
+    frame = header.frame_id
+    with _gaps_lock:
+        if frame in _gaps:
+            return _gaps[frame]
+    probe_header = type(header)(frame_id=frame)
+    gap = None
+    arrays = []
+    for n in (1, 2):
+        obj = object_marker(probe_header, None, None, standin_points() * n)
+        arrays.append(replace_markers([obj], probe_header))
+    one, two = (serialize_message(a) for a in arrays)
+    at = one.find(_STANDIN_CDR)
+    for candidate in (4, 8):
+        count = at - candidate
+        if at <= 0 or one[count:count + 4] != struct.pack('<I', 1) or (
+                two[count:count + 4] != struct.pack('<I', 2)):
+            continue
+        spliced = b''.join((one[:count], struct.pack('<I', 2), one[count + 4:at],
+                            _STANDIN_CDR * 2, one[at + 24:]))
+        try:  # decoded, the same message as the serialised two-point array
+            kind = type(arrays[1])
+            if deserialize_message(spliced, kind) == deserialize_message(two, kind):
+                gap = candidate
+                break
+        except Exception:  # noqa: B902  not this candidate
+            continue
+    with _gaps_lock:
+        if len(_gaps) >= _MAX_GAPS:
+            _gaps.clear()
+        _gaps[frame] = gap
+    return gap
 
 
 def count_by_namespace(array):
