@@ -20,7 +20,7 @@ from cage_planner.core import find_immobilizing_grasps, MeshValidationError, pla
 from cage_planner.core import Polyhedron
 from cage_planner.objects import bundled as bundled_meshes, families
 from cage_planner.objects.test_solids import pit_bracket, ragged_cup
-from cage_planner.ros import conversions
+from cage_planner.ros import conversions, markers
 from cage_planner.ros.node import build_object, CagePlannerNode, check_max_results, DropMonitor
 from cage_planner.ros.node import MeshCache, RequestRangeError
 from cage_planner.ros.node import UnknownObjectError
@@ -32,6 +32,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
+from rclpy.service import Service
 from std_msgs.msg import Header
 from support.node_harness import Harness, ROOT, TIMEOUT_SEC
 import trimesh
@@ -410,6 +411,66 @@ def test_marker_stamp_is_the_objects(make_harness):
               for m in harness.marker_arrays[-1].markers}
     assert stamps == {(1234, 5678)}
     assert response.result.header.stamp.sec != 1234  # the result's is when it was computed
+
+
+def test_markers_and_log_line_come_after_the_response_is_sent(make_harness, monkeypatch):
+    """The services publish a request's markers (DELETEALLs first) once its response is out."""
+    events = []
+    send = Service.send_response
+
+    def recording_send(self, response, header):
+        events.append(('sent', type(response).__name__))
+        return send(self, response, header)
+
+    monkeypatch.setattr(Service, 'send_response', recording_send)  # before the node wraps it
+    harness = make_harness()
+    node = harness.node
+    publish = node._marker_pub.publish
+    monkeypatch.setattr(node._marker_pub, 'publish',
+                        lambda data: (events.append(('markers', type(data).__name__)),
+                                      publish(data)))
+    log_answer = node._log_answer
+    monkeypatch.setattr(node, '_log_answer', lambda line: (events.append(('log', line[:8])),
+                                                           log_answer(line)))
+    name = 'crossed_grooves'
+    msg = mesh_msg(name)
+    harness.publish_and_wait(msg)
+    assert harness.call(harness.compute, compute_request(name)).success
+    assert harness.spin_until(lambda: len(harness.marker_arrays) >= 1)
+    request = FindImmobilizingGrasps.Request(object_id=name, max_results=2)
+    assert harness.call(harness.find, request).success
+    assert harness.spin_until(lambda: len(harness.marker_arrays) >= 2)
+    assert events == [('sent', 'ComputeCagingSets_Response'), ('markers', 'bytes'),
+                      ('log', 'compute_'),
+                      ('sent', 'FindImmobilizingGrasps_Response'), ('markers', 'bytes'),
+                      ('log', 'find_imm')]
+    assert not node._after_send  # nothing left behind
+    corners = markers.object_points(*conversions.mesh_msg_to_arrays(msg))
+    for array in harness.marker_arrays:
+        n_ns = len(markers.NAMESPACES)
+        assert [(m.ns, m.action) for m in array.markers[:n_ns]] == [
+            (ns, Marker.DELETEALL) for ns in markers.NAMESPACES]
+        obj = array.markers[n_ns]
+        assert (obj.ns, obj.type) == ('object', Marker.TRIANGLE_LIST)
+        assert obj.points == corners  # the whole mesh, spliced from the object's cache
+
+
+def test_work_left_for_after_a_response_runs_even_when_the_send_fails(shared):
+    node = shared.node
+    ran = []
+    response = ComputeCagingSets.Response()
+    node._defer(response, [lambda: ran.append('markers'), lambda: 1 / 0,
+                           lambda: ran.append('log')])
+
+    def failing_send(response, header):
+        raise RuntimeError('the client went away')
+
+    with pytest.raises(RuntimeError, match='went away'):
+        node._then_after_send(failing_send)(response, None)
+    assert ran == ['markers', 'log']  # in order; a failing one is logged, the rest run
+    assert id(response) not in node._after_send
+    node._then_after_send(lambda response, header: None)(response, None)
+    assert ran == ['markers', 'log']  # once
 
 
 # ------------------------------------------------------------- concurrency

@@ -16,7 +16,9 @@ Interfaces (docs/ros.md has the details):
 * publishes every result on ``caging_results`` (CagingResult) and its
   markers on ``caging_markers`` (visualization_msgs/MarkerArray), and the
   node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) once
-  a second.
+  a second. A service request's markers and its success log line come
+  after its response is sent (:meth:`CagePlannerNode._then_after_send`),
+  off the client's path; the action's before its result.
 
 Concurrency: queries run in worker processes (:mod:`cage_planner.app.compute_pool`,
 ``worker_processes`` of them): a search holds the GIL nearly all the time,
@@ -133,9 +135,9 @@ class StoredObject:
     stamp: object = None
 
     @functools.cached_property
-    def marker_points(self) -> list:
-        """Return the object marker's triangle corners, built once (``markers.object_points``)."""
-        return marker_builder.object_points(self.vertices, self.faces)
+    def marker_points(self) -> marker_builder.ObjectPoints:
+        """Return the object marker's triangle corners, built once (``markers.ObjectPoints``)."""
+        return marker_builder.ObjectPoints(self.vertices, self.faces)
 
     def job(self, surface_tolerance):
         """Return the worker's description of this mesh with the given surface tolerance."""
@@ -450,10 +452,13 @@ class CagePlannerNode(Node):
         self.create_timer(DROP_LOG_PERIOD, self._report_drops, callback_group=objects)
         self._marker_pub = self.create_publisher(MarkerArray, 'caging_markers', markers_qos)
         self._result_pub = self.create_publisher(CagingResult, 'caging_results', results_qos)
-        self.create_service(ComputeCagingSets, 'compute_caging_sets', self._on_compute,
-                            callback_group=services)
-        self.create_service(FindImmobilizingGrasps, 'find_immobilizing_grasps', self._on_find,
-                            callback_group=services)
+        self._after_send = {}          # id(response) -> (response, [work after it is sent])
+        self._after_send_lock = threading.Lock()
+        for srv_type, name, callback in (
+                (ComputeCagingSets, 'compute_caging_sets', self._on_compute),
+                (FindImmobilizingGrasps, 'find_immobilizing_grasps', self._on_find)):
+            service = self.create_service(srv_type, name, callback, callback_group=services)
+            service.send_response = self._then_after_send(service.send_response)
         self._action = ActionServer(
             self, PlanCage, 'plan_cage', execute_callback=self._on_goal,
             goal_callback=lambda goal: GoalResponse.ACCEPT, cancel_callback=self._on_cancel,
@@ -552,25 +557,30 @@ class CagePlannerNode(Node):
             self.get_logger().warning(line)
 
     async def _on_compute(self, request, response):
-        return await self._answer('compute_caging_sets', self._compute, request, response)
+        return await self._answer('compute_caging_sets', self._compute, request, response,
+                                  after_send=True)
 
     async def _on_find(self, request, response):
-        return await self._answer('find_immobilizing_grasps', self._find, request, response)
+        return await self._answer('find_immobilizing_grasps', self._find, request, response,
+                                  after_send=True)
 
-    async def _compute(self, request, response, config, deadline):
-        stored, result, response.result = await self._plan(request, config, deadline)
+    async def _compute(self, request, response, config, deadline, later):
+        stored, result, response.result = await self._plan(request, config, deadline,
+                                                           later=later)
         response.success = True
         response.message = _summary(result)
         return stored.object_id
 
-    async def _plan(self, request, config, deadline, progress=None, started=None):
+    async def _plan(self, request, config, deadline, progress=None, started=None, later=None):
         """
         Plan a ComputeCagingSets request or a PlanCage goal: the path both take.
 
         Resolves the object, submits ``plan_cage`` to the pool (with the
         ``progress`` callable, from the pool's thread), hands the query's
         future to ``started`` (the action's cancel needs it), awaits it,
-        converts the result once and publishes it with its markers.
+        converts the result once and publishes it, and its markers (now, or
+        appended to ``later``, the list of what runs after the response is
+        sent: :meth:`_publish`).
 
         Returns
         -------
@@ -589,9 +599,10 @@ class CagePlannerNode(Node):
         result = await self._query(request.object_id, stored, query)
         header = self._header(stored, config)
         msg = conversions.result_to_msg(result, header, stored.object_id)
-        self._publish([msg], self._marker_header(stored, header), marker_builder.result_markers(
-            result, self._marker_header(stored, header), stored.vertices, stored.faces,
-            config.marker_scale, stored.marker_points))
+        marker_header = self._marker_header(stored, header)
+        self._publish([msg], stored, marker_header, functools.partial(
+            marker_builder.result_markers, result, marker_header, stored.vertices, stored.faces,
+            config.marker_scale), later)
         return stored, result, msg
 
     # ------------------------------------------------------------ the action
@@ -628,7 +639,8 @@ class CagePlannerNode(Node):
             goal_handle.abort()
         return result
 
-    async def _execute_goal(self, goal_handle, key, accepted, goal, result, config, deadline):
+    async def _execute_goal(self, goal_handle, key, accepted, goal, result, config, deadline,
+                            later):
         def feedback(info):  # in the pool's thread
             goal_handle.publish_feedback(
                 conversions.progress_to_feedback(info, time.monotonic() - accepted))
@@ -641,7 +653,7 @@ class CagePlannerNode(Node):
                 self._pool.cancel(query)
 
         stored, caging, result.result = await self._plan(goal, config, deadline, feedback,
-                                                         started)
+                                                         started, later)
         depth = cage_depth(caging, None,
                            min_depth_metres(config.min_cage_depth, _size(stored.vertices)))
         result.cage_depth = 0.0 if depth['depth'] is None else float(depth['depth'])
@@ -707,7 +719,7 @@ class CagePlannerNode(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(array)
 
-    async def _find(self, request, response, config, deadline):
+    async def _find(self, request, response, config, deadline, later):
         max_results = check_max_results(request.max_results)
         stored, job = self._resolve(request.object_id, request.object, config)
         # 0: each body's relative default (core); else the parameter's metres
@@ -727,15 +739,20 @@ class CagePlannerNode(Node):
         results = [conversions.result_to_msg(r.result, header, stored.object_id)
                    for r in ranked]
         marker_header = self._marker_header(stored, header)
-        self._publish(results, marker_header, marker_builder.caging_markers(
-            marker_header, stored.vertices, stored.faces,
-            {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale,
-            stored.marker_points))
+        self._publish(results, stored, marker_header, functools.partial(
+            marker_builder.caging_markers, marker_header, stored.vertices, stored.faces,
+            {marker_builder.NS_IMMOBILIZING: [r.grasp for r in ranked]}, config.marker_scale),
+            later)
         return stored.object_id
 
-    async def _answer(self, service, compute, request, response, config=None):
+    async def _answer(self, service, compute, request, response, config=None, after_send=False):
         """
         Run the coroutine ``compute`` for a service call; errors become a failed response.
+
+        With ``after_send`` (the services) the markers and the log line of a
+        success wait until the response is sent (:meth:`_then_after_send`):
+        they are not on the client's path; without (the action) they come
+        before the answer.
 
         The request's deadline (``time_limit`` from now: the wait for a
         worker counts) goes with its query to the pool, which answers at
@@ -749,8 +766,12 @@ class CagePlannerNode(Node):
         limit = config.time_limit_or_none
         start = time.monotonic()
         deadline = None if limit is None else start + limit
+        later = []  # what runs after the answer: markers, then the log line
         try:
-            object_id = await compute(request, response, config, deadline)
+            object_id = await compute(request, response, config, deadline, later)
+            self._count(service, start, True)
+            later.append(functools.partial(self._log_answer,
+                                           f'{service} {object_id!r}: {response.message}'))
         except (CagePlannerError, WorkerCrashedError) as exc:
             return self._refuse(service, exc, response, config, start)
         except Exception as exc:  # a bug: log it and keep serving
@@ -759,9 +780,15 @@ class CagePlannerNode(Node):
             self.get_logger().error(f'{service}: {response.message}\n{traceback.format_exc()}')
             self._count(service, start, False, 'internal error')
             return response
-        self.get_logger().info(f'{service} {object_id!r}: {response.message}')
-        self._count(service, start, True)
+        finally:
+            if after_send:
+                self._defer(response, later)
+            else:
+                self._run_all(later)
         return response
+
+    def _log_answer(self, line):
+        self.get_logger().info(line)
 
     def _refuse(self, service, exc, response, config, start=None):
         """Answer a domain error: ``success = False``, the reason, a log line and a count."""
@@ -852,12 +879,63 @@ class CagePlannerNode(Node):
             return header
         return Header(frame_id=header.frame_id, stamp=stamp)
 
-    def _publish(self, results, header, markers):
-        """Publish result messages on caging_results and markers, replacing every old one."""
+    def _publish(self, results, stored, header, build_markers, later=None):
+        """
+        Publish result messages on caging_results now, and markers replacing every old one.
+
+        ``build_markers(points)`` builds the markers with the object's
+        ``points``; they are built and published now, or appended to
+        ``later`` (what runs after the response is sent). The array goes out
+        serialised, the object's corners spliced in from the stored object's
+        cache (``markers.serialize_replacing``): the same message, cheaper.
+        """
         for result in results:
             self._result_pub.publish(result)
-        with self._marker_lock:
-            self._marker_pub.publish(marker_builder.replace_markers(markers, header))
+
+        def publish_markers():
+            data = marker_builder.serialize_replacing(
+                build_markers(marker_builder.standin_points()), header, stored.marker_points)
+            with self._marker_lock:
+                self._marker_pub.publish(data)
+
+        if later is None:
+            publish_markers()
+        else:
+            later.append(publish_markers)
+
+    def _defer(self, response, work):
+        """Keep ``work`` (callables) to run once ``response`` is sent (``_then_after_send``)."""
+        if work:
+            with self._after_send_lock:
+                self._after_send[id(response)] = (response, work)
+
+    def _then_after_send(self, send_response):
+        """
+        Wrap a Service's ``send_response``: then run what its request left for after.
+
+        rclpy calls ``send_response`` with the object the callback returned,
+        in the thread that ran the callback, right after it; what
+        :meth:`_defer` kept for that object runs then (also when the send
+        fails: the client went away).
+        """
+        def send_then_run(response, header):
+            try:
+                return send_response(response, header)
+            finally:
+                with self._after_send_lock:
+                    _, work = self._after_send.pop(id(response), (None, ()))
+                self._run_all(work)
+
+        return send_then_run
+
+    def _run_all(self, work):
+        """Run callables in order; a failure is logged and the rest still run."""
+        for fn in work:
+            try:
+                fn()
+            except Exception:  # a bug: log it, the node keeps serving
+                self.get_logger().error(f'after a response: internal error\n'
+                                        f'{traceback.format_exc()}')
 
 
 #: Domain errors by kind, first match wins: (class, the reason counted on
