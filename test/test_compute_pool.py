@@ -174,6 +174,23 @@ def _sleep(seconds, deadline=None):
     return seconds
 
 
+def test_a_job_goes_to_an_idle_worker_from_submit_itself():
+    """No wait for the supervisor thread: submit hands the job out under the pool's lock."""
+    pool = ComputePool(1)
+    try:
+        assert pool.submit(_sleep, 0.0).result(timeout=TIMEOUT) == 0.0   # a worker is up, idle
+        time.sleep(0.1)                 # the supervisor is back in its wait
+        wake, pool._wake = pool._wake, lambda: None   # and is not woken by the submits
+        running = pool.submit(_sleep, 0.5)
+        assert list(pool.busy_pids()) == pool.worker_pids()   # sent before submit returned
+        queued = pool.submit(_sleep, 0.0)   # the worker is busy: this one waits in the queue
+        assert pool.stats()['queued'] == 1
+        pool._wake = wake
+        assert running.result(timeout=TIMEOUT) == 0.5 and queued.result(timeout=TIMEOUT) == 0.0
+    finally:
+        pool.shutdown(terminate=True)
+
+
 def test_a_query_past_its_deadline_fails_on_time_and_its_worker_is_replaced(pool2):
     before = set(pool2.worker_pids())
     started = time.monotonic()

@@ -19,7 +19,10 @@ and fails every pending future, and it cannot stop a running job):
 * One supervisor thread owns the workers: it waits on every pipe, every
   process sentinel and a wake-up pipe at once (``connection.wait``), with
   a time-out at the nearest deadline. It hands queued jobs to idle workers
-  (foreground queries before background validations, each FIFO).
+  (foreground queries before background validations, each FIFO); a job
+  submitted while a worker is idle is sent to it by ``submit`` itself
+  (the same hand-out, under the same lock), so a query starts without
+  waiting for the supervisor thread to be scheduled.
 * **Deadlines.** A job may carry an absolute deadline (``time.monotonic()``;
   the clock is system-wide, so the worker reads the same one). It counts
   from when the caller made it, queue wait included: a job still queued at
@@ -492,6 +495,7 @@ class ComputePool:
         if deadline is not None and not math.isfinite(deadline):
             raise ValueError(f'deadline must be finite or None, got {deadline!r}')
         future = Future()
+        finished = []
         with self._lock:
             if self._closed:
                 raise RuntimeError('the compute pool is shut down')
@@ -501,7 +505,10 @@ class ComputePool:
                 return future
             self._ensure_started()
             (self._background if background else self._queue).append(job)
-        self._wake()
+            # an idle worker takes it now, not when the supervisor thread gets the GIL
+            self._dispatch(finished)
+        self._wake()  # the supervisor waits on the new job's deadline
+        _settle(finished)
         return future
 
     def cancel(self, future):
