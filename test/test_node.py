@@ -7,6 +7,7 @@ client node by a SingleThreadedExecutor that the test drives with
 ``spin_until_future_complete``. Teardown destroys everything.
 """
 
+import functools
 import importlib.util
 import operator
 import os
@@ -467,10 +468,24 @@ def test_work_left_for_after_a_response_runs_even_when_the_send_fails(shared):
 
     with pytest.raises(RuntimeError, match='went away'):
         node._then_after_send(failing_send)(response, None)
-    assert ran == ['markers', 'log']  # in order; a failing one is logged, the rest run
     assert id(response) not in node._after_send
+    # an executor task runs it: in order; a failing one is logged, the rest run
+    assert shared.spin_until(lambda: len(ran) == 2) and ran == ['markers', 'log']
     node._then_after_send(lambda response, header: None)(response, None)
+    time.sleep(0.1)
     assert ran == ['markers', 'log']  # once
+
+
+def test_work_left_for_after_responses_runs_in_the_order_they_were_sent(shared):
+    node = shared.node
+    ran = []
+    responses = [ComputeCagingSets.Response() for _ in range(20)]
+    for k, response in enumerate(responses):
+        node._defer(response, [functools.partial(ran.append, k)])
+    for response in responses:
+        node._then_after_send(lambda response, header: None)(response, None)
+    assert shared.spin_until(lambda: len(ran) == len(responses))
+    assert ran == list(range(len(responses)))
 
 
 # ------------------------------------------------------------- concurrency

@@ -17,8 +17,9 @@ Interfaces (docs/ros.md has the details):
   markers on ``caging_markers`` (visualization_msgs/MarkerArray), and the
   node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) once
   a second. A service request's markers and its success log line come
-  after its response is sent (:meth:`CagePlannerNode._then_after_send`),
-  off the client's path; the action's before its result.
+  after its response is sent (:meth:`CagePlannerNode._then_after_send`:
+  an executor task, in the order the responses went out), off the
+  client's path; the action's before its result.
 
 Concurrency: queries run in worker processes (:mod:`cage_planner.app.compute_pool`,
 ``worker_processes`` of them): a search holds the GIL nearly all the time,
@@ -40,7 +41,7 @@ Callbacks only convert (:mod:`cage_planner.ros.conversions`), call the core and
 convert back; domain errors become ``success = False`` with the reason.
 """
 
-from collections import Counter, OrderedDict
+from collections import Counter, deque, OrderedDict
 from dataclasses import dataclass
 import functools
 import os
@@ -453,6 +454,8 @@ class CagePlannerNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, 'caging_markers', markers_qos)
         self._result_pub = self.create_publisher(CagingResult, 'caging_results', results_qos)
         self._after_send = {}          # id(response) -> (response, [work after it is sent])
+        self._later = deque()          # work of responses sent, for _drain (FIFO)
+        self._draining = False         # a _drain task is queued or running
         self._after_send_lock = threading.Lock()
         for srv_type, name, callback in (
                 (ComputeCagingSets, 'compute_caging_sets', self._on_compute),
@@ -911,22 +914,51 @@ class CagePlannerNode(Node):
 
     def _then_after_send(self, send_response):
         """
-        Wrap a Service's ``send_response``: then run what its request left for after.
+        Wrap a Service's ``send_response``: then queue what its request left for after.
 
         rclpy calls ``send_response`` with the object the callback returned,
         in the thread that ran the callback, right after it; what
-        :meth:`_defer` kept for that object runs then (also when the send
-        fails: the client went away).
+        :meth:`_defer` kept for that object is queued then (also when the
+        send fails: the client went away) for :meth:`_drain`, an executor
+        task: the thread that sent the response returns to the executor at
+        once (a client in this process, needing the GIL to take its
+        response, is not held up by the markers either).
         """
-        def send_then_run(response, header):
+        def send_then_queue(response, header):
             try:
                 return send_response(response, header)
             finally:
                 with self._after_send_lock:
                     _, work = self._after_send.pop(id(response), (None, ()))
-                self._run_all(work)
+                if work:
+                    self._run_later(work)
 
-        return send_then_run
+        return send_then_queue
+
+    def _run_later(self, work):
+        """Queue ``work`` after the earlier ones; start a drain task unless one is running."""
+        with self._after_send_lock:
+            self._later.append(work)
+            if self._draining:
+                return
+            self._draining = True
+        executor = self.executor
+        try:
+            if executor is None:
+                raise RuntimeError('no executor')
+            executor.create_task(self._drain)
+        except Exception:  # not spun (or shut down): now, in this thread
+            self._drain()
+
+    def _drain(self):
+        """Run the queued work, first queued first (in the order the responses were sent)."""
+        while True:
+            with self._after_send_lock:
+                if not self._later:
+                    self._draining = False
+                    return
+                work = self._later.popleft()
+            self._run_all(work)
 
     def _run_all(self, work):
         """Run callables in order; a failure is logged and the rest still run."""
