@@ -32,7 +32,8 @@ caged result followed by a non-caged one, a shorter escape path).
 
 Markers are built from what the core returned (:class:`cage_planner.core.Grasp`
 finger points ``p1``, ``p2``), not read back from the CagingResult message.
-Pure functions building message objects: no ``rclpy.init`` needed.
+Pure functions building message objects: no ``rclpy.init`` needed (rclpy
+itself is imported only to serialise, by :func:`serialize_replacing`).
 
 Serialising the object's TRIANGLE_LIST is most of a MarkerArray's cost (every
 Point goes through Python property getters: 2,016 corners of a 672-face
@@ -49,7 +50,6 @@ import threading
 
 from geometry_msgs.msg import Point
 import numpy as np
-from rclpy.serialization import deserialize_message, serialize_message
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -421,6 +421,8 @@ def serialize_replacing(markers, header, object_points):
     big-endian stream, another count) serialises the full array instead.
 
     """
+    from rclpy.serialization import serialize_message  # here: building markers needs no rclpy
+
     obj = markers[0]
     array = replace_markers(markers, header)
     data = serialize_message(array)
@@ -436,6 +438,8 @@ def serialize_replacing(markers, header, object_points):
 
 def _gap(header):
     """Return the bytes from the object points' count to the first point (None: unknown)."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
     frame = header.frame_id
     with _gaps_lock:
         if frame in _gaps:

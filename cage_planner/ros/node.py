@@ -966,7 +966,7 @@ class CagePlannerNode(Node):
             try:
                 fn()
             except Exception:  # a bug: log it, the node keeps serving
-                self.get_logger().error(f'after a response: internal error\n'
+                self.get_logger().error(f'markers or log line of a request: internal error\n'
                                         f'{traceback.format_exc()}')
 
 
