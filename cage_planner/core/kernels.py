@@ -575,33 +575,41 @@ def _grown(a, used):
 
 @njit(cache=True)
 def _heap_grown(h, used):
-    """Return the heap arrays ``h`` with twice the slots (2 scratch at the end)."""
-    return (_grown(h[0], used), _grown(h[1], used), _grown(h[2], used), _grown(h[3], used),
-            _grown(h[4], used))
+    """Return the heap ``h`` with twice the slots (2 scratch at the end), ``used`` kept."""
+    rec = np.empty((2 * h[0].shape[0], 4), dtype=np.int64)
+    rec[:used] = h[0][:used]
+    return rec, rec.view(np.float64)
 
 
 # --------------------------------------------------------- heapq, on arrays
+# The open list is one record per entry, ``(d, counter, key, parent + 1 | covered)``
+# in 32 bytes (a cache line holds two; a sift step moves one): ``h = (rec, rd)``,
+# ``rec`` (N, 4) int64 and ``rd`` its float64 view (column 0 is d, metres).
+#: The look-ahead's covered flag, in column 3 above parent + 1.
+COVERED = np.int64(1 << 62)
+
+
 @njit(cache=True)
-def _less(hd, hc, a, b):
+def _less(h, a, b):
     """Heap entry a < entry b, as the tuples ``(d, counter, ...)`` compare."""
-    return hd[a] < hd[b] or (hd[a] == hd[b] and hc[a] < hc[b])
+    rec, rd = h
+    return rd[a, 0] < rd[b, 0] or (rd[a, 0] == rd[b, 0] and rec[a, 1] < rec[b, 1])
 
 
 @njit(cache=True)
 def _move(h, a, b):
-    """Copy heap entry a into slot b (all fields)."""
-    hd, hc, hk, hp, hv = h
-    hd[b], hc[b], hk[b], hp[b], hv[b] = hd[a], hc[a], hk[a], hp[a], hv[a]
+    """Copy heap entry a into slot b (all fields, d by its bits)."""
+    rec = h[0]
+    rec[b, 0], rec[b, 1], rec[b, 2], rec[b, 3] = rec[a, 0], rec[a, 1], rec[a, 2], rec[a, 3]
 
 
 @njit(cache=True, _nrt=False)
 def _siftdown(h, start, pos, tmp):
     """``heapq._siftdown``: move the entry at pos up; slot ``tmp`` is scratch."""
-    hd, hc = h[0], h[1]
     _move(h, pos, tmp)
     while pos > start:
         parent = (pos - 1) >> 1
-        if _less(hd, hc, tmp, parent):
+        if _less(h, tmp, parent):
             _move(h, parent, pos)
             pos = parent
             continue
@@ -612,13 +620,12 @@ def _siftdown(h, start, pos, tmp):
 @njit(cache=True, _nrt=False)
 def _siftup(h, pos, end, tmp):
     """``heapq._siftup``: down to a leaf by the smaller child, then ``_siftdown``."""
-    hd, hc = h[0], h[1]
     start = pos
     _move(h, pos, tmp + 1)
     child = 2 * pos + 1
     while child < end:
         right = child + 1
-        if right < end and not _less(hd, hc, child, right):
+        if right < end and not _less(h, child, right):
             child = right
         _move(h, child, pos)
         pos = child
@@ -640,9 +647,11 @@ def push(h, st, seen, key, value, parent):
     else:
         seen[2 * s + 1] |= bit
     st[S_SEEN] += 1
+    rec, rd = h
     pos = st[S_HEAP]
-    tmp = len(h[0]) - 2
-    h[0][pos], h[1][pos], h[2][pos], h[3][pos], h[4][pos] = value, st[S_COUNTER], key, parent, 0
+    tmp = rec.shape[0] - 2
+    rd[pos, 0] = value
+    rec[pos, 1], rec[pos, 2], rec[pos, 3] = st[S_COUNTER], key, parent + 1
     st[S_COUNTER] += 1
     st[S_HEAP] = pos + 1
     _siftdown(h, 0, pos, tmp)
@@ -658,13 +667,13 @@ def push_many(h, st, seen, keys, values, parent):
 @njit(cache=True, _nrt=False)
 def _pop(h, st):
     """``heapq.heappop``: return the slot-0 entry's (d, key, parent), the heap restored."""
-    hd, hk, hp = h[0], h[2], h[3]
-    tmp = len(hd) - 2
+    rec, rd = h
+    tmp = rec.shape[0] - 2
     last = st[S_HEAP] - 1
     st[S_HEAP] = last
+    d, key, parent = rd[0, 0], rec[0, 2], (rec[0, 3] & (COVERED - 1)) - 1
     if last == 0:
-        return hd[0], hk[0], hp[0]
-    d, key, parent = hd[0], hk[0], hp[0]
+        return d, key, parent
     _move(h, last, 0)
     _siftup(h, 0, last, tmp)
     return d, key, parent
@@ -761,7 +770,6 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     polygons = len(fptr) > 1
     keys = np.empty(max(48, cfg[9]), dtype=np.int64)
     values = np.empty(max(48, cfg[9]))
-    hk, hv = h[2], h[4]
     pops = 0
     status = DONE
     while True:
@@ -798,12 +806,13 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 if pstate[a] == 0:
                     _mark(plist[a], ptab, st)
                     _count(plist[a], st, nf, fptr)
+            rec = h[0]
             for e in range(min(window - 1, st[S_HEAP])):
-                if hv[e]:
+                if rec[e, 3] & COVERED:
                     continue
-                hv[e] = 1
-                x = hk[e] // n
-                y = hk[e] - x * n
+                rec[e, 3] |= COVERED
+                x = rec[e, 2] // n
+                y = rec[e, 2] - x * n
                 more = (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
                 while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
                     ptab = regroup(ptab, len(ptab))
@@ -835,9 +844,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             else:
                 c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
                                      keys, values)
-            if st[S_HEAP] + c + 2 > len(h[0]) - 2:
+            if st[S_HEAP] + c + 2 > h[0].shape[0] - 2:
                 h = _heap_grown(h, st[S_HEAP])
-                hk, hv = h[2], h[4]
             if 2 * (st[S_SGROUPS] + c) > len(seen) >> 1:
                 seen = regroup(seen, len(seen))
             for b in range(c):
@@ -950,8 +958,10 @@ class LoopState:
         self.ensure_room(len(open_list) + len(seen))
         if open_list:
             d, c, k, p = (np.array(col) for col in zip(*open_list))
-            for array, column in zip(self.h, (d, c, k, p)):
-                array[:len(open_list)] = column
+            rec, rd = self.h
+            count = len(open_list)
+            rd[:count, 0] = d
+            rec[:count, 1], rec[:count, 2], rec[:count, 3] = c, k, p + 1
         st[S_HEAP] = len(open_list)
         st[S_SGROUPS] = insert_keys(self.seen, np.fromiter(seen, dtype=np.int64))
         st[S_SEEN] = len(seen)
@@ -1016,14 +1026,11 @@ def polygon_tables(poly):
 
 
 def _heap(size, old=None, used=0):
-    """Heap arrays of ``size`` slots (+2 scratch), the first ``used`` copied from ``old``."""
-    h = (np.empty(size + 2), np.empty(size + 2, dtype=np.int64),
-         np.empty(size + 2, dtype=np.int64), np.empty(size + 2, dtype=np.int64),
-         np.zeros(size + 2, dtype=np.int8))
+    """The open list ``(rec, rd)`` of ``size`` slots (+2 scratch), ``used`` copied from ``old``."""
+    rec = np.zeros((size + 2, 4), dtype=np.int64)
     if old is not None:
-        for new, a in zip(h, old):
-            new[:used] = a[:used]
-    return h
+        rec[:used] = old[0][:used]
+    return rec, rec.view(np.float64)
 
 
 def dummy_push():
