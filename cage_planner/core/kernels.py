@@ -1026,7 +1026,7 @@ def polygon_tables(poly):
 
 
 def _heap(size, old=None, used=0):
-    """The open list ``(rec, rd)`` of ``size`` slots (+2 scratch), ``used`` copied from ``old``."""
+    """Return an open list ``(rec, rd)`` of ``size`` slots (+2 scratch), ``old[:used]`` kept."""
     rec = np.zeros((size + 2, 4), dtype=np.int64)
     if old is not None:
         rec[:used] = old[0][:used]
