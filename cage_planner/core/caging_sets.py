@@ -302,16 +302,22 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
 
 #: Closed lists longer than this get their finger points block by block, and no
 #: shared batch (the closed forms are elementwise: the same values; a block of
-#: temporaries stays in cache: 3.2M nodes of worst_case(20000) in 1.0 s, not 2.1).
+#: temporaries stays in cache: worst_case(10000)'s 820k nodes in 0.32 s, not 0.42,
+#: and worst_case(20000)'s peak RSS +403 MB, not +685).
 POINTS_BLOCK = 1 << 16
+
+
+def _closed_forms(graph: CagingGraph, keys: np.ndarray):
+    """Return ``evaluate_pairs`` of nodes ``keys`` (elementwise: as one at a time)."""
+    x, y = np.divmod(np.asarray(keys, dtype=np.int64), graph.n_features)
+    return evaluate_pairs(graph.poly, x, y)
 
 
 def _trace_batch(graph, trace: SearchTrace):
     """Return the trace's closed forms as one batch (short CagingGraph traces), else None."""
     if not isinstance(graph, CagingGraph) or len(trace.nodes) > POINTS_BLOCK:
         return None
-    x, y = np.divmod(trace.nodes, graph.n_features)
-    return evaluate_pairs(graph.poly, x, y)   # elementwise: the same values as one at a time
+    return _closed_forms(graph, trace.nodes)
 
 
 def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None) -> list[Grasp]:
@@ -344,10 +350,7 @@ def _records(graph, nodes: list[int]) -> list:
     """Return ``graph.record`` of each node: on a CagingGraph from one batch of closed forms."""
     if not isinstance(graph, CagingGraph) or not nodes:
         return [graph.record(k) for k in nodes]
-    keys = np.asarray(nodes, dtype=np.int64)
-    x, y = np.divmod(keys, graph.n_features)
-    batch = evaluate_pairs(graph.poly, x, y)   # the same values as one at a time
-    return _batch_records(graph, nodes, batch, np.arange(len(nodes)))
+    return _batch_records(graph, nodes, _closed_forms(graph, nodes), np.arange(len(nodes)))
 
 
 def _batch_records(graph, nodes: list[int], batch, rows: np.ndarray) -> list:
@@ -374,8 +377,7 @@ def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
     if isinstance(graph, CagingGraph):  # block by block
         blocks = []
         for start in range(0, len(trace.nodes), POINTS_BLOCK):
-            x, y = np.divmod(trace.nodes[start:start + POINTS_BLOCK], graph.n_features)
-            block = evaluate_pairs(graph.poly, x, y)
+            block = _closed_forms(graph, trace.nodes[start:start + POINTS_BLOCK])
             blocks.append(_oriented(np.stack([block.p1, block.p2], axis=1), q0))
         return np.concatenate(blocks) if blocks else np.zeros((0, 2, 3))
     # any graph of the protocol (graph_protocol.SqueezeGraph): node by node

@@ -688,17 +688,8 @@ def _pstate(ptab, pid):
 
 @njit(cache=True)
 def _mark(pid, ptab, st):
-    """Mark polychoron ``pid`` evaluated; True if it was not (then :func:`_count` it)."""
-    s = _gslot(ptab, pid >> POLY_SHIFT)
-    bit = np.int64(1) << (2 * (pid & 31))
-    if ptab[2 * s] == EMPTY:
-        ptab[2 * s], ptab[2 * s + 1] = pid >> POLY_SHIFT, bit
-        st[S_PGROUPS] += 1
-        return True
-    if ptab[2 * s + 1] & bit:
-        return False
-    ptab[2 * s + 1] |= bit
-    return True
+    """Mark polychoron ``pid`` evaluated (the table must have room for a new slot)."""
+    st[S_PGROUPS] += _set_bits(ptab, pid >> POLY_SHIFT, np.int64(1) << (2 * (pid & 31)))
 
 
 @njit(cache=True)
