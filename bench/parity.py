@@ -10,6 +10,12 @@ Usage::
 
     .venv/bin/python bench/parity.py --save /tmp/parity.json   # before the change
     .venv/bin/python bench/parity.py --check /tmp/parity.json  # after it
+    .venv/bin/python bench/parity.py --grasps --save /tmp/g.json  # the enumeration's
+
+``--grasps`` records instead the grasp enumeration on scan-like and
+tessellated meshes up to 5k faces: its screened keys and openings (pruned
+and not, on the smaller meshes), every ranked cage with its duplicates, and
+its stats less the seconds (about a minute).
 
 ``--check`` prints each case that differs, with its first differing field,
 and exits 1 if any does.
@@ -60,10 +66,52 @@ def _traces(poly, p1, p2) -> dict:
     return out
 
 
-def _ranked(poly) -> list:
+def _ranked(poly, **options) -> list:
     return [{'grasp': r.grasp.to_dict(), 'robustness': r.robustness,
              'relative': r.relative_robustness, 'result': _result(r.result)}
-            for r in find_immobilizing_grasps(poly)]
+            for r in find_immobilizing_grasps(poly, **options)]
+
+
+def _bumpy(subdivisions: int, seed: int, amplitude: float = 0.02) -> Polyhedron:
+    """The scan-like blob of bench/bench_grasps.py: an icosphere with seeded radial noise."""
+    import trimesh
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    radius = 1 + np.random.default_rng(seed).uniform(-amplitude, amplitude, len(mesh.vertices))
+    return Polyhedron.from_arrays(mesh.vertices * radius[:, None], mesh.faces)
+
+
+def record_grasps() -> dict:
+    """The enumeration's answers (``--grasps``): screens, ranked cages, duplicates, stats."""
+    import trimesh
+    from cage_planner.core.immobilizing import screen_minima
+    meshes = [('bumpy_320', _bumpy(2, 1), True), ('bumpy_1280', _bumpy(3, 3), True),
+              ('icosphere_1280', Polyhedron.from_trimesh(trimesh.creation.icosphere(3)), True),
+              ('uv_sphere_1792', Polyhedron.from_trimesh(
+                  trimesh.creation.uv_sphere(count=[16, 32])), False),
+              ('bumpy_5120', _bumpy(4, 3), False)]
+    meshes += [(name, Polyhedron.from_trimesh(bundled.load(name)), True)
+               for name in bundled.names()]
+    out = {}
+    for name, poly, small in meshes:
+        entry = {}
+        for prune in (True, False) if small else (True,):
+            keys, d = screen_minima(poly, prune=prune)
+            entry[f'screen_prune_{prune}'] = {'keys': keys.tolist(), 'd': d.tolist()}
+        option_sets = {'default': {}}
+        if small:
+            option_sets['plain'] = dict(prune=False, min_depth=0.0, dedupe_copies=False)
+            option_sets['slow'] = dict(fast=False)
+        for label, options in option_sets.items():
+            ranked = find_immobilizing_grasps(poly, **options)
+            entry[label] = {
+                'cages': [{'grasp': r.grasp.to_dict(), 'robustness': r.robustness,
+                           'relative': r.relative_robustness, 'result': _result(r.result),
+                           'duplicates': [g.to_dict() for g in r.duplicates]}
+                          for r in ranked],
+                'stats': {k: v for k, v in ranked.stats.items() if k != 'seconds'}}
+        out[name] = entry
+        print(f'{name}: {poly.n_faces} faces, enumeration recorded', file=sys.stderr)
+    return out
 
 
 def cases():
@@ -146,8 +194,10 @@ def main(argv=None) -> int:
     group = parser.add_mutually_exclusive_group(required=True)
     group.add_argument('--save', type=Path, help='write the answers to this JSON file')
     group.add_argument('--check', type=Path, help='compare the answers with this JSON file')
+    parser.add_argument('--grasps', action='store_true',
+                        help="record the grasp enumeration's answers instead")
     args = parser.parse_args(argv)
-    answers = json.loads(json.dumps(record()))  # the same types as a file read back
+    answers = json.loads(json.dumps(record_grasps() if args.grasps else record()))  # the same types as a file read back
     if args.save:
         args.save.write_text(json.dumps(answers))
         print(f'saved {len(answers)} cases to {args.save}')
