@@ -197,7 +197,8 @@ def main(argv=None) -> int:
     parser.add_argument('--grasps', action='store_true',
                         help="record the grasp enumeration's answers instead")
     args = parser.parse_args(argv)
-    answers = json.loads(json.dumps(record_grasps() if args.grasps else record()))  # the same types as a file read back
+    answers = record_grasps() if args.grasps else record()
+    answers = json.loads(json.dumps(answers))  # the same types as a file read back
     if args.save:
         args.save.write_text(json.dumps(answers))
         print(f'saved {len(answers)} cases to {args.save}')
