@@ -106,6 +106,33 @@ def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
         assert answers[0] == answers[1]
 
 
+@pytest.mark.parametrize('keep_slots', [1 << 14, 64], ids=['kept', 'reallocated'])
+def test_a_graphs_searches_share_one_state(keep_slots, monkeypatch):
+    # LoopState.take: a graph's later searches run on the spare state of its
+    # earlier ones, emptied (or, past KEEP_SLOTS, built afresh); each trace
+    # must be the one a graph of its own gives, in any order of searches,
+    # after a search that ended in an error too
+    monkeypatch.setattr(kernels.LoopState, 'KEEP_SLOTS', keep_slots)
+    vertices, faces, grasp = CASES['dimpled_dumbbell']
+    poly = Polyhedron.from_arrays(vertices, faces)
+    graph = CagingGraph(poly)
+    s1, s2 = (locate_on_surface(poly, p) for p in grasp)
+    squeezed = squeeze(graph, s1.face, s2.face, s1.point)
+    closed = search.best_first_search(CagingGraph(poly), squeezed.node, squeezed.d).nodes
+    starts = [squeezed.node] + [int(k) for k in closed[len(closed) // 7::len(closed) // 7]]
+    starts = [k for k in starts if not graph.is_escape(graph.record(k).d)]
+    assert len(starts) > 5
+    with pytest.raises(SearchLimitError):
+        search.best_first_search(graph, starts[0], graph.record(starts[0]).d, max_steps=3,
+                                 engine='compiled')
+    for key in starts + starts[::-1]:
+        shared = search.best_first_search(graph, key, graph.record(key).d, engine='compiled')
+        alone = CagingGraph(poly)
+        _assert_same(search.best_first_search(alone, key, alone.record(key).d,
+                                              engine='python'), shared)
+    assert isinstance(vars(graph).get('_spare_loop_state'), kernels.LoopState)
+
+
 def test_step_limit_in_both_engines():
     vertices, faces, grasp = CASES['dimpled_dumbbell']
     poly = Polyhedron.from_arrays(vertices, faces)

@@ -903,6 +903,9 @@ class LoopState:
 
     """
 
+    #: Table sizes (slots, entries) a reset state keeps; larger ones are allocated afresh.
+    KEEP_SLOTS = 1 << 14
+
     def __init__(self, graph):
         poly = graph.poly
         if poly.is_triangulated:
@@ -926,6 +929,42 @@ class LoopState:
         self.ptab = np.full(2 * 2048, EMPTY, dtype=np.int64)
         self.x = (np.empty(1024, dtype=np.int64), np.empty(1024), np.empty(1024, dtype=np.int64),
                   np.empty(1024))
+
+    @classmethod
+    def take(cls, graph) -> 'LoopState':
+        """
+        Return a state for one search of ``graph``: its spare one, emptied, or a new one.
+
+        An enumeration runs thousands of short searches on one graph (about
+        25 pops each on a 5k-face scan); building the state's tables for each
+        cost more than some of the searches. A state is handed back with
+        :meth:`give_back`; two searches of one graph at a time each get their
+        own (the take is one atomic ``dict.pop``).
+        """
+        state = vars(graph).pop('_spare_loop_state', None)
+        if state is None:
+            return cls(graph)
+        state.clear()
+        return state
+
+    def give_back(self, graph) -> None:
+        """Keep this state as ``graph``'s spare, for its next search (:meth:`take`)."""
+        vars(graph)['_spare_loop_state'] = self
+
+    def clear(self) -> None:
+        """Empty the open list, the seen set, the polychoron table and X (a new search)."""
+        self.st[:] = 0
+        for name in ('seen', 'ptab'):
+            table = getattr(self, name)
+            if len(table) > 2 * self.KEEP_SLOTS:
+                setattr(self, name, np.full(2 * 2048, EMPTY, dtype=np.int64))
+            else:
+                table.fill(EMPTY)
+        if len(self.h[0]) > self.KEEP_SLOTS:
+            self.h = _heap(1024)
+        if len(self.x[0]) > self.KEEP_SLOTS:
+            self.x = (np.empty(1024, dtype=np.int64), np.empty(1024),
+                      np.empty(1024, dtype=np.int64), np.empty(1024))
 
     def load(self, open_list, seen, counter, pushed, evaluated, closed) -> None:
         """
@@ -954,23 +993,26 @@ class LoopState:
             rd[:count, 0] = d
             rec[:count, 1], rec[:count, 2], rec[:count, 3] = c, k, p + 1
         st[S_HEAP] = len(open_list)
-        st[S_SGROUPS] = insert_keys(self.seen, np.fromiter(seen, dtype=np.int64))
+        st[S_SGROUPS] += insert_keys(self.seen, np.fromiter(seen, dtype=np.int64))
         st[S_SEEN] = len(seen)
         st[S_COUNTER] = counter
-        slots = len(self.ptab) // 2
-        while 2 * len(evaluated) + 2 > slots:  # groups <= polychora
-            slots *= 2
-        self.ptab = regroup(self.ptab, slots)
-        unpushed = np.fromiter(evaluated - pushed, dtype=np.int64)
-        st[S_PGROUPS] = insert_polychora(self.ptab, unpushed, EVALUATED)
-        st[S_PGROUPS] += insert_polychora(self.ptab, np.fromiter(pushed, dtype=np.int64), PUSHED)
+        if evaluated:  # (a search handed over at its first pop has none)
+            slots = len(self.ptab) // 2
+            while 2 * (st[S_PGROUPS] + len(evaluated)) + 2 > slots:  # groups <= polychora
+                slots *= 2
+            self.ptab = regroup(self.ptab, slots)
+            unpushed = np.fromiter(evaluated - pushed, dtype=np.int64)
+            st[S_PGROUPS] += insert_polychora(self.ptab, unpushed, EVALUATED)
+            st[S_PGROUPS] += insert_polychora(self.ptab, np.fromiter(pushed, dtype=np.int64),
+                                              PUSHED)
         st[S_POLY] = len(evaluated)
         count = len(closed[0])
         size = len(self.x[0])
-        while size < count + 1:
-            size *= 2
-        self.x = (np.empty(size, dtype=np.int64), np.empty(size), np.empty(size, dtype=np.int64),
-                  np.empty(size))
+        if size < count + 1:
+            while size < count + 1:
+                size *= 2
+            self.x = (np.empty(size, dtype=np.int64), np.empty(size),
+                      np.empty(size, dtype=np.int64), np.empty(size))
         for array, column in zip(self.x, closed):
             array[:count] = column
         st[S_NX] = count

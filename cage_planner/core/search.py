@@ -256,7 +256,7 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
     """
     from . import kernels
     open_list, seen, counter, batcher, closed = python_state
-    state = kernels.LoopState(graph)
+    state = kernels.LoopState.take(graph)
     state.load(open_list, seen, counter, batcher.pushed, batcher.evaluated, closed)
     poly, st = graph.poly, state.st
     eps = poly.plateau_eps
@@ -312,7 +312,9 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                 f'{int(st[kernels.S_NX])} steps')
     count = int(st[kernels.S_NX])
     graph.pairs_evaluated += int(st[kernels.S_PAIRS])
-    return tuple(a[:count].copy() for a in state.x) + (int(st[kernels.S_SEEN]),)
+    closed = tuple(a[:count].copy() for a in state.x) + (int(st[kernels.S_SEEN]),)
+    state.give_back(graph)  # (not after a raise: the next search builds its own)
+    return closed
 
 
 def _trace(graph, closed, pairs_before: int, t0: float) -> SearchTrace:
