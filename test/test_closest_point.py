@@ -7,10 +7,12 @@ request's surface point and every answer stay the same), on random
 triangles and points, points exactly at corners and on edges, and
 degenerate triangles; as a mesh query it must agree with
 ``trimesh.proximity.closest_point`` on the point and the distance, and pick
-the lowest face index among ties.
+the lowest face index among ties. The indexed query (``TriangleIndex``,
+what squeeze asks) must give the full query's answer bit for bit.
 """
 
-from cage_planner.core.closest_point import closest_point, closest_points
+from cage_planner.core import closest_point as closest_point_module
+from cage_planner.core.closest_point import closest_point, closest_points, TriangleIndex
 from cage_planner.objects import bundled
 import numpy as np
 import pytest
@@ -142,3 +144,93 @@ def test_non_finite_distances_are_inf_and_face_zero():
     triangles = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
     point, distance, face = closest_point(triangles, [1e308, 1e308, 1e308])
     assert distance == np.inf and face == 0
+
+
+# ------------------------------------------- the indexed query (TriangleIndex)
+def _same_answer(got, expected):
+    assert got[2] == expected[2]
+    assert _bits(got[0]).tolist() == _bits(expected[0]).tolist()
+    assert _bits([got[1]]).tolist() == _bits([expected[1]]).tolist()
+
+
+def _index_queries(rng, triangles):
+    """Free points near and far, corners, edge points, face points, at the set's scale."""
+    n = len(triangles)
+    scale = float(np.ptp(triangles.reshape(-1, 3), axis=0).max())
+    centre = triangles.reshape(-1, 3).mean(axis=0)
+    picks = rng.integers(0, n, size=6)
+    w = rng.dirichlet([1.0, 1.0, 1.0], size=6)
+    yield from centre + rng.normal(size=(6, 3)) * scale * 0.6
+    yield from centre + rng.normal(size=(3, 3)) * scale * 20.0
+    yield from triangles[picks, rng.integers(0, 3, size=6)]
+    yield from 0.5 * (triangles[picks, 0] + triangles[picks, 1])
+    yield from np.einsum('ij,ijk->ik', w, triangles[picks])
+
+
+@pytest.mark.parametrize('name', bundled.names())
+@pytest.mark.parametrize('few', [24, 0], ids=['python-floats', 'numpy'])
+def test_index_gives_the_full_querys_answer_bit_for_bit(name, few, monkeypatch):
+    # TriangleIndex.nearest evaluates only the candidates of its box bound,
+    # few of them one by one in Python floats: the answer must be the full
+    # closest_point's, point and distance bits and face, on the bundled
+    # meshes, moved and rescaled, at every tie tolerance squeeze uses
+    monkeypatch.setattr(closest_point_module, 'FEW', few)
+    mesh = bundled.load(name)
+    rng = np.random.default_rng(len(name) + few)
+    for scale, jitter in ((1.0, 0.0), (1e-5, 1e-3), (3e4, 1e-4)):
+        vertices = (mesh.vertices + rng.normal(scale=jitter, size=mesh.vertices.shape)) * scale
+        triangles = vertices[mesh.faces]
+        index = TriangleIndex.of(triangles)
+        for p in _index_queries(rng, triangles):
+            for tie in (0.0, 1e-12 * scale, 1e-9 * scale):
+                _same_answer(index.nearest(p, tie), closest_point(triangles, p, tie))
+
+
+def test_index_skips_most_triangles_and_keeps_slivers():
+    # the bound is what saves the work (a few candidates of 672 faces), and
+    # a badly shaped triangle is always evaluated, wherever it lies
+    mesh = bundled.load('dimpled_dumbbell')
+    triangles = mesh.vertices[mesh.faces]
+    index = TriangleIndex.of(triangles)
+    p = bundled.BUNDLED['dimpled_dumbbell'].demo_grasp[0]
+    assert 0 < len(index.candidates(np.asarray(p), 1e-12)) < len(triangles) // 20
+    sliver = triangles.copy()
+    far = sliver[0, 0] + np.array([1.0, 2.0, 3.0])
+    sliver[7] = [far, far + [1.0, 0.0, 0.0], far + [0.5, 1e-9, 0.0]]
+    index = TriangleIndex.of(sliver)
+    assert index.always.tolist() == [i == 7 for i in range(len(sliver))]
+    assert 7 in index.candidates(np.asarray(p), 1e-12)
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_index_on_random_soups_slivers_and_degenerate_triangles(seed):
+    # random triangle soups with slivers, triangles whose first corners
+    # coincide (numpy's segment branch) and points on them, at scales
+    # from 1e-6 to 1e6: the indexed answer is the full one
+    rng = np.random.default_rng(seed)
+    for trial in range(150):
+        scale = 10.0 ** rng.integers(-6, 7)
+        n = int(rng.integers(1, 60))
+        triangles = rng.normal(size=(n, 3, 3)) * scale
+        thin = rng.uniform(size=n) < 0.2
+        t = rng.uniform(size=(n, 1))
+        along = triangles[thin, 1] - triangles[thin, 0]
+        triangles[thin, 2] = (triangles[thin, 0] + t[thin] * along
+                              + 1e-10 * scale * rng.normal(size=(int(thin.sum()), 3)))
+        collapsed = rng.uniform(size=n) < 0.05
+        triangles[collapsed, 1] = triangles[collapsed, 0]
+        index = TriangleIndex.of(triangles)
+        for p in _index_queries(rng, triangles):
+            tie = (0.0, 1e-12 * scale)[trial % 2]
+            _same_answer(index.nearest(p, tie), closest_point(triangles, p, tie))
+
+
+def test_python_float_closed_form_is_numpys_per_triangle():
+    # _closest_one repeats closest_points' operations in its order: the same
+    # bits on every region (corner, edge, face) and the special values
+    rng = np.random.default_rng(17)
+    triangles, points = _random_pairs(rng, 4000)
+    expected = closest_points(triangles, points)
+    for tri, p, want in zip(triangles.tolist(), points.tolist(), expected):
+        got = closest_point_module._closest_one(tri, *p)
+        assert _bits(got).tolist() == _bits(want).tolist()

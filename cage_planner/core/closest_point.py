@@ -16,9 +16,18 @@ the nearest point over all triangles, its distance, and the face, ties
 within ``tie`` going to the lowest face index (what
 :func:`squeeze.locate_on_surface` needs; trimesh's proximity query breaks
 such ties by face normals instead).
+
+:class:`TriangleIndex` answers the same query from per-triangle boxes,
+built once per surface: only the triangles a box bound cannot rule out go
+through the closed form, and the answer is :func:`closest_point`'s, bits
+included (the closed form is elementwise, so a row's arithmetic does not
+depend on the rows beside it).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -174,6 +183,173 @@ def closest_point(triangles, points, tie: float = 0.0) -> tuple:
     if single:
         return closest[0], float(distance[0]), int(face[0])
     return closest, distance, face
+
+
+#: A triangle whose squared sine at its first corner is below this is always
+#: evaluated: the face region's barycentric division loses about
+#: ``eps / sin^2`` of its relative precision there (see :class:`TriangleIndex`).
+WELL_SHAPED_SIN2 = 1e-6
+
+#: The box bound's allowance, relative to the largest coordinate magnitude.
+BOUND_SLACK = 1e-8
+
+
+@dataclass(frozen=True, eq=False)
+class TriangleIndex:
+    """
+    A triangle set with per-triangle boxes, for nearest-point queries (:meth:`nearest`).
+
+    Attributes
+    ----------
+    triangles : (n, 3, 3) float
+        The corners (metres, or any unit).
+    low, high : (n, 3) float
+        Each triangle's axis-aligned box.
+    first : (n, 3) float
+        Each triangle's first corner (a point on it: an upper bound).
+    always : (n,) bool
+        Triangles no bound may skip: badly shaped ones (squared sine at the
+        first corner below :data:`WELL_SHAPED_SIN2`, or not finite).
+    reach : float
+        The largest coordinate magnitude.
+
+    """
+
+    triangles: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    first: np.ndarray
+    always: np.ndarray
+    reach: float
+
+    @classmethod
+    def of(cls, triangles) -> 'TriangleIndex':
+        """Index ``triangles`` (n, 3, 3), n >= 1."""
+        triangles = np.ascontiguousarray(triangles, dtype=np.float64)
+        ab = triangles[:, 1] - triangles[:, 0]
+        ac = triangles[:, 2] - triangles[:, 0]
+        with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+            cross = np.cross(ab, ac)
+            sin2 = (cross * cross).sum(axis=1) / ((ab * ab).sum(axis=1) * (ac * ac).sum(axis=1))
+        return cls(triangles, triangles.min(axis=1), triangles.max(axis=1),
+                   np.ascontiguousarray(triangles[:, 0]), ~(sin2 >= WELL_SHAPED_SIN2),
+                   float(np.abs(triangles).max()))
+
+    def candidates(self, p: np.ndarray, tie: float) -> np.ndarray | None:
+        """
+        Sorted triangles that may be within ``tie`` of the nearest to ``p``; None: all of them.
+
+        A triangle whose box is farther from ``p`` than the nearest first
+        corner plus ``tie`` (plus :data:`BOUND_SLACK` of the coordinates'
+        magnitude, far more than the closed form's rounding on a
+        well-shaped triangle) cannot be, nor can its computed distance.
+        """
+        with np.errstate(invalid='ignore', over='ignore'):
+            gap = np.maximum(self.low - p, 0.0)
+            np.maximum(gap, p - self.high, out=gap)
+            lower = np.dot(gap * gap, _ONES)
+            corner = self.first - p
+            upper = float(np.sqrt(np.dot(corner * corner, _ONES).min()))
+            reach = self.reach + float(np.abs(p).max())
+            bound = upper + tie + BOUND_SLACK * reach
+            if not np.isfinite(bound):
+                return None
+            keep = ~(lower > bound * bound) | self.always
+        return np.flatnonzero(keep)
+
+    def nearest(self, p, tie: float = 0.0) -> tuple:
+        """
+        Return ``closest_point(self.triangles, p, tie)`` for one point ``p`` (3,).
+
+        The same point, distance and face, bit for bit, with the closed form
+        evaluated only at :meth:`candidates`.
+        """
+        p = np.asarray(p, dtype=np.float64).reshape(3)
+        rows = self.candidates(p, tie)
+        if rows is None or not len(rows):
+            return closest_point(self.triangles, p, tie)
+        found = _nearest_few(self.triangles, rows, p, tie) if len(rows) <= FEW else None
+        if found is None:
+            found = _nearest(self.triangles[rows], p, tie)
+        point, distance, face = found
+        if not np.isfinite(distance):   # closest_point's answer is triangle 0's then
+            return closest_point(self.triangles, p, tie)
+        return point, float(distance), int(rows[face])
+
+
+#: Candidates up to this many are evaluated one by one in Python floats
+#: (:func:`_closest_one`): numpy's per-call cost exceeds the arithmetic there.
+FEW = 24
+
+
+def _nearest_few(triangles, rows, p, tie):
+    """
+    :func:`_nearest` of ``triangles[rows]``, triangle by triangle; None where it cannot say.
+
+    Python floats are IEEE doubles and each operation is the vectorised
+    one's, in its order (:func:`_closest_one`); the norm sums its squares
+    left to right, as numpy's reduction over an axis of 3 does. None (the
+    caller evaluates vectorised) for a triangle with coinciding first
+    corners or a division by zero, whose numpy results are special values.
+    """
+    px, py, pz = p.tolist()
+    points, distances = [], []
+    for corners in triangles[rows].tolist():
+        try:
+            q = _closest_one(corners, px, py, pz)
+        except ZeroDivisionError:
+            return None
+        if q is None:
+            return None
+        gx, gy, gz = q[0] - px, q[1] - py, q[2] - pz
+        distance = math.sqrt((gx * gx + gy * gy) + gz * gz)
+        points.append(q)
+        distances.append(distance if math.isfinite(distance) else math.inf)
+    lowest = min(distances)
+    if not math.isfinite(lowest):
+        return None
+    face = next(i for i, distance in enumerate(distances) if distance <= lowest + tie)
+    return np.array(points[face]), distances[face], face
+
+
+def _closest_one(corners, px, py, pz):
+    """:func:`closest_points` for one triangle (3 lists of 3 floats); None if A == B."""
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = corners
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    if abx == 0.0 and aby == 0.0 and abz == 0.0:
+        return None   # the segment branch: left to numpy
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = (abx * apx + aby * apy) + abz * apz
+    d2 = (acx * apx + acy * apy) + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return ax, ay, az
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = (abx * bpx + aby * bpy) + abz * bpz
+    d4 = (acx * bpx + acy * bpy) + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return bx, by, bz
+    vc = (d1 * d4) - (d3 * d2)
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return ax + v * abx, ay + v * aby, az + v * abz
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = (abx * cpx + aby * cpy) + abz * cpz
+    d6 = (acx * cpx + acy * cpy) + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return cx, cy, cz
+    vb = (d5 * d2) - (d1 * d6)
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return ax + w * acx, ay + w * acy, az + w * acz
+    va = (d3 * d6) - (d5 * d4)
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        d43 = d4 - d3
+        w = d43 / (d43 + (d5 - d6))
+        return bx + w * (cx - bx), by + w * (cy - by), bz + w * (cz - bz)
+    denom = 1.0 / (va + vb + vc)
+    v, w = vb * denom, vc * denom
+    return ((ax + abx * v) + acx * w, (ay + aby * v) + acy * w, (az + abz * v) + acz * w)
 
 
 def _nearest(triangles, p, tie):

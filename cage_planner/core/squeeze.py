@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .closest_point import closest_point
+from .closest_point import TriangleIndex
 from .exceptions import GraspRequestError
 from .graph_protocol import SearchGraph, SqueezeGraph
 from .polyhedron import Polyhedron
@@ -101,8 +101,8 @@ def locate_on_surface(poly: Polyhedron, point) -> SurfacePoint:
             f"surface (outside the object's bounding box); the limit is {limit:.3g}")
     work, frame = poly.working, poly.frame
     p_work = frame.to_working(p)
-    nearest, distance, face = closest_point(work.vertices[work.faces], p_work,
-                                            tie=work.plateau_eps)
+    index = work.derived('_triangle_index', lambda w: TriangleIndex.of(w.vertices[w.faces]))
+    nearest, distance, face = index.nearest(p_work, tie=work.plateau_eps)
     offset = float(frame.length_to_user(distance))
     if not offset <= limit:
         raise GraspRequestError(
