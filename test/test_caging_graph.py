@@ -141,3 +141,56 @@ def test_search_maximum_is_the_bottleneck(full, lookahead):
         # pop order of a best-first search: each pop is the lowest open node,
         # so the running maximum is reached again only through a puncture
         assert trace.nodes_evaluated >= trace.steps
+
+
+def _product_cases():
+    from cage_planner.objects import bundled, test_solids
+    for name in bundled.names():
+        mesh = bundled.load(name)
+        for merge in (True, False):  # polygon faces (VF by edge lines) and triangles
+            yield f'{name}-{"polygons" if merge else "triangles"}', \
+                Polyhedron.from_arrays(mesh.vertices, mesh.faces, merge_coplanar=merge)
+    yield 'c_bracket', Polyhedron.from_arrays(*test_solids.c_bracket())
+    for name, mesh in small_meshes():
+        yield name, Polyhedron.from_trimesh(mesh)
+
+
+@pytest.mark.parametrize('case', list(_product_cases()), ids=lambda c: c[0])
+def test_compiled_products_are_the_numpy_ones(case, monkeypatch):
+    # star_kernels.product_nodes (used where the compiled engine runs) must
+    # give the numpy closed forms' nodes bit for bit: keys, openings and
+    # their order, batched neighbourhoods, single ones, tunnel edges added,
+    # the squeeze's nodes_among, and the same pairs_evaluated
+    pytest.importorskip('numba', reason='numba is not installed')
+    _, poly = case
+    rng = np.random.default_rng(poly.n_faces)
+    n = poly.n_features
+    pairs = rng.integers(0, n, size=(120, 2))
+    keys = [int(min(x, y) * n + max(x, y)) for x, y in pairs]
+    keys += [int(x * n + x) for x in range(min(n, 10))]   # the diagonal, escape nodes
+    faces = rng.integers(0, poly.n_faces, size=(12, 2))
+    answers = {}
+    for engine in ('python', 'compiled'):
+        monkeypatch.setenv('CAGE_PLANNER_ENGINE', engine)
+        graph = CagingGraph(poly)
+        among = graph.nodes_among(poly.closure([0]), poly.closure([poly.n_faces - 1]))[0]
+        tunnel = (int(among[0]), int(among[-1]))   # an edge outside Definition 9
+        graph.add_edge(*tunnel)
+        keys[:2] = tunnel
+        out = graph.neighbourhoods(keys) + [graph.neighbours(k) for k in keys[:15]]
+        out += [graph.nodes_among(poly.closure([i]), poly.closure([j])) for i, j in faces]
+        answers[engine] = ([(k.tolist(), d.tobytes()) for k, d in out], graph.pairs_evaluated)
+    assert answers['python'] == answers['compiled']
+
+
+def test_products_run_compiled_only_where_the_engine_does(monkeypatch):
+    import sys
+    from cage_planner.core import caging_graph
+    monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'python')
+    assert caging_graph._compiled_products() is None
+    monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'auto')
+    monkeypatch.delitem(sys.modules, 'cage_planner.core.kernels', raising=False)
+    assert caging_graph._compiled_products() is None   # a plain request: no numba import
+    pytest.importorskip('numba', reason='numba is not installed')
+    monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'compiled')
+    assert caging_graph._compiled_products().__name__ == 'cage_planner.core.star_kernels'

@@ -42,6 +42,8 @@ bench/parity.py) and cost more in the squeeze and the analysis.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import os
+import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -206,6 +208,9 @@ class CagingGraph:
         module doc), so edge-face and face-face blocks are never formed. Each
         kind pair is evaluated for all k in one closed-form call.
         """
+        compiled = _compiled_products()
+        if compiled is not None:
+            return self._compiled_nodes_in_products(compiled, first, second)
         v1, e1, f1 = (list(side) for side in zip(*first))
         v2, e2, f2 = (list(side) for side in zip(*second))
         k = len(first)
@@ -218,6 +223,31 @@ class CagingGraph:
             VF: _products(v1 + v2, f2 + f1, k),
         }
         return self._evaluate_blocks(blocks, k)
+
+    def _compiled_nodes_in_products(self, star_kernels, first, second):
+        """:meth:`_nodes_in_products` in one compiled call (:mod:`star_kernels`), bit for bit."""
+        poly = self.poly
+        if len(first) == 1:   # one neighbourhood (the squeeze, a plateau step): no joins
+            arrays = [np.asarray(part, dtype=np.int64) for part in first[0] + second[0]]
+            a_v, a_e, a_f, b_v, b_e, b_f = counts = [len(part) for part in arrays]
+            ptr = np.array([[0] * 6, counts], dtype=np.int64)
+        else:
+            sides = list(zip(*first)) + list(zip(*second))   # v1, e1, f1, v2, e2, f2
+            counts = np.array([[len(part) for part in parts] for parts in sides],
+                              dtype=np.int64).reshape(6, -1)
+            ptr = np.zeros((len(first) + 1, 6), dtype=np.int64)
+            np.cumsum(counts.T, axis=0, out=ptr[1:])
+            arrays = [np.concatenate(parts).astype(np.int64, copy=False) for parts in sides]
+            a_v, a_e, a_f, b_v, b_e, b_f = counts
+        self.pairs_evaluated += int(np.sum(a_v * b_v + a_e * b_e + a_v * b_e + b_v * a_e
+                                           + a_v * b_f + b_v * a_f))
+        tables = poly.derived('_product_tables', star_kernels.product_tables)
+        keys, d, bounds = star_kernels.product_nodes(
+            ptr, *arrays, poly.derived('_contiguous_vertices', _contiguous_vertices), *tables,
+            poly.n_vertices, poly.n_edges, self.n_features, poly.tol.interior,
+            poly.tol.parallel ** 2)
+        return [(keys[bounds[k]:bounds[k + 1]], d[bounds[k]:bounds[k + 1]])
+                for k in range(len(first))]
 
     # ------------------------------------------------------------ polychora
     def polychora(self, key: int) -> list[int]:
@@ -459,6 +489,28 @@ class CagingGraph:
                 ds.append(d)
         key, index = np.unique(np.concatenate(keys), return_index=True)
         return key, np.concatenate(ds)[index]
+
+
+def _compiled_products():
+    """
+    The :mod:`star_kernels` module where the compiled engine runs, else None.
+
+    As the search chooses its engine (``search._handoff``):
+    ``CAGE_PLANNER_ENGINE=python`` never, ``compiled`` always, and ``auto``
+    (the default) once the compiled search's kernels are loaded (a worker
+    that preloaded them, an enumeration, a long search), so a plain request
+    never waits for numba's import here.
+    """
+    engine = os.environ.get('CAGE_PLANNER_ENGINE', 'auto')
+    if engine == 'python' or (engine != 'compiled' and f'{__package__}.kernels' not in sys.modules):
+        return None
+    from . import star_kernels
+    return star_kernels
+
+
+def _contiguous_vertices(poly: Polyhedron) -> np.ndarray:
+    """The vertex coordinates as one C-contiguous (nv, 3) float64 array."""
+    return np.ascontiguousarray(poly.vertices, dtype=np.float64)
 
 
 def _incidence(poly: Polyhedron) -> tuple[np.ndarray, np.ndarray]:

@@ -339,6 +339,10 @@ def warm_up() -> None:
     start = graph.key(1, 2)
     best_first_search(graph, start, graph.record(start).d, engine='compiled',
                       at_minimum=lambda key, d: [])
+    from . import star_kernels  # the neighbourhoods' closed forms (CagingGraph)
+    star_kernels.product_nodes(np.zeros((2, 6), dtype=np.int64), *[np.zeros(0, dtype=np.int64)] * 6,
+                               poly.vertices, *star_kernels.product_tables(poly), 4, 6, 14, 0.0,
+                               0.0)
 
 
 def load_cached_kernels() -> bool:
@@ -358,13 +362,16 @@ def load_cached_kernels() -> bool:
     loaded = name in sys.modules
     from . import kernels
     try:  # numba's own check: its index for this source (a stale one reads as empty)
-        cached = bool(kernels.run._cache._cache_file._load_index())
+        from . import star_kernels
+        cached = all(bool(kernel._cache._cache_file._load_index())
+                     for kernel in (kernels.run, star_kernels.product_nodes))
     except Exception:  # noqa: B902  numba internals of another version: do not guess
         cached = False
     if not cached:
         if not loaded:
-            sys.modules.pop(name, None)
-            vars(sys.modules[__package__]).pop('kernels', None)
+            for module in (name, f'{__package__}.star_kernels'):
+                sys.modules.pop(module, None)
+                vars(sys.modules[__package__]).pop(module.rsplit('.', 1)[1], None)
         return False
     warm_up()
     return True
