@@ -493,7 +493,7 @@ class CagingGraph:
 
 def _compiled_products():
     """
-    The :mod:`star_kernels` module where the compiled engine runs, else None.
+    Return the :mod:`star_kernels` module where the compiled engine runs, else None.
 
     As the search chooses its engine (``search._handoff``):
     ``CAGE_PLANNER_ENGINE=python`` never, ``compiled`` always, and ``auto``
@@ -502,14 +502,15 @@ def _compiled_products():
     never waits for numba's import here.
     """
     engine = os.environ.get('CAGE_PLANNER_ENGINE', 'auto')
-    if engine == 'python' or (engine != 'compiled' and f'{__package__}.kernels' not in sys.modules):
+    loaded = f'{__package__}.kernels' in sys.modules
+    if engine == 'python' or (engine != 'compiled' and not loaded):
         return None
     from . import star_kernels
     return star_kernels
 
 
 def _contiguous_vertices(poly: Polyhedron) -> np.ndarray:
-    """The vertex coordinates as one C-contiguous (nv, 3) float64 array."""
+    """Return the vertex coordinates as one C-contiguous (nv, 3) float64 array."""
     return np.ascontiguousarray(poly.vertices, dtype=np.float64)
 
 

@@ -340,9 +340,9 @@ def warm_up() -> None:
     best_first_search(graph, start, graph.record(start).d, engine='compiled',
                       at_minimum=lambda key, d: [])
     from . import star_kernels  # the neighbourhoods' closed forms (CagingGraph)
-    star_kernels.product_nodes(np.zeros((2, 6), dtype=np.int64), *[np.zeros(0, dtype=np.int64)] * 6,
-                               poly.vertices, *star_kernels.product_tables(poly), 4, 6, 14, 0.0,
-                               0.0)
+    nothing = np.zeros(0, dtype=np.int64)
+    star_kernels.product_nodes(np.zeros((2, 6), dtype=np.int64), *[nothing] * 6, poly.vertices,
+                               *star_kernels.product_tables(poly), 4, 6, 14, 0.0, 0.0)
 
 
 def load_cached_kernels() -> bool:

@@ -31,7 +31,7 @@ from .kernels import polygon_tables
 
 def product_tables(poly) -> tuple:
     """
-    The face, edge and corner tables :func:`product_nodes` reads (``(fptr, pf, pi, ef, ei, ff)``).
+    Return the tables :func:`product_nodes` reads: ``(fptr, pf, pi, ef, ei, ff)``.
 
     Those of the compiled polygon model (:func:`kernels.polygon_tables`);
     in the triangle model, whose faces all take the barycentric test, the
