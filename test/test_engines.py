@@ -106,10 +106,10 @@ def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
         assert answers[0] == answers[1]
 
 
-@pytest.mark.parametrize('keep_slots', [1 << 14, 64], ids=['kept', 'reallocated'])
+@pytest.mark.parametrize('keep_slots', [1 << 14, 64], ids=['kept', 'dropped'])
 def test_a_graphs_searches_share_one_state(keep_slots, monkeypatch):
     # LoopState.take: a graph's later searches run on the spare state of its
-    # earlier ones, emptied (or, past KEEP_SLOTS, built afresh); each trace
+    # earlier ones, emptied (one past KEEP_SLOTS is not kept); each trace
     # must be the one a graph of its own gives, in any order of searches,
     # after a search that ended in an error too
     monkeypatch.setattr(kernels.LoopState, 'KEEP_SLOTS', keep_slots)
@@ -130,7 +130,11 @@ def test_a_graphs_searches_share_one_state(keep_slots, monkeypatch):
         alone = CagingGraph(poly)
         _assert_same(search.best_first_search(alone, key, alone.record(key).d,
                                               engine='python'), shared)
-    assert isinstance(vars(graph).get('_spare_loop_state'), kernels.LoopState)
+    spare = vars(graph).get('_spare_loop_state')
+    if keep_slots > 64:
+        assert isinstance(spare, kernels.LoopState)
+    else:
+        assert spare is None   # the dumbbell's searches outgrow 64 slots: none kept
 
 
 def test_step_limit_in_both_engines():

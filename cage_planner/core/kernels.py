@@ -903,7 +903,7 @@ class LoopState:
 
     """
 
-    #: Table sizes (slots, entries) a reset state keeps; larger ones are allocated afresh.
+    #: The largest tables (slots, entries) a graph keeps for its next search (:meth:`give_back`).
     KEEP_SLOTS = 1 << 14
 
     def __init__(self, graph):
@@ -948,23 +948,21 @@ class LoopState:
         return state
 
     def give_back(self, graph) -> None:
-        """Keep this state as ``graph``'s spare, for its next search (:meth:`take`)."""
-        vars(graph)['_spare_loop_state'] = self
+        """
+        Keep this state as ``graph``'s spare, for its next search (:meth:`take`).
+
+        Only a small one (tables of at most :data:`KEEP_SLOTS`): a long
+        search's tables (hundreds of MB at 20k faces) are freed with it.
+        """
+        if max(len(self.seen) // 2, len(self.ptab) // 2, len(self.h[0]),
+               len(self.x[0])) <= self.KEEP_SLOTS:
+            vars(graph)['_spare_loop_state'] = self
 
     def clear(self) -> None:
         """Empty the open list, the seen set, the polychoron table and X (a new search)."""
         self.st[:] = 0
-        for name in ('seen', 'ptab'):
-            table = getattr(self, name)
-            if len(table) > 2 * self.KEEP_SLOTS:
-                setattr(self, name, np.full(2 * 2048, EMPTY, dtype=np.int64))
-            else:
-                table.fill(EMPTY)
-        if len(self.h[0]) > self.KEEP_SLOTS:
-            self.h = _heap(1024)
-        if len(self.x[0]) > self.KEEP_SLOTS:
-            self.x = (np.empty(1024, dtype=np.int64), np.empty(1024),
-                      np.empty(1024, dtype=np.int64), np.empty(1024))
+        self.seen.fill(EMPTY)
+        self.ptab.fill(EMPTY)
 
     def load(self, open_list, seen, counter, pushed, evaluated, closed) -> None:
         """
