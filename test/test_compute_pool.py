@@ -191,6 +191,33 @@ def test_a_job_goes_to_an_idle_worker_from_submit_itself():
         pool.shutdown(terminate=True)
 
 
+def test_a_job_handed_out_by_submit_wakes_the_supervisor_only_through_its_worker():
+    """
+    Issue 10: no wake-up of the supervisor for a job a worker took in submit.
+
+    The worker's acknowledgement wakes the supervisor, which then waits on
+    the job's deadline: the deadline still holds. A queued job wakes it.
+    """
+    pool = ComputePool(1)
+    try:
+        assert pool.submit(_sleep, 0.0).result(timeout=TIMEOUT) == 0.0   # a worker is up, idle
+        time.sleep(0.1)
+        wakes = []
+        wake = pool._wake
+        pool._wake = lambda: (wakes.append(1), wake())
+        started = time.monotonic()
+        running = pool.submit(_sleep, 30.0, deadline=started + 0.5)
+        assert wakes == []
+        queued = pool.submit(_sleep, 0.0)   # the worker is busy: queued, the supervisor told
+        assert wakes == [1]
+        with pytest.raises(DeadlineExceededError, match='ran past its deadline'):
+            running.result(timeout=TIMEOUT)
+        assert time.monotonic() - started < 0.6 + 0.5   # on time (a loaded machine: slack)
+        assert queued.result(timeout=TIMEOUT) == 0.0
+    finally:
+        pool.shutdown(terminate=True)
+
+
 def test_a_query_past_its_deadline_fails_on_time_and_its_worker_is_replaced(pool2):
     before = set(pool2.worker_pids())
     started = time.monotonic()

@@ -22,7 +22,8 @@ and fails every pending future, and it cannot stop a running job):
   (foreground queries before background validations, each FIFO); a job
   submitted while a worker is idle is sent to it by ``submit`` itself
   (the same hand-out, under the same lock), so a query starts without
-  waiting for the supervisor thread to be scheduled.
+  waiting for the supervisor thread to be scheduled, and without waking
+  it either: the worker's acknowledgement does (a queued job wakes it).
 * **Deadlines.** A job may carry an absolute deadline (``time.monotonic()``;
   the clock is system-wide, so the worker reads the same one). It counts
   from when the caller made it, queue wait included: a job still queued at
@@ -504,10 +505,15 @@ class ComputePool:
                 self._submit_thread(job)
                 return future
             self._ensure_started()
-            (self._background if background else self._queue).append(job)
+            queue = self._background if background else self._queue
+            queue.append(job)
             # an idle worker takes it now, not when the supervisor thread gets the GIL
             self._dispatch(finished)
-        self._wake()  # the supervisor waits on the new job's deadline
+            queued = job.started is None
+        if queued:
+            self._wake()  # the supervisor waits on the new job's deadline
+        # else a worker has it: its acknowledgement (or its death) wakes the supervisor,
+        # which then waits on the job's deadline; no wake-up of our own to pay
         _settle(finished)
         return future
 
