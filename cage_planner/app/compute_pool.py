@@ -194,9 +194,11 @@ def _worker_bodies(job, deadline=None):
     union of pieces, holes, orientation, validation), so a mesh from the
     ``objects`` topic or an inline one is planned on as the solid it
     describes; a refusal is a MeshValidationError naming its step.
-    The pipeline checks the job's ``deadline`` and its cancel every few
-    milliseconds (:func:`_pipeline_check`), so a cancel during validation
-    stops it cooperatively, without the kill after :data:`CANCEL_GRACE`.
+    The pipeline checks the job's ``deadline`` and its cancel between its
+    steps and every few milliseconds of the long ones (:func:`_pipeline_check`;
+    a whole-mesh numpy step of a 100k-face mesh is up to ~0.1 s), so a
+    cancel during validation mostly stops it cooperatively, before the
+    kill after :data:`CANCEL_GRACE`.
     Returns the list of Polyhedron, largest first.
     """
     with _worker_lock:
