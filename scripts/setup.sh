@@ -167,12 +167,14 @@ EOF
     log "cage_planner installed (editable); console scripts in .venv/bin"
 fi
 
-# --- 5. the compiled search kernels -----------------------------------------
-# numba compiles core/kernels.py once per install into its cache (__pycache__
-# beside the module); doing it here spares the first search some 10 s. Cheap
-# when the cache is current (it only loads), so it runs every time.
-log "compiling the search kernels (numba, cached) ..."
-"$PY" -c 'from cage_planner.core.search import warm_up; warm_up()' \
-    || die "the compiled search kernels do not build (numba); the Python engine still works"
+# --- 5. the compiled search and screen kernels -------------------------------
+# numba compiles core/kernels.py and core/screen_kernels.py once per install into
+# its cache (__pycache__ beside the modules); doing it here spares the first search
+# some 10 s and the first big enumeration's screen some 8 s. Cheap when the cache
+# is current (it only loads), so it runs every time.
+log "compiling the search and screen kernels (numba, cached) ..."
+"$PY" -c 'from cage_planner.core.search import warm_up; warm_up()
+from cage_planner.core.immobilizing import warm_up_screen; warm_up_screen()' \
+    || die "the compiled kernels do not build (numba); the Python engine still works"
 
 log "done: $VENV"

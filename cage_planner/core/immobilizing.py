@@ -71,6 +71,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 import importlib.util
 import os
+import sys
 import time
 
 import numpy as np
@@ -83,7 +84,7 @@ from .classification import classify_node
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
-from .search import best_first_search
+from .search import best_first_search, ENGINES
 from .squeeze import plateau_exit, SqueezeResult
 from .tunnels import TunnelSet
 
@@ -623,24 +624,27 @@ def dedupe(ranked: list[RankedCage], eps: float) -> list[RankedCage]:
 
 def screen_minima(poly: Polyhedron, graph: CagingGraph | None = None,
                   chunk: int = BLOCK_ELEMENTS, deadline: float | None = None,
-                  prune: bool = True, check=None) -> tuple[np.ndarray, np.ndarray]:
+                  prune: bool = True, check=None, *,
+                  engine: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """
     Keys and openings of the nodes of G that pass the first-order screen.
 
     The order is that of :func:`iter_screened` (kind, then key), and only
     passing nodes are kept: O(n) of them on the meshes measured, never the
     O(n^2) candidate pairs. ``graph`` is accepted for old callers and unused;
-    ``check`` as in :func:`iter_screened`.
+    ``check`` and ``engine`` as in :func:`iter_screened`.
     """
     keys, openings = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
-    for block_keys, block_d in iter_screened(poly, chunk, deadline, prune, check):
+    for block_keys, block_d in iter_screened(poly, chunk, deadline, prune, check,
+                                             engine=engine):
         keys.append(block_keys)
         openings.append(block_d)
     return np.concatenate(keys), np.concatenate(openings)
 
 
 def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
-                  deadline: float | None = None, prune: bool = True, check=None):
+                  deadline: float | None = None, prune: bool = True, check=None, *,
+                  engine: str | None = None):
     """
     Yield ``(keys, openings)`` of screened nodes, block by block.
 
@@ -684,7 +688,16 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     for a whole tile of nearby features through its bounding box, so each
     row first drops whole tiles of columns and the per-pair bounds see a
     few percent of the O(n^2) pairs (a 5k-face scan: 2.6x faster screen).
+
+    *Engines* (``engine``, default ``CAGE_PLANNER_ENGINE``, else ``'auto'``;
+    :func:`_screen_kernels`): this numpy code is the reference
+    (``'python'``); ``'compiled'`` runs the same screen in numba loops
+    (:mod:`screen_kernels`, :func:`_compiled_job`: the same blocks of rows
+    between deadline checks, bit-identical keys, openings and order);
+    ``'auto'`` runs compiled from :data:`SCREEN_COMPILED_FROM` candidate
+    pairs on, or when the kernels are loaded already. Without numba, numpy.
     """
+    kernels = _screen_kernels(poly, engine)
     rates = _RateTables.of(poly)
     tol = poly.tol.interior
     nv, ne = poly.n_vertices, poly.n_edges
@@ -698,6 +711,11 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     jobs = ((VV, 'vertex', 'vertex'), (VE, 'vertex', 'edge'), (VF, 'vertex', 'face'),
             (EE, 'edge', 'edge'))
     for kind, row_kind, col_kind in jobs:
+        if kernels is not None:
+            yield from _compiled_job(kernels, poly, rates, kind, tables[row_kind],
+                                     tables[col_kind], (offsets[row_kind], offsets[col_kind]),
+                                     row_kind == col_kind, prune, slack, chunk, deadline, check)
+            continue
         if prune:
             yield from _tiled_job(poly, kind, tables[row_kind], tables[col_kind],
                                   row_kind == col_kind, slack, chunk, deadline,
@@ -994,6 +1012,160 @@ class _RateTables:
         rate = np.einsum('kij,kj->ki', t, g)
         bound = tol * np.linalg.norm(t, axis=2) * np.linalg.norm(g, axis=1)[:, None]
         return (rate >= -bound).all(axis=1)
+
+
+#: Candidate pairs (as ``count_nodes`` counts them) from which ``engine='auto'``
+#: screens compiled (:func:`_screen_kernels`).
+SCREEN_COMPILED_FROM = 2_000_000
+
+
+def _screen_kernels(poly: Polyhedron, engine: str | None):
+    """
+    Return :mod:`screen_kernels` when the compiled screen runs, else None (numpy).
+
+    ``engine`` as ``best_first_search``'s (``CAGE_PLANNER_ENGINE``, else
+    ``'auto'``). ``'compiled'`` runs it whenever numba imports; ``'auto'``
+    when the kernels are loaded already, or from :data:`SCREEN_COMPILED_FROM`
+    candidate pairs when numba's cache holds them (importing numba and
+    loading them cost about 0.4 s of CPU, a 1.5k-face object's numpy
+    screen; compiling them, some 10 s, is for ``scripts/setup.sh``). Either
+    way numpy screens when numba is missing or its ``einsum`` sums in an
+    order the kernels do not reproduce (:func:`screen_kernels.einsum_order`).
+    """
+    if engine is None:
+        engine = os.environ.get('CAGE_PLANNER_ENGINE', 'auto')
+    if engine not in ENGINES:
+        raise ValueError(f'engine must be one of {ENGINES}, got {engine!r}')
+    name = f'{__package__}.screen_kernels'
+    if engine == 'python' or importlib.util.find_spec('numba') is None:
+        return None
+    if engine == 'auto' and name not in sys.modules:
+        nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
+        if nv * nv // 2 + nv * ne + nv * nf + ne * ne // 2 < SCREEN_COMPILED_FROM:
+            return None
+        from . import screen_kernels
+        if not screen_kernels.is_cached():
+            return None
+    from . import screen_kernels
+    return screen_kernels if screen_kernels.einsum_order() >= 0 else None
+
+
+def _kernel_tables(poly: Polyhedron, rates: '_RateTables') -> tuple:
+    """
+    Return the arrays :func:`screen_kernels.exact_pair` reads, after its ``kind, a, b``.
+
+    ``(x, vdir, vnorm, edir, enorm, ef, ei, ff, fi, fptr, pc, pf, fsize,
+    geo)``: fresh C-contiguous copies (one numba specialisation for every
+    mesh) of the numbers the numpy closed forms and rates use
+    (``GeometryTables``, ``_RateTables`` and its directions' lengths as
+    ``passes`` computes them).
+    """
+    geo = poly.geometry
+    corners = poly.faces if poly.is_triangulated else poly.face_corners_padded[:, :3]
+    polygons = not poly.is_triangulated
+
+    def floats(*columns):
+        return np.array(np.column_stack(columns), dtype=np.float64, order='C')
+
+    def ints(array):
+        return np.array(array, dtype=np.int64, order='C')
+    directions = []
+    for t in (rates.vertex_directions, rates.edge_directions):
+        directions += [np.array(t, dtype=np.float64), np.linalg.norm(t, axis=2)]
+    return (floats(poly.vertices), *directions,
+            floats(geo.edge_start, geo.edge_vector, geo.edge_length2, geo.edge_inv_length2),
+            ints(poly.edges),
+            floats(geo.face_origin, poly.face_normals, geo.face_e0, geo.face_e1, geo.face_g00,
+                   geo.face_g01, geo.face_g11, geo.face_inv_det),
+            ints(corners), ints(poly.face_ptr), ints(poly.face_corners),
+            floats(geo.corner_inward, geo.corner_width) if polygons else np.zeros((1, 4)),
+            ints(poly.face_sizes),
+            np.array([poly.tol.interior, poly.tol.parallel ** 2, poly.tol.zero * poly.scale,
+                      float(poly.is_triangulated)]))
+
+
+def _compiled_job(kernels, poly, rates, kind, row_table, col_table, key_base, upper, prune,
+                  slack, chunk, deadline, check=None):
+    """
+    Screen one kind pair in the compiled loops: the blocks of :func:`iter_screened`'s numpy code.
+
+    ``prune``: the tiles of :func:`_tiled_job` (the same ``_tiles`` and
+    ``_own_tops``), ``chunk // (directions x tiles)`` rows per kernel call,
+    the kind's survivors sorted by key and yielded at its end; else the
+    unpruned screen's blocks of rows, yielded one by one. The deadline is
+    checked, and ``check()`` called, before every block of rows.
+    """
+    x = poly.vertices
+    exact = poly.derived('_screen_kernel_tables', lambda p: _kernel_tables(p, rates))
+    t_rows, corners_rows = row_table
+    t_cols, corners_cols = col_table
+    n_rows, n_cols, n = len(corners_rows), len(corners_cols), poly.n_features
+    order = kernels.einsum_order()
+    base = np.array(key_base, dtype=np.int64)
+    if not prune:
+        width = max(t_rows.shape[1] * corners_cols.shape[1],
+                    0 if t_cols is None else t_cols.shape[1] * corners_rows.shape[1], 3)
+        room = max(chunk, 4 * n_cols)
+        keys, d = np.empty(room, dtype=np.int64), np.empty(room)
+        start = 0
+        while start < n_rows:
+            _check_deadline(deadline, None, check)
+            rows = max(1, chunk // max(1, (n_cols - (start + 1 if upper else 0)) * width))
+            stop = min(n_rows, start + rows)
+            while start < stop:   # the block of rows, in as many calls as room requires
+                m, start = kernels.screen_all(kind, start, stop, n_cols, upper, base, n, keys, d,
+                                              *exact, order)
+                yield keys[:m].copy(), d[:m].copy()
+        return
+    own_rows, norm_rows = _own_tops(x, t_rows, corners_rows)
+    tile_order, _, centre, half = _tiles(x, corners_cols)
+    n_tiles = len(centre)
+    members = np.full(n_tiles * TILE, -1, dtype=np.int64)
+    members[:n_cols] = tile_order
+    lanes = np.maximum(members, 0)   # the columns by tile and lane (-1 pads: column 0)
+
+    def by_lane(table):   # (c, ...) -> (T, ..., lanes), contiguous
+        table = table[lanes].reshape(n_tiles, TILE, *table.shape[1:])
+        return np.ascontiguousarray(np.moveaxis(table, 1, -1), dtype=np.float64)
+    if t_cols is None:   # VF: the faces have no directions; their planes instead
+        normal = poly.face_normals
+        planes = by_lane(np.column_stack([normal, (poly.geometry.face_origin * normal).sum(1)]))
+        t_lanes, reach_lanes = np.zeros((n_tiles, 0, 3, TILE)), np.zeros((n_tiles, 0, TILE))
+    else:
+        own_cols, norm_cols = _own_tops(x, t_cols, corners_cols)
+        planes = np.zeros((1, 4, TILE))
+        t_lanes, reach_lanes = by_lane(t_cols), by_lane(own_cols + slack * norm_cols)
+    members = members.reshape(n_tiles, TILE)
+    pruning = (np.ascontiguousarray(t_rows, dtype=np.float64), norm_rows,
+               own_rows + 2 * slack * norm_rows, own_rows + slack * norm_rows,
+               np.ascontiguousarray(x[corners_rows], dtype=np.float64),
+               np.ascontiguousarray(np.vstack([centre.T, half.T])), members,
+               members.max(axis=1), by_lane(x[corners_cols]), t_lanes, reach_lanes, planes)
+    rows = max(1, chunk // max(1, t_rows.shape[1] * n_tiles))
+    room = max(4096, 4 * members.size)
+    keys, d = np.empty(room, dtype=np.int64), np.empty(room)
+    ok, low, near = np.empty(TILE, dtype=bool), np.empty(TILE), np.empty(n_tiles, dtype=bool)
+    found_keys, found_d = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
+    for start in range(0, n_rows, rows):
+        _check_deadline(deadline, None, check)
+        stop = min(n_rows, start + rows)
+        while start < stop:   # the block of rows, in as many calls as room requires
+            m, start = kernels.screen_tiles(kind, start, stop, upper, base, n, keys, d, ok, low,
+                                            near, slack, *pruning, *exact, order)
+            found_keys.append(keys[:m].copy())
+            found_d.append(d[:m].copy())
+    keys, d = np.concatenate(found_keys), np.concatenate(found_d)
+    by_key = np.argsort(keys, kind='stable')
+    yield keys[by_key], d[by_key]
+
+
+def warm_up_screen() -> None:
+    """Compile (or load from numba's cache) the compiled screen: a tetrahedron, pruned and not."""
+    poly = Polyhedron.from_arrays(
+        np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
+        np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))
+    for prune in (True, False):
+        screen_minima(poly, prune=prune, engine='compiled')
 
 
 def _check_deadline(deadline, time_limit, check=None):
