@@ -10,12 +10,20 @@ figure to compare; ``--repeat N`` keeps the best of N), in up to four modes:
 * ``base``: the same with ``fast=False``: every minimum searched and
   assembled through ``plan_cage_at_node`` as on main before the fast path
   (the same answers; the baseline of the same run);
+* ``npscr``: the defaults, but the first-order screen always in numpy (as
+  before the compiled screen: ``SCREEN_COMPILED_*FROM`` out of reach), the
+  baseline of ``new``'s compiled screen (``--numpy-screen``);
 * ``plain``: without pruning, min depth or dedupe
   (``prune=False, min_depth=0, dedupe_copies=False``): the answers before
   issue 8, with the bounded blocks (``--plain``);
 * ``old``: another checkout's code (``--old-tree PATH``, e.g. main before
   issue 8), memory capped by ``--old-memory-mb`` so that a case that needed
   gigabytes fails with MemoryError instead of swamping a shared machine.
+
+``--screen`` times the screen alone (``screen_minima``, pruned, after one
+warm-up call of each engine, which loads the kernels): numpy and compiled
+alternately in one process, best CPU time of ``--repeat`` (at least 3) each,
+and checks that both give the same keys and openings, bit for bit.
 
 Then ``solve`` as a whole process (``cage-planner solve`` on a 1k-face
 object, this tree first on PYTHONPATH) and where its start-up goes
@@ -24,7 +32,8 @@ object, this tree first on PYTHONPATH) and where its start-up goes
 Usage::
 
     .venv/bin/python bench/bench_grasps.py [--old-tree /path/to/old/checkout] [--quick]
-        [--repeat N] [--only bumpy_5120 ...] [--plain] [--no-solve]
+        [--repeat N] [--only bumpy_5120 ...] [--plain] [--numpy-screen] [--screen]
+        [--no-solve]
 
 Columns: wall and CPU seconds of ``find_immobilizing_grasps`` (after the mesh
 is built), peak RSS of the process, faces, then the enumeration's stats:
@@ -58,9 +67,8 @@ CASES = [
     ('dimpled_dumbbell', "bundled('dimpled_dumbbell')", 60.0, True, True),
 ]
 
-WORKER = r'''
-import json, resource, sys, time
-sys.path.insert(0, sys.argv[1])
+#: The mesh builders of the CASES' expressions (after ``sys.path`` is set in a worker).
+BUILDERS = r'''
 import numpy as np
 import trimesh
 from cage_planner.core import Polyhedron, find_immobilizing_grasps
@@ -80,12 +88,20 @@ def bumpy(s, seed, amplitude=0.02):
 def bundled(name):
     from cage_planner.objects import bundled as b
     return Polyhedron.from_trimesh(b.load(name))
+'''
 
+WORKER = r'''
+import json, resource, sys, time
+sys.path.insert(0, sys.argv[1])
+''' + BUILDERS + r'''
 mode, expression, limit, cap_mb = sys.argv[2], sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
 if cap_mb:
     resource.setrlimit(resource.RLIMIT_AS, (cap_mb << 20, cap_mb << 20))
 poly = eval(expression)
-options = {'new': {}, 'base': dict(fast=False),
+if mode == 'npscr':   # the numpy screen, as before the compiled one
+    from cage_planner.core import immobilizing
+    immobilizing.SCREEN_COMPILED_FROM = immobilizing.SCREEN_COMPILED_LOADED_FROM = float('inf')
+options = {'new': {}, 'base': dict(fast=False), 'npscr': {},
            'plain': dict(prune=False, min_depth=0.0, dedupe_copies=False), 'old': {}}[mode]
 t0, c0 = time.perf_counter(), time.process_time()
 out = {'faces': poly.n_faces}
@@ -102,6 +118,47 @@ out['cpu'] = time.process_time() - c0
 out['peak_mb'] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps(out))
 '''
+
+
+SCREEN_WORKER = r'''
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+''' + BUILDERS + r'''
+from cage_planner.core.immobilizing import screen_minima
+poly, repeat = eval(sys.argv[2]), int(sys.argv[3])
+best, found, first = {}, {}, {}
+for engine in ('python', 'compiled', 'python', 'compiled'):   # warm-up: load the kernels
+    c0 = time.process_time()
+    found[engine] = screen_minima(poly, engine=engine)
+    first.setdefault(engine, time.process_time() - c0)
+for _ in range(repeat):
+    for engine in ('python', 'compiled'):
+        c0 = time.process_time()
+        screen_minima(poly, engine=engine)
+        best[engine] = min(best.get(engine, float('inf')), time.process_time() - c0)
+(k0, d0), (k1, d1) = found['python'], found['compiled']
+same = k0.tolist() == k1.tolist() and d0.tobytes() == d1.tobytes()
+print(json.dumps({'faces': poly.n_faces, 'screened': len(k0), 'same': same,
+                  'first': first['compiled'], **best}))
+'''
+
+
+def bench_screen(only, repeat) -> None:
+    """Print the screen's CPU time per case, numpy and compiled interleaved in one process."""
+    print('case               faces  screened   numpy s  compiled s  ratio  first compiled s '
+          '(numba import, kernels loaded)  identical')
+    for name, expression, _, _, _ in CASES:
+        if only and not any(o in name for o in only):
+            continue
+        done = subprocess.run([sys.executable, '-c', SCREEN_WORKER, str(HERE), expression,
+                               str(max(3, repeat))], capture_output=True, text=True)
+        if done.returncode:
+            print(f'{name:18s} failed: {(done.stderr.strip().splitlines() or ["?"])[-1]}')
+            continue
+        out = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f'{name:18s} {out["faces"]:6d} {out["screened"]:9d} {out["python"]:9.3f} '
+              f'{out["compiled"]:11.3f} {out["python"] / out["compiled"]:6.1f} '
+              f'{out["first"]:17.3f} {"":30s} {out["same"]}', flush=True)
 
 
 def run_case(tree, mode, expression, limit, cap_mb=0, repeat=1) -> dict:
@@ -133,7 +190,8 @@ def _row(name, mode, out) -> str:
             f'{out["peak_mb"]:7.0f}  {what}')
 
 
-def bench_grasps(old_tree, old_memory_mb, quick, plain=False, repeat=1, only=None) -> None:
+def bench_grasps(old_tree, old_memory_mb, quick, plain=False, repeat=1, only=None,
+                 numpy_screen=False) -> None:
     """Print one line per case and mode."""
     print('case               mode   faces  wall s   cpu s  peak MB  screened minima searched '
           'assembled kept')
@@ -142,6 +200,9 @@ def bench_grasps(old_tree, old_memory_mb, quick, plain=False, repeat=1, only=Non
             continue
         print(_row(name, 'new', run_case(HERE, 'new', expression, limit, repeat=repeat)),
               flush=True)
+        if numpy_screen:
+            print(_row(name, 'npscr', run_case(HERE, 'npscr', expression, limit, repeat=repeat)),
+                  flush=True)
         if base:
             print(_row(name, 'base', run_case(HERE, 'base', expression, limit, repeat=repeat)),
                   flush=True)
@@ -197,9 +258,16 @@ def main(argv=None) -> int:
     parser.add_argument('--plain', action='store_true', help='also the plain (pre-issue-8) mode')
     parser.add_argument('--repeat', type=int, default=1, help='best CPU time of N runs')
     parser.add_argument('--only', nargs='*', help='cases whose name contains one of these')
+    parser.add_argument('--numpy-screen', action='store_true',
+                        help='also the defaults with the numpy screen (npscr)')
+    parser.add_argument('--screen', action='store_true',
+                        help='only the screen: numpy against compiled, in one process')
     args = parser.parse_args(argv)
+    if args.screen:
+        bench_screen(args.only, args.repeat)
+        return 0
     bench_grasps(args.old_tree, args.old_memory_mb, args.quick, args.plain, args.repeat,
-                 args.only)
+                 args.only, args.numpy_screen)
     if not args.no_solve:
         bench_solve()
     return 0

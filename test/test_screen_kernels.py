@@ -243,7 +243,7 @@ def test_auto_screens_compiled_on_big_meshes_only():
         mesh = trimesh.creation.icosphere(subdivisions=3)
         radius = 1 + np.random.default_rng(3).uniform(-0.02, 0.02, len(mesh.vertices))
         big = Polyhedron.from_arrays(mesh.vertices * radius[:, None], mesh.faces)
-        immobilizing.SCREEN_COMPILED_FROM = 1_000_000
+        immobilizing.SCREEN_COMPILED_FROM = 4_000_000
         keys, d = immobilizing.screen_minima(big)
         print('cage_planner.core.screen_kernels' in sys.modules, end=' ')
         ref = immobilizing.screen_minima(big, engine='python')

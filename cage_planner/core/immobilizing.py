@@ -694,8 +694,9 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     (``'python'``); ``'compiled'`` runs the same screen in numba loops
     (:mod:`screen_kernels`, :func:`_compiled_job`: the same blocks of rows
     between deadline checks, bit-identical keys, openings and order);
-    ``'auto'`` runs compiled from :data:`SCREEN_COMPILED_FROM` candidate
-    pairs on, or when the kernels are loaded already. Without numba, numpy.
+    ``'auto'`` runs compiled on meshes big enough to pay for loading the
+    kernels (:data:`SCREEN_COMPILED_FROM`), or when they are loaded
+    already. Without numba, numpy.
     """
     kernels = _screen_kernels(poly, engine)
     rates = _RateTables.of(poly)
@@ -1015,8 +1016,10 @@ class _RateTables:
 
 
 #: Candidate pairs (as ``count_nodes`` counts them) from which ``engine='auto'``
-#: screens compiled (:func:`_screen_kernels`).
-SCREEN_COMPILED_FROM = 2_000_000
+#: screens compiled (:func:`_screen_kernels`) in a process that has not imported
+#: numba yet, and (``..._LOADED``) in one that has.
+SCREEN_COMPILED_FROM = 12_000_000
+SCREEN_COMPILED_LOADED_FROM = 2_000_000
 
 
 def _screen_kernels(poly: Polyhedron, engine: str | None):
@@ -1024,24 +1027,28 @@ def _screen_kernels(poly: Polyhedron, engine: str | None):
     Return :mod:`screen_kernels` when the compiled screen runs, else None (numpy).
 
     ``engine`` as ``best_first_search``'s (``CAGE_PLANNER_ENGINE``, else
-    ``'auto'``). ``'compiled'`` runs it whenever numba imports; ``'auto'``
-    when the kernels are loaded already, or from :data:`SCREEN_COMPILED_FROM`
-    candidate pairs when numba's cache holds them (importing numba and
-    loading them cost about 0.4 s of CPU, a 1.5k-face object's numpy
-    screen; compiling them, some 10 s, is for ``scripts/setup.sh``). Either
-    way numpy screens when numba is missing or its ``einsum`` sums in an
-    order the kernels do not reproduce (:func:`screen_kernels.einsum_order`).
+    ``'auto'``). ``'compiled'`` runs it whenever numba imports. ``'auto'``
+    runs it when it is loaded already, or when numba's cache holds it and
+    the mesh has enough candidate pairs to pay the loading: numba's import
+    and first kernel load cost about 0.75 s of CPU (measured; a 2.5k-face
+    object's numpy screen, :data:`SCREEN_COMPILED_FROM` pairs), the screen's
+    kernels alone about 0.05 s once numba is imported (the search kernels
+    loaded, :data:`SCREEN_COMPILED_LOADED_FROM`); compiling them, some 8 s,
+    is for ``scripts/setup.sh``. Either way numpy screens when numba is
+    missing or its ``einsum`` sums in an order the kernels do not reproduce
+    (:func:`screen_kernels.einsum_order`).
     """
     if engine is None:
         engine = os.environ.get('CAGE_PLANNER_ENGINE', 'auto')
     if engine not in ENGINES:
         raise ValueError(f'engine must be one of {ENGINES}, got {engine!r}')
-    name = f'{__package__}.screen_kernels'
     if engine == 'python' or importlib.util.find_spec('numba') is None:
         return None
-    if engine == 'auto' and name not in sys.modules:
+    if engine == 'auto' and f'{__package__}.screen_kernels' not in sys.modules:
         nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
-        if nv * nv // 2 + nv * ne + nv * nf + ne * ne // 2 < SCREEN_COMPILED_FROM:
+        pairs = nv * nv // 2 + nv * ne + nv * nf + ne * ne // 2
+        if pairs < (SCREEN_COMPILED_LOADED_FROM if 'numba' in sys.modules
+                    else SCREEN_COMPILED_FROM):
             return None
         from . import screen_kernels
         if not screen_kernels.is_cached():
