@@ -32,8 +32,8 @@ object, this tree first on PYTHONPATH) and where its start-up goes
 Usage::
 
     .venv/bin/python bench/bench_grasps.py [--old-tree /path/to/old/checkout] [--quick]
-        [--repeat N] [--only bumpy_5120 ...] [--plain] [--numpy-screen] [--screen]
-        [--no-solve]
+        [--repeat N] [--only bumpy_5120 ...] [--plain] [--numpy-screen] [--no-base]
+        [--screen] [--no-solve]
 
 Columns: wall and CPU seconds of ``find_immobilizing_grasps`` (after the mesh
 is built), peak RSS of the process, faces, then the enumeration's stats:
@@ -191,19 +191,23 @@ def _row(name, mode, out) -> str:
 
 
 def bench_grasps(old_tree, old_memory_mb, quick, plain=False, repeat=1, only=None,
-                 numpy_screen=False) -> None:
+                 numpy_screen=False, no_base=False) -> None:
     """Print one line per case and mode."""
     print('case               mode   faces  wall s   cpu s  peak MB  screened minima searched '
           'assembled kept')
     for name, expression, limit, base, old in CASES:
         if (quick and '20480' in name) or (only and not any(o in name for o in only)):
             continue
-        print(_row(name, 'new', run_case(HERE, 'new', expression, limit, repeat=repeat)),
-              flush=True)
-        if numpy_screen:
-            print(_row(name, 'npscr', run_case(HERE, 'npscr', expression, limit, repeat=repeat)),
-                  flush=True)
-        if base:
+        modes = ('new', 'npscr') if numpy_screen else ('new',)
+        best = {}
+        for _ in range(repeat):   # the modes alternately (the machine drifts), best CPU each
+            for mode in modes:
+                out = run_case(HERE, mode, expression, limit)
+                if mode not in best or out.get('cpu', 0) < best[mode].get('cpu', 0):
+                    best[mode] = out
+        for mode in modes:
+            print(_row(name, mode, best[mode]), flush=True)
+        if base and not no_base:
             print(_row(name, 'base', run_case(HERE, 'base', expression, limit, repeat=repeat)),
                   flush=True)
         if plain:
@@ -260,6 +264,7 @@ def main(argv=None) -> int:
     parser.add_argument('--only', nargs='*', help='cases whose name contains one of these')
     parser.add_argument('--numpy-screen', action='store_true',
                         help='also the defaults with the numpy screen (npscr)')
+    parser.add_argument('--no-base', action='store_true', help='skip the base mode (minutes)')
     parser.add_argument('--screen', action='store_true',
                         help='only the screen: numpy against compiled, in one process')
     args = parser.parse_args(argv)
@@ -267,7 +272,7 @@ def main(argv=None) -> int:
         bench_screen(args.only, args.repeat)
         return 0
     bench_grasps(args.old_tree, args.old_memory_mb, args.quick, args.plain, args.repeat,
-                 args.only, args.numpy_screen)
+                 args.only, args.numpy_screen, args.no_base)
     if not args.no_solve:
         bench_solve()
     return 0

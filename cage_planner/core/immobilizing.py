@@ -1151,14 +1151,15 @@ def _compiled_job(kernels, poly, rates, kind, row_table, col_table, key_base, up
     rows = max(1, chunk // max(1, t_rows.shape[1] * n_tiles))
     room = max(4096, 4 * members.size)
     keys, d = np.empty(room, dtype=np.int64), np.empty(room)
-    ok, low, near = np.empty(TILE, dtype=bool), np.empty(TILE), np.empty(n_tiles, dtype=bool)
+    ok, low = np.empty(TILE, dtype=bool), np.empty(TILE)
+    near, todo = np.empty(n_tiles, dtype=bool), np.empty(n_tiles, dtype=np.int64)
     found_keys, found_d = [np.zeros(0, dtype=np.int64)], [np.zeros(0)]
     for start in range(0, n_rows, rows):
         _check_deadline(deadline, None, check)
         stop = min(n_rows, start + rows)
         while start < stop:   # the block of rows, in as many calls as room requires
             m, start = kernels.screen_tiles(kind, start, stop, upper, base, n, keys, d, ok, low,
-                                            near, slack, *pruning, *exact, order)
+                                            near, todo, slack, *pruning, *exact, order)
             found_keys.append(keys[:m].copy())
             found_d.append(d[:m].copy())
     keys, d = np.concatenate(found_keys), np.concatenate(found_d)

@@ -372,10 +372,10 @@ def _face_side_lanes(ok, t, norms, a, row_points, planes, tile, interior, slack)
 
 
 @njit(cache=True, _nrt=False)
-def screen_tiles(kind, start, stop, upper, key_base, n, keys, d, ok, low, near, slack, t_rows,
-                 norms_rows, tile_reach, pair_reach, row_points, boxes, members, top, col_points,
-                 t_cols, reach_cols, planes, x, vdir, vnorm, edir, enorm, ef, ei, ff, fi, fptr,
-                 pc, pf, fsize, geo, order):
+def screen_tiles(kind, start, stop, upper, key_base, n, keys, d, ok, low, near, todo, slack,
+                 t_rows, norms_rows, tile_reach, pair_reach, row_points, boxes, members, top,
+                 col_points, t_cols, reach_cols, planes, x, vdir, vnorm, edir, enorm, ef, ei, ff,
+                 fi, fptr, pc, pf, fsize, geo, order):
     """
     Screen rows ``start:stop`` with the pruning bounds, tile by tile; return ``(m, row)``.
 
@@ -392,7 +392,7 @@ def screen_tiles(kind, start, stop, upper, key_base, n, keys, d, ok, low, near, 
         As :func:`screen_all`'s, but the keys come in tile order (the
         caller sorts them) and the room checked before each row is
         ``members.size``.
-    ok, low, near : (lanes,) bool, (lanes,) float, (T,) bool
+    ok, low, near, todo : (lanes,) bool, (lanes,) float, (T,) bool, (T,) int64
         Scratch.
     slack : float
         The bounds' float allowance (metres, ``iter_screened``).
@@ -426,9 +426,12 @@ def screen_tiles(kind, start, stop, upper, key_base, n, keys, d, ok, low, near, 
         for tile in range(n_tiles):
             near[tile] = not upper or top[tile] > a
         _near_tiles(near, t_rows, tile_reach, a, boxes)
-        for tile in range(n_tiles):
-            if not near[tile]:
-                continue
+        count = 0
+        for tile in range(n_tiles):   # the tiles left, listed without a branch
+            todo[count] = tile
+            count += near[tile]
+        for index in range(count):
+            tile = todo[index]
             for s in range(lanes):
                 ok[s] = members[tile, s] > a if upper else members[tile, s] >= 0
             if kind == VF:
@@ -436,6 +439,11 @@ def screen_tiles(kind, start, stop, upper, key_base, n, keys, d, ok, low, near, 
                                  slack)
             else:
                 _support_lanes(ok, low, t_rows, pair_reach, a, col_points, tile)
+                left = False
+                for s in range(lanes):
+                    left |= ok[s]
+                if not left:   # no lane left: the other side need not be tested
+                    continue
                 _reached_lanes(ok, low, t_cols, reach_cols, tile, row_points, a)
             for s in range(lanes):
                 if not ok[s]:
