@@ -247,10 +247,36 @@ def test_auto_screens_compiled_on_big_meshes_only():
         keys, d = immobilizing.screen_minima(big)
         print('cage_planner.core.screen_kernels' in sys.modules, end=' ')
         ref = immobilizing.screen_minima(big, engine='python')
-        print(np.array_equal(keys, ref[0]) and d.tobytes() == ref[1].tobytes())
+        print(np.array_equal(keys, ref[0]) and d.tobytes() == ref[1].tobytes(), end=' ')
+        # loaded now: auto uses them below the threshold, and whatever the deadline
+        print(immobilizing._screen_kernels(small, 'auto', deadline=0.0) is not None)
         """)
     env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           cwd=ROOT, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == 'False True True'
+    assert proc.stdout.strip().splitlines()[-1] == 'False True True True'
+
+
+def test_auto_does_not_load_the_kernels_into_a_short_deadline():
+    # loading is one uninterruptible step: a deadline closer than SCREEN_LOAD_SECONDS
+    # keeps auto on numpy, whose blocks check it (test_time_limit_is_checked_often)
+    immobilizing.warm_up_screen()
+    code = textwrap.dedent("""
+        import sys, time
+        import numpy as np
+        import trimesh
+        from cage_planner.core import immobilizing, Polyhedron
+        mesh = trimesh.creation.icosphere(subdivisions=3)
+        radius = 1 + np.random.default_rng(3).uniform(-0.02, 0.02, len(mesh.vertices))
+        big = Polyhedron.from_arrays(mesh.vertices * radius[:, None], mesh.faces)
+        immobilizing.SCREEN_COMPILED_FROM = 4_000_000
+        print(immobilizing._screen_kernels(big, 'auto', time.perf_counter() + 0.05) is None,
+              'numba' in sys.modules,
+              immobilizing._screen_kernels(big, 'auto', time.perf_counter() + 60) is not None)
+        """)
+    env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == 'True False True'

@@ -42,7 +42,9 @@ in its ``duplicates``.
 Cost: the screen considers O(nv^2 + nv ne + nv nf + ne^2) pairs (as
 ``count_nodes``) in bounded blocks (:func:`iter_screened`: memory O(n)
 tables plus ``BLOCK_ELEMENTS``), and a bound per block drops almost all of
-them before any closed form is evaluated; then one search per minimum.
+them before any closed form is evaluated; on a big mesh it runs compiled
+(:mod:`screen_kernels`, the same answers bit for bit: a 5k-face scan's
+2.2-2.5 s of numpy become about 0.2 s); then one search per minimum.
 A noisy scan has thousands of minima (2,116 on a 5k-face blob), each
 searched in full (one search = a few dozen pops there), so what is around
 the searches counts: the search's JSON result (its escape path, the closed
@@ -698,7 +700,7 @@ def iter_screened(poly: Polyhedron, chunk: int = BLOCK_ELEMENTS,
     kernels (:data:`SCREEN_COMPILED_FROM`), or when they are loaded
     already. Without numba, numpy.
     """
-    kernels = _screen_kernels(poly, engine)
+    kernels = _screen_kernels(poly, engine, deadline)
     rates = _RateTables.of(poly)
     tol = poly.tol.interior
     nv, ne = poly.n_vertices, poly.n_edges
@@ -1021,8 +1023,12 @@ class _RateTables:
 SCREEN_COMPILED_FROM = 12_000_000
 SCREEN_COMPILED_LOADED_FROM = 2_000_000
 
+#: Seconds a deadline must leave for ``engine='auto'`` to load the screen's kernels:
+#: the loading (numba's import, the cached kernels) is one uninterruptible step.
+SCREEN_LOAD_SECONDS = 1.0
 
-def _screen_kernels(poly: Polyhedron, engine: str | None):
+
+def _screen_kernels(poly: Polyhedron, engine: str | None, deadline: float | None = None):
     """
     Return :mod:`screen_kernels` when the compiled screen runs, else None (numpy).
 
@@ -1034,8 +1040,11 @@ def _screen_kernels(poly: Polyhedron, engine: str | None):
     object's numpy screen, :data:`SCREEN_COMPILED_FROM` pairs), the screen's
     kernels alone about 0.05 s once numba is imported (the search kernels
     loaded, :data:`SCREEN_COMPILED_LOADED_FROM`); compiling them, some 8 s,
-    is for ``scripts/setup.sh``. Either way numpy screens when numba is
-    missing or its ``einsum`` sums in an order the kernels do not reproduce
+    is for ``scripts/setup.sh``; nor when the ``deadline`` (``perf_counter``
+    seconds) leaves less than :data:`SCREEN_LOAD_SECONDS`: the screen
+    checks its deadline between blocks of milliseconds, the loading is one
+    step. Either way numpy screens when numba is missing or its ``einsum``
+    sums in an order the kernels do not reproduce
     (:func:`screen_kernels.einsum_order`).
     """
     if engine is None:
@@ -1049,6 +1058,8 @@ def _screen_kernels(poly: Polyhedron, engine: str | None):
         pairs = nv * nv // 2 + nv * ne + nv * nf + ne * ne // 2
         if pairs < (SCREEN_COMPILED_LOADED_FROM if 'numba' in sys.modules
                     else SCREEN_COMPILED_FROM):
+            return None
+        if deadline is not None and deadline - time.perf_counter() < SCREEN_LOAD_SECONDS:
             return None
         from . import screen_kernels
         if not screen_kernels.is_cached():
