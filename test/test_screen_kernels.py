@@ -54,6 +54,27 @@ def _sliver_box():
     return vertices, mesh.faces
 
 
+def _pit_box(rotation_seed=None):
+    """
+    A box whose top has a pyramidal pit: the pit's bottom vertex over the bottom face.
+
+    The bottom face is one quad in the polygon model, so the pit vertex and its
+    foot inside that quad are a VF node on a face of four corners that the
+    screen keeps (a minimum: every edge at the vertex climbs). Optionally in a
+    seeded random orientation (no exact coordinates).
+    """
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
+                         [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1], [0.45, 0.55, 0.8]])
+    faces = np.array([[0, 2, 1], [0, 3, 2],                       # bottom
+                      [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5],  # sides
+                      [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7],
+                      [4, 5, 8], [5, 6, 8], [6, 7, 8], [7, 4, 8]])  # the pit
+    if rotation_seed is not None:
+        rotation, _ = np.linalg.qr(np.random.default_rng(rotation_seed).normal(size=(3, 3)))
+        vertices = vertices @ rotation.T * 0.03 + 0.1
+    return vertices * 1.0, faces
+
+
 def _cases():
     for name in bundled.names():
         mesh = bundled.load(name)
@@ -69,6 +90,9 @@ def _cases():
     yield ('bumpy_320', *_bumpy(2, 3))
     yield ('bumpy_1280', *_bumpy(3, 3))
     yield ('sliver_box', *_sliver_box())
+    yield ('pit_box', *_pit_box())
+    for seed in range(2):
+        yield (f'pit_box_turned_{seed}', *_pit_box(seed))
     for seed in range(3):
         yield (f'hull_{seed}', *_hull(seed))
 
@@ -128,15 +152,20 @@ def test_tiny_and_huge_sizes(factor):
 
 
 def test_the_screen_is_not_empty_where_it_is_compared():
-    # the comparisons above are not vacuous: minima of every kind pass somewhere
-    kinds = set()
-    for name in ('bumpy_1280', 'dimpled_dumbbell', 'pit_bracket', 'crossed_grooves_jitter_0.002'):
+    # the comparisons above are not vacuous: minima of every kind pass somewhere,
+    # and a VF minimum on a polygon face of more than three corners
+    kinds, polygon_feet = set(), 0
+    for name in ('bumpy_1280', 'dimpled_dumbbell', 'pit_bracket', 'crossed_grooves_jitter_0.002',
+                 'pit_box_turned_0', 'pit_box_turned_1'):
         poly = Polyhedron.from_arrays(*CASES[name])
         keys, d = immobilizing.screen_minima(poly, engine='compiled')
         x, y = keys // poly.n_features, keys % poly.n_features
         kinds |= set(zip(poly.feature_kind(x).tolist(), poly.feature_kind(y).tolist()))
         assert len(keys) and np.all(d > 0)
+        faces = y[poly.feature_kind(y) == 2] - poly.n_vertices - poly.n_edges
+        polygon_feet += int((poly.face_sizes[faces] > 3).sum())
     assert kinds == {(0, 0), (0, 1), (0, 2), (1, 1)}
+    assert polygon_feet >= 2
 
 
 def test_rates_are_summed_in_einsums_order():
