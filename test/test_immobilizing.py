@@ -1,5 +1,6 @@
 """Enumeration of immobilizing grasps: hand cases and a brute-force check of the screen."""
 
+import importlib.util
 import pickle
 import time
 
@@ -270,6 +271,12 @@ def test_pruning_never_drops_a_screened_node(poly):
     # small blocks (down to one row at a time) give the same stream
     tiny = screen_minima(poly, chunk=64)
     assert np.array_equal(tiny[0], plain[0])
+    # and so does the compiled screen, pruned or not, in any blocks (bit for bit:
+    # test_screen_kernels.py)
+    if importlib.util.find_spec('numba') is not None:
+        for prune, chunk in ((True, 64), (True, 1 << 19), (False, 1 << 19)):
+            keys, d = screen_minima(poly, chunk=chunk, prune=prune, engine='compiled')
+            assert np.array_equal(keys, plain[0]) and d.tobytes() == plain[1].tobytes()
 
 
 def test_pruning_is_not_vacuous():
