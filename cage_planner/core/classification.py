@@ -146,11 +146,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .critical_points import dot, evaluate_pairs
 from .exceptions import CagePlannerError, DegenerateMeshError
-from .polyhedron import EDGE, Polyhedron, VERTEX
+from .polyhedron import EDGE, FACE, Polyhedron, VERTEX
 
-__all__ = ['LinkLoop', 'NodeClass', 'Topology', 'classify', 'classify_node', 'local_link',
-           'theorem1']
+__all__ = ['LinkLoop', 'NodeClass', 'Topology', 'classify', 'classify_node',
+           'false_immobilizing_nodes', 'local_link', 'theorem1']
 
 EMPTY, CONNECTED, DISCONNECTED = 'empty', 'connected', 'disconnected'
 IMMOBILIZING, PUNCTURE, NEITHER = 'immobilizing', 'puncture', 'neither'
@@ -333,6 +334,185 @@ def classify_node(graph, key: int) -> NodeClass:
     return classify(graph.poly, record.x, record.y, record.p1, record.p2)
 
 
+def false_immobilizing_nodes(graph, keys) -> np.ndarray:
+    """
+    Return ``classify_node(graph, k).false_immobilizing`` of nodes ``keys`` (k,): (k,) bool.
+
+    Section IX.C's question, for many nodes in one vectorised batch (an
+    enumeration asks it of thousands of minima). A false immobilizing grasp
+    has both M_i' empty, i.e. no loop vertex inside H_i: then M_i is one
+    component or none, as the side test at a highest vertex says
+    (:func:`_above_is_free`), and the grasp is false when some M_i is not
+    empty. Every value is the same IEEE operation on the same operands as
+    :func:`classify`'s (the same closed forms, ``u @ z`` per loop as
+    :func:`_snapped` calls it, elementwise arithmetic and row dots summed
+    as the 1-D dot sums), so every answer is the same bit for bit. A node
+    the batch does not decide goes through :func:`classify_node` itself,
+    for its answer or its error: not a node of G, coincident fingers, a
+    point off its feature, a polygon face's point, or a loop vertex in some
+    H_i (not false, unless the chord diagram raises).
+    """
+    poly = graph.poly
+    keys = np.asarray(keys, dtype=np.int64).reshape(-1)
+    x, y = np.divmod(keys, graph.n_features)
+    batch = evaluate_pairs(poly, x, y)
+    grasp = batch.p2 - batch.p1
+    d = np.sqrt(dot(grasp, grasp))     # np.linalg.norm of each row (1-D: sqrt(x.dot(x)))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        z1 = grasp / d[:, None]        # from p1 towards p2 (Definition 14)
+        decided = batch.valid & (d > poly.tol.zero * poly.scale)
+        decided &= _on_features(poly, x, batch.p1) & _on_features(poly, y, batch.p2)
+    loops = _batch_loops(poly, x, y, z1, decided)
+    decided &= ~loops.any_inside & loops.finite
+    free = _above_is_free_rows(loops)
+    out = decided & (free[0::2] | free[1::2])    # Theorem 1: some M_i is not empty
+    for k in np.flatnonzero(~decided).tolist():
+        out[k] = classify_node(graph, int(keys[k])).false_immobilizing
+    return out
+
+
+@dataclass(frozen=True)
+class _LoopRows:
+    """
+    The two link loops of each of k nodes, as 2k loops in rows (finger 1's loop first).
+
+    Attributes
+    ----------
+    pos : (r, 3) float
+        Loop vertices, snapped onto the equator where ``|h| <= tau``
+        (:func:`_snapped`).
+    height : (r,) float
+        ``h = u . z``, with snapped vertices at 0.0 (:func:`_above_is_free`'s ``h``).
+    z : (2k, 3) float
+        The unit vector towards the other finger, per loop.
+    starts, sizes : (2k,) int
+        Each loop's first row and its number of vertices.
+    any_inside : (k,) bool
+        Some vertex of a loop of the node is in H (``h > tau``).
+    finite : (k,) bool
+        Every height of the node's loops is finite.
+
+    """
+
+    pos: np.ndarray
+    height: np.ndarray
+    z: np.ndarray
+    starts: np.ndarray
+    sizes: np.ndarray
+    any_inside: np.ndarray
+    finite: np.ndarray
+
+
+def _batch_loops(poly: Polyhedron, x: np.ndarray, y: np.ndarray, z1: np.ndarray,
+                 use: np.ndarray) -> _LoopRows:
+    """
+    Return the :class:`_LoopRows` of nodes on features ``x``, ``y`` (k,), unit ``z1`` (k, 3).
+
+    Nodes not in ``use`` (k,) bool get stand-in loops (vertex 0's, z = +-e_x).
+    """
+    k = len(x)
+    z = np.empty((2 * k, 3))
+    z[0::2] = np.where(use[:, None], z1, [1.0, 0.0, 0.0])
+    z[1::2] = -z[0::2]
+    fids = np.empty(2 * k, dtype=np.int64)
+    fids[0::2] = np.where(use, x, 0)
+    fids[1::2] = np.where(use, y, 0)
+    links = [_link(poly, f)[0] for f in fids.tolist()]
+    # per loop, the very call _snapped makes (a BLAS gemv: not a row dot's bits)
+    heights = [u @ w for u, w in zip(links, z)]
+    sizes = np.array([len(u) for u in links], dtype=np.int64)
+    u = np.concatenate(links) if links else np.zeros((0, 3))
+    h = np.concatenate(heights) if heights else np.zeros(0)
+    z_rows = np.repeat(z, sizes, axis=0)
+    tau = poly.tol.parallel
+    snapped = np.abs(h) <= tau
+    pos = u.copy()
+    flat = u[snapped] - h[snapped, None] * z_rows[snapped]
+    pos[snapped] = flat / np.linalg.norm(flat, axis=1, keepdims=True)
+    starts = np.cumsum(sizes) - sizes
+    owner = np.repeat(np.arange(k), sizes[0::2] + sizes[1::2])
+    any_inside = np.bincount(owner, weights=h > tau, minlength=k) > 0
+    finite = np.bincount(owner, weights=~np.isfinite(h), minlength=k) == 0
+    return _LoopRows(pos, np.where(snapped, 0.0, h), z, starts, sizes, any_inside, finite)
+
+
+def _above_is_free_rows(loops: _LoopRows) -> np.ndarray:
+    """
+    Return :func:`_above_is_free` of every loop of ``loops``: (2k,) bool.
+
+    The same steps on rows: a highest vertex (the first, as ``np.argmax``),
+    its neighbours, the tangents and the two turning angles.
+    """
+    h, pos, starts, sizes = loops.height, loops.pos, loops.starts, loops.sizes
+    if not len(starts):
+        return np.zeros(0, dtype=bool)
+    rows = np.arange(len(h))
+    with np.errstate(invalid='ignore'):
+        top = np.maximum.reduceat(np.where(np.isfinite(h), h, -np.inf), starts)
+        is_top = h == np.repeat(top, sizes)
+    i = np.minimum.reduceat(np.where(is_top, rows, len(h)), starts)
+    i = np.minimum(i, len(h) - 1)      # a loop with no finite height: not decided here
+    local = i - starts
+    u = pos[i]
+    after, before = pos[starts + (local + 1) % sizes], pos[starts + (local - 1) % sizes]
+    t_out = after - dot(after, u)[:, None] * u
+    t_back = before - dot(before, u)[:, None] * u
+    upward = loops.z - dot(loops.z, u)[:, None] * u
+    with np.errstate(invalid='ignore'):
+        up = _turns(u, t_out, upward)
+        return (0.0 < up) & (up < _turns(u, t_out, t_back))
+
+
+def _turns(u: np.ndarray, t_out: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Return the angles (rad, [0, 2 pi)) from ``t_out`` to ``v`` about ``u``, rows (m, 3) each."""
+    return np.arctan2(dot(u, _cross(t_out, v)), dot(t_out, v)) % (2.0 * np.pi)
+
+
+def _on_features(poly: Polyhedron, fids: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """
+    Return :func:`_check_on_feature`'s test of each point (k, 3) on its feature (k,): (k,) bool.
+
+    False also for a polygon face's point (its own test decides) and where
+    a point is not finite.
+    """
+    kind = poly.feature_kind(fids)
+    index = fids - np.array([0, poly.n_vertices, poly.n_vertices + poly.n_edges])[kind]
+    gap = np.full(len(fids), np.inf)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        for feature_kind, gaps in ((VERTEX, _vertex_gaps), (EDGE, _edge_gaps),
+                                   (FACE, _triangle_gaps)):
+            rows = np.flatnonzero(kind == feature_kind)
+            if len(rows) and (feature_kind != FACE or poly.is_triangulated):
+                gap[rows] = gaps(poly, index[rows], points[rows])
+        return gap <= poly.tol.surface * poly.scale
+
+
+def _vertex_gaps(poly: Polyhedron, v: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """:func:`_feature_gap` of points (m, 3) at vertices ``v`` (m,)."""
+    offset = points - poly.vertices[v]
+    return np.sqrt(dot(offset, offset))
+
+
+def _edge_gaps(poly: Polyhedron, e: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """:func:`_feature_gap` of points (m, 3) on edges ``e`` (m,)."""
+    a, b = poly.vertices[poly.edges[e, 0]], poly.vertices[poly.edges[e, 1]]
+    t = np.clip(dot(points - a, b - a) / dot(b - a, b - a), 0.0, 1.0)
+    offset = points - (a + t[:, None] * (b - a))
+    return np.sqrt(dot(offset, offset))
+
+
+def _triangle_gaps(poly: Polyhedron, f: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """:func:`_feature_gap` of points (m, 3) on triangle faces ``f`` (m,)."""
+    tri = poly.vertices[poly.faces[f]]
+    normal = poly.face_normals[f]
+    gap = np.abs(dot(points - tri[:, 0], normal))
+    for i in range(3):
+        edge = tri[:, (i + 1) % 3] - tri[:, i]
+        side = dot(points - tri[:, i], _cross(edge, normal)) / np.sqrt(dot(edge, edge))
+        gap = np.where(side > gap, side, gap)     # Python's max(gap, side)
+    return gap
+
+
 def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
     """
     Return the link loop of the surface at ``point`` on feature ``fid``.
@@ -358,13 +538,22 @@ def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
     if not 0 <= fid < poly.n_features:
         raise CagePlannerError(f'feature id {fid} is outside 0..{poly.n_features - 1}')
     kind = int(poly.feature_kind(fid))
-    index = poly.local_index(fid)
-    _check_on_feature(poly, kind, index, point)
-    # the loop depends on the feature only: built once per polyhedron and feature
-    # (an enumeration classifies thousands of minima, many sharing a feature)
+    _check_on_feature(poly, kind, poly.local_index(fid), point)
+    return LinkLoop(point, kind, *_link(poly, fid))
+
+
+def _link(poly: Polyhedron, fid: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the link loop of feature ``fid``: ``directions (n, 3)``, ``faces (n,)``, read-only.
+
+    The loop depends on the feature only: built once per polyhedron and
+    feature (an enumeration classifies thousands of minima, many sharing a
+    feature).
+    """
     links = poly.derived('_link_loops', _no_links)
     loop = links.get(fid)
     if loop is None:
+        kind, index = poly.kind_of(fid), poly.local_index(fid)
         if kind == VERTEX:
             directions, faces = _vertex_link(poly, index)
         elif kind == EDGE:
@@ -374,7 +563,7 @@ def local_link(poly: Polyhedron, fid: int, point) -> LinkLoop:
         directions.setflags(write=False)
         faces.setflags(write=False)
         loop = links[fid] = (directions, faces)
-    return LinkLoop(point, kind, *loop)
+    return loop
 
 
 def _no_links(poly: Polyhedron) -> dict:
@@ -679,6 +868,15 @@ def _as_point(point, name: str) -> np.ndarray:
 def _check_on_feature(poly: Polyhedron, kind: int, index: int, point: np.ndarray) -> None:
     """Raise unless ``point`` lies on the feature (within ``tol.surface``)."""
     limit = poly.tol.surface * poly.scale
+    gap = _feature_gap(poly, kind, index, point)
+    if not gap <= limit:
+        kind_name = ('vertex', 'edge', 'face')[kind]
+        raise CagePlannerError(f'point {point.tolist()} is {gap:.3g} from {kind_name} {index}, '
+                               f'more than tol.surface * scale = {limit:.3g}')
+
+
+def _feature_gap(poly: Polyhedron, kind: int, index: int, point: np.ndarray) -> float:
+    """Return the distance (metres) of ``point`` (3,) from a feature (the check's)."""
     if kind == VERTEX:
         gap = np.linalg.norm(point - poly.vertices[index])
     elif kind == EDGE:
@@ -692,7 +890,4 @@ def _check_on_feature(poly: Polyhedron, kind: int, index: int, point: np.ndarray
         for i in range(len(tri)):       # outside an edge's line, within the plane
             edge = tri[(i + 1) % len(tri)] - tri[i]
             gap = max(gap, (point - tri[i]) @ _cross(edge, normal) / np.linalg.norm(edge))
-    if not gap <= limit:
-        kind_name = ('vertex', 'edge', 'face')[kind]
-        raise CagePlannerError(f'point {point.tolist()} is {gap:.3g} from {kind_name} {index}, '
-                               f'more than tol.surface * scale = {limit:.3g}')
+    return gap

@@ -49,7 +49,9 @@ the searches counts: the search's JSON result (its escape path, the closed
 list's points, its minima; about 7 ms) is assembled only for a cage that
 is listed: caged and depth come from the trace's punctures, and with
 ``max_results`` only the best are assembled (:class:`_Searches`); each true
-minimum is classified once, not again by its own search's tunnel hook;
+minimum is classified once, not again by its own search's tunnel hook, and
+all of them in vectorised blocks (:func:`_false_minima`: 1.6 s of CPU one
+by one on that blob, 0.02 s in blocks);
 many searches run on the compiled engine (:func:`_load_compiled_engine`);
 node records are remembered (:func:`_memoise_records`). Every search still
 runs in full and in the same order, on the same graph, so tunnel edges a
@@ -79,7 +81,7 @@ from .analysis import _punctures
 from .caging_graph import CagingGraph
 from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
                           plan_cage_at_node, to_user_frame)
-from .classification import classify_node
+from .classification import classify_node, false_immobilizing_nodes
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
@@ -104,6 +106,10 @@ PRUNE_DIRECTIONS = 6
 #: Screened nodes whose neighbourhoods the plateau tests evaluate in one batch
 #: (:func:`_memoise_neighbours`).
 PREFETCH = 256
+
+#: Minima classified in one vectorised batch between two time checks
+#: (:func:`_false_minima`).
+CLASSIFY_BLOCK = 256
 
 #: Searches from which an enumeration loads the compiled engine up front
 #: (:func:`_load_compiled_engine`).
@@ -162,8 +168,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     time_limit : float, optional
         Seconds for the whole enumeration. When it runs out the cages found
         so far are returned, with ``partial`` set (checked before every
-        screening block, plateau, classification and search pop: a few
-        milliseconds apart).
+        screening block, plateau, block of classifications and search pop:
+        a few milliseconds apart).
     tunnels : bool
         True (default): only true immobilizing grasps (Theorem 1; false ones,
         Section IX.C, are dropped) and caging sets with tunnel curves. False:
@@ -182,9 +188,9 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         plain screen, kept as a reference.
     fast : bool
         The enumeration's shortcuts (default; module doc, *Cost*): a result
-        is assembled only for a listed cage, minima are classified once, the
-        compiled engine runs the searches when there are many, node records
-        are remembered. They change no answer, only the work. False: every
+        is assembled only for a listed cage, minima are classified once (in
+        vectorised blocks), the compiled engine runs the searches when there
+        are many, node records are remembered. They change no answer, only the work. False: every
         minimum through ``plan_cage_at_node`` as before, kept as the
         reference (tested equal, bench/bench_grasps.py's baseline).
     chunk : int
@@ -192,7 +198,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         screen's memory is O(n) tables plus a few arrays of this size.
     check : callable, optional
         Called with no argument where the time limit is checked (every
-        screening block, plateau, classification and search); what it
+        screening block, plateau, block of classifications and search); what it
         raises propagates: a caller's cooperative cancel (the worker pool's).
 
     Returns
@@ -239,11 +245,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                 covered |= plateau
         stats['minima'] = len(minima)
         if tunnels:
-            true_minima = []
-            for key in minima:
-                _check_deadline(deadline, time_limit, check)
-                if not classify_node(graph, key).false_immobilizing:
-                    true_minima.append(key)
+            false = _false_minima(graph, minima, fast, deadline, time_limit, check)
+            true_minima = [key for key, is_false in zip(minima, false) if not is_false]
             stats['false'] = len(minima) - len(true_minima)
             minima = true_minima
             clear.update(minima)
@@ -287,6 +290,29 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                                  first.robustness / poly.scale, copies))
     stats['seconds'] = time.perf_counter() - t0
     return RankedCages(ranked, partial, stats)
+
+
+def _false_minima(graph: CagingGraph, minima: list[int], fast: bool, deadline, time_limit,
+                  check) -> list[bool]:
+    """
+    Return whether each minimum is a false immobilizing grasp (Theorem 1, Section IX.C).
+
+    Fast: :data:`CLASSIFY_BLOCK` minima at a time
+    (:func:`classification.false_immobilizing_nodes`, the same answers),
+    the time checked before each block; else one by one
+    (``classify_node``, the reference), the time checked before each.
+    """
+    if not fast:
+        false = []
+        for key in minima:
+            _check_deadline(deadline, time_limit, check)
+            false.append(classify_node(graph, key).false_immobilizing)
+        return false
+    false = []
+    for start in range(0, len(minima), CLASSIFY_BLOCK):
+        _check_deadline(deadline, time_limit, check)
+        false += false_immobilizing_nodes(graph, minima[start:start + CLASSIFY_BLOCK]).tolist()
+    return false
 
 
 def _in_working_frame(poly: Polyhedron, max_results, *, min_depth, **options) -> 'RankedCages':
