@@ -18,7 +18,7 @@ import numpy as np
 
 from .analysis import analyse_closed_list, ClosedListAnalysis
 from .caging_graph import CagingGraph, NodeRecord
-from .critical_points import evaluate_pairs, NODE_TYPE_NAMES
+from .critical_points import dot, evaluate_pairs, NODE_TYPE_NAMES, PairBatch
 from .polyhedron import KIND_NAMES
 from .search import best_first_search, SearchTrace
 from .squeeze import SqueezeResult
@@ -246,7 +246,7 @@ def _set_to_user(caging_set: CagingSet | None, frame) -> CagingSet | None:
 
 def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTrace | None,
                     requested: dict, nodes_total: int | None, seconds: float,
-                    tunnels=()) -> CagingResult:
+                    tunnels=(), batch=None) -> CagingResult:
     """
     Read a search's closed list and return the planner's answer.
 
@@ -266,6 +266,8 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         Planning time.
     tunnels : sequence of Tunnel
         Tunnel curves added while planning.
+    batch : PairBatch, optional
+        :func:`trace_batches`' batch of ``trace``, if evaluated already.
 
     """
     swapped = squeezed.swapped
@@ -281,9 +283,11 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
             closed_list_openings=np.array([q0.distance]), squeeze_path=path,
             tunnels=tunnel_reports)
     analysis = analyse_closed_list(graph, trace)
-    batch = _trace_batch(graph, trace)
-    sets = _caging_sets(graph, trace, analysis, q0)
-    escape = _grasp_near(graph, int(trace.nodes[-1]), q0) if trace.escaped else None
+    if batch is None:
+        batch = _trace_batch(graph, trace)
+    near = _NearQ0(graph, trace, q0, batch)
+    sets = _caging_sets(graph, trace, analysis, q0, near)
+    escape = near(len(trace.nodes) - 1) if trace.escaped else None
     request_in = next((s.kind for s in sets if requested['distance'] < s.sigma), None)
     return CagingResult(
         caged=bool(sets), requested=requested,
@@ -296,8 +300,8 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         nodes_total=nodes_total, seconds=seconds, closed_list_openings=trace.d,
         puncture_steps=[p.position for p in analysis.punctures],
         minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
-        tunnels=tunnel_reports, escape_path=_escape_path(graph, trace, q0, batch),
-        closed_list_points=_closed_list_points(graph, trace, q0, batch))
+        tunnels=tunnel_reports, escape_path=_escape_path(graph, trace, q0, batch, near.points),
+        closed_list_points=_closed_list_points(graph, trace, q0, batch, near.swap))
 
 
 #: Closed lists longer than this get their finger points block by block, and no
@@ -320,12 +324,52 @@ def _trace_batch(graph, trace: SearchTrace):
     return _closed_forms(graph, trace.nodes)
 
 
-def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None) -> list[Grasp]:
+def trace_batches(graph, traces) -> list:
+    """
+    Return :func:`_trace_batch` of each trace, evaluated together (``POINTS_BLOCK`` nodes at most).
+
+    The closed forms are elementwise, so each batch holds the values of its
+    own evaluation; one evaluation for many short traces (an enumeration's
+    searches) saves the per-call cost.
+    """
+    out = [None] * len(traces)
+    if not isinstance(graph, CagingGraph):
+        return out
+    group, size = [], 0
+    for k, trace in enumerate(traces):
+        if len(trace.nodes) > POINTS_BLOCK:
+            continue
+        if size + len(trace.nodes) > POINTS_BLOCK:
+            _split_batch(graph, traces, group, out)
+            group, size = [], 0
+        group.append(k)
+        size += len(trace.nodes)
+    _split_batch(graph, traces, group, out)
+    return out
+
+
+def _split_batch(graph, traces, group: list[int], out: list) -> None:
+    """Evaluate the nodes of the traces ``group`` (indices) at once; ``out[k]``: trace k's rows."""
+    if not group:
+        return
+    whole = _closed_forms(graph, np.concatenate([traces[k].nodes for k in group]))
+    start = 0
+    for k in group:
+        rows = slice(start, start + len(traces[k].nodes))
+        out[k] = PairBatch(whole.valid[rows], whole.node_type[rows], whole.d[rows],
+                           whole.p1[rows], whole.p2[rows])
+        start = rows.stop
+
+
+def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None,
+                 points=None) -> list[Grasp]:
     """
     Return the search tree's path from v0 to the escape (parents walked back), as grasps.
 
-    ``batch``: :func:`_trace_batch` of the trace, if evaluated already (the
-    path's records are read off it).
+    Each grasp is oriented as :func:`_grasp_near` orients it against the one
+    before. ``batch``: :func:`_trace_batch` of the trace, if evaluated
+    already (the path's rows are read off it and oriented all at once,
+    :func:`_chained_swaps`); ``points``: its :func:`_finger_points`, if known.
     """
     if not trace.escaped:
         return []
@@ -334,16 +378,129 @@ def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None) 
     while position >= 0:
         positions.append(position)
         position = int(trace.parent[position])
-    path = [q0]
     positions = positions[-2::-1]   # v0 to the escape, not v0
     nodes = [int(trace.nodes[position]) for position in positions]
-    if batch is None:
-        records = _records(graph, nodes)
-    else:
-        records = _batch_records(graph, nodes, batch, np.asarray(positions, dtype=np.int64))
-    for node, record in zip(nodes, records):
+    if batch is not None:
+        rows = np.asarray(positions, dtype=np.int64)
+        swapped = _chained_swaps(_finger_points(batch)[rows] if points is None else points[rows],
+                                 q0)
+        return [q0] + _row_grasps(graph, batch, rows, nodes, swapped)
+    path = [q0]
+    for node, record in zip(nodes, _records(graph, nodes)):
         path.append(_grasp_near(graph, node, path[-1], record))
     return path
+
+
+def _chained_swaps(points: np.ndarray, q0: Grasp) -> list[bool]:
+    """
+    Return :func:`_grasp_near`'s choices along a path, each against the grasp before it.
+
+    ``points`` (m, 2, 3): the path's finger points as recorded (x, y); q0
+    comes first. Against a swapped grasp before it, the two sums
+    ``_grasp_near`` compares are the unswapped ones exchanged (the same
+    norms, added in the other order: the same floats), so each choice is
+    read off two vectorised sums and the choice before.
+    """
+    before = np.concatenate([_pair(q0)[None], points[:-1]])
+    kept, crossed = _pair_sums(points, before)
+    swap_if_kept, swap_if_swapped = (crossed < kept).tolist(), (kept < crossed).tolist()
+    out, swapped = [], False
+    for if_kept, if_swapped in zip(swap_if_kept, swap_if_swapped):
+        swapped = if_swapped if swapped else if_kept
+        out.append(swapped)
+    return out
+
+
+def _pair(grasp: Grasp) -> np.ndarray:
+    """Return a grasp's finger points, ``(2, 3)``."""
+    return np.concatenate([grasp.p1, grasp.p2]).reshape(2, 3)
+
+
+def _finger_points(batch) -> np.ndarray:
+    """Return a batch's finger points ``(k, 2, 3)``: row i is ``(p1[i], p2[i])``."""
+    return np.concatenate([batch.p1, batch.p2], axis=1).reshape(-1, 2, 3)
+
+
+def _pair_sums(points: np.ndarray, refs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the two sums :func:`_grasp_near` compares, for finger points against references.
+
+    ``points`` (m, 2, 3) (a, b) and ``refs`` (m, 2, 3) or (2, 3) (r1, r2):
+    ``kept = |a - r1| + |b - r2|`` and ``crossed = |b - r1| + |a - r2|``,
+    (m,) each, lengths in metres.
+    """
+    gaps = _row_norms(points[:, :, None, :] - refs[..., None, :, :])   # |P_i - R_j|
+    return gaps[:, 0, 0] + gaps[:, 1, 1], gaps[:, 1, 0] + gaps[:, 0, 1]
+
+
+def _row_norms(v: np.ndarray) -> np.ndarray:
+    """
+    Return ``|v|`` of each row of ``v`` (m, 3): (m,).
+
+    The bits of :func:`_norm` and of ``np.linalg.norm(v, axis=1)`` (the same
+    three products summed left to right; tested), without their overhead.
+    """
+    return np.sqrt(dot(v, v))
+
+
+def _check_nodes(batch, rows, nodes: list[int]) -> None:
+    """Raise ValueError unless rows ``rows`` of a batch of closed forms are nodes of G."""
+    valid = batch.valid[rows]
+    if not valid.all():
+        raise ValueError(f'node {nodes[int(np.argmin(valid))]} is not a node of G')
+
+
+def _row_grasps(graph: CagingGraph, batch, rows: np.ndarray, nodes: list[int],
+                swapped) -> list[Grasp]:
+    """
+    Return the grasps of nodes ``nodes``, rows ``rows`` of a batch: :func:`_grasp`'s.
+
+    ``rows``: (m,) int or a list; ``swapped`` (m,) bool: finger 1 on the
+    node's feature y.
+    """
+    _check_nodes(batch, rows, nodes)
+    poly = graph.poly
+    names = poly.derived('_feature_names', _no_names)   # fid -> (kind name, label)
+    x, y = np.divmod(np.asarray(nodes, dtype=np.int64), graph.n_features)
+    out = []
+    for node, a, b, d, p, q, swap in zip(nodes, x.tolist(), y.tolist(), batch.d[rows].tolist(),
+                                         batch.p1[rows], batch.p2[rows], swapped):
+        if swap:
+            a, b, p, q = b, a, q, p
+        first = names.get(a) or _feature_name(poly, names, a)
+        second = names.get(b) or _feature_name(poly, names, b)
+        out.append(Grasp(p, q, d, (a, b), (first[1], second[1]), f'{first[0]}-{second[0]}',
+                         node))
+    return out
+
+
+class _NearQ0:
+    """
+    The grasps at positions of a trace, oriented near q0 (:func:`_grasp_near`), each made once.
+
+    ``batch``: the trace's :func:`_trace_batch` (its rows are oriented all
+    at once: :attr:`points` (k, 2, 3) as recorded, :attr:`swap` (k,) bool)
+    or None (record by record).
+    """
+
+    def __init__(self, graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch):
+        self.graph, self.trace, self.q0, self.batch = graph, trace, q0, batch
+        self.points = None if batch is None else _finger_points(batch)
+        self.swap = None if batch is None else _swaps_towards(self.points, q0)
+        self.made: dict[int, Grasp] = {}
+
+    def __call__(self, position: int) -> Grasp:
+        """Return the grasp at closed-list position ``position``."""
+        grasp = self.made.get(position)
+        if grasp is None:
+            node = int(self.trace.nodes[position])
+            if self.batch is None:
+                grasp = _grasp_near(self.graph, node, self.q0)
+            else:
+                grasp = _row_grasps(self.graph, self.batch, [position], [node],
+                                    [bool(self.swap[position])])[0]
+            self.made[position] = grasp
+        return grasp
 
 
 def _records(graph, nodes: list[int]) -> list:
@@ -355,9 +512,7 @@ def _records(graph, nodes: list[int]) -> list:
 
 def _batch_records(graph, nodes: list[int], batch, rows: np.ndarray) -> list:
     """Return the records of ``nodes``, row ``rows[i]`` of a batch of closed forms each."""
-    valid = batch.valid[rows]
-    if not valid.all():
-        raise ValueError(f'node {nodes[int(np.argmin(valid))]} is not a node of G')
+    _check_nodes(batch, rows, nodes)
     x, y = np.divmod(np.asarray(nodes, dtype=np.int64), graph.n_features)
     names = [NODE_TYPE_NAMES[t] for t in batch.node_type[rows].tolist()]
     p1, p2 = batch.p1[rows], batch.p2[rows]
@@ -366,19 +521,20 @@ def _batch_records(graph, nodes: list[int], batch, rows: np.ndarray) -> list:
 
 
 def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
-                        batch=None) -> np.ndarray:
+                        batch=None, swap=None) -> np.ndarray:
     """
     Return the closed list's finger points ``(k, 2, 3)``, finger 1 nearer q0's finger 1.
 
-    ``batch``: :func:`_trace_batch` of the trace, if evaluated already.
+    ``batch``: :func:`_trace_batch` of the trace, if evaluated already;
+    ``swap``: its rows' :func:`_swaps_towards` q0, if known.
     """
     if batch is not None:  # one vectorised batch of closed forms (a CagingGraph)
-        return _oriented(np.stack([batch.p1, batch.p2], axis=1), q0)
+        return _oriented(_finger_points(batch), q0, swap)
     if isinstance(graph, CagingGraph):  # block by block
         blocks = []
         for start in range(0, len(trace.nodes), POINTS_BLOCK):
             block = _closed_forms(graph, trace.nodes[start:start + POINTS_BLOCK])
-            blocks.append(_oriented(np.stack([block.p1, block.p2], axis=1), q0))
+            blocks.append(_oriented(_finger_points(block), q0))
         return np.concatenate(blocks) if blocks else np.zeros((0, 2, 3))
     # any graph of the protocol (graph_protocol.SqueezeGraph): node by node
     records = [graph.record(int(k)) for k in trace.nodes]
@@ -386,18 +542,31 @@ def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
     return _oriented(points, q0)
 
 
-def _oriented(points: np.ndarray, q0: Grasp) -> np.ndarray:
-    """Swap the fingers of ``points`` ``(k, 2, 3)`` where finger 2 is the nearer q0's finger 1."""
-    direct = (np.linalg.norm(points[:, 0] - q0.p1, axis=1)
-              + np.linalg.norm(points[:, 1] - q0.p2, axis=1))
-    crossed = (np.linalg.norm(points[:, 1] - q0.p1, axis=1)
-               + np.linalg.norm(points[:, 0] - q0.p2, axis=1))
-    swap = crossed < direct
-    points[swap] = points[swap][:, ::-1]
-    return points
+def _oriented(points: np.ndarray, q0: Grasp, swap=None) -> np.ndarray:
+    """
+    Return ``points`` ``(k, 2, 3)``, fingers swapped where finger 2 is the nearer q0's finger 1.
+
+    ``swap`` (k,) bool: :func:`_swaps_towards` of the points, if known.
+    """
+    if swap is None:
+        swap = _swaps_towards(points, q0)
+    return np.where(swap[:, None, None], points[:, ::-1], points)
 
 
-def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp) -> list[CagingSet]:
+def _swaps_towards(points: np.ndarray, q0: Grasp) -> np.ndarray:
+    """Return ``(k,)`` bool: :func:`_grasp_near`'s choice for finger points ``(k, 2, 3)``."""
+    kept, crossed = _pair_sums(points, _pair(q0))
+    return crossed < kept
+
+
+def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp,
+                 near=None) -> list[CagingSet]:
+    """
+    Return the caging sets of the punctures above v0 (Section V.A), in increasing sigma.
+
+    ``near``: the trace's :class:`_NearQ0` (the grasps at its positions), if made.
+    """
+    near = _NearQ0(graph, trace, q0, None) if near is None else near
     # A puncture at v0's own opening bounds an empty set: v0 is then a
     # degenerate (plateau) equilibrium the fingers can leave without opening.
     eps = graph.poly.plateau_eps
@@ -406,10 +575,10 @@ def _caging_sets(graph, trace, analysis: ClosedListAnalysis, q0: Grasp) -> list[
     last = len(punctures) - 1
     for k, puncture in enumerate(punctures):
         kind = INITIAL if k == 0 else MAXIMAL if k == last else INTERMEDIATE
-        minima = [q0] + [_grasp_near(graph, int(trace.nodes[p]), q0)
-                         for p in analysis.minima_before(puncture.position) if p != 0]
-        sets.append(CagingSet(kind, q0.distance, puncture.sigma,
-                              _grasp_near(graph, puncture.node, q0), minima))
+        minima = [q0] + [near(p) for p in analysis.minima_before(puncture.position).tolist()
+                         if p != 0]
+        sets.append(CagingSet(kind, q0.distance, puncture.sigma, near(puncture.position),
+                              minima))
     return sets
 
 
@@ -433,11 +602,8 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
         return Grasp(a, b, record.d, (x, y), (poly.feature_label(x), poly.feature_label(y)),
                      f'{kinds[0]}-{kinds[1]}', node)
     names = poly.derived('_feature_names', _no_names)   # fid -> (kind name, label)
-    first, second = names.get(x), names.get(y)
-    if first is None:
-        first = names[x] = (KIND_NAMES[poly.kind_of(x)], poly.feature_label(x))
-    if second is None:
-        second = names[y] = (KIND_NAMES[poly.kind_of(y)], poly.feature_label(y))
+    first = names.get(x) or _feature_name(poly, names, x)
+    second = names.get(y) or _feature_name(poly, names, y)
     return Grasp(a, b, record.d, (x, y), (first[1], second[1]), f'{first[0]}-{second[0]}',
                  node)
 
@@ -445,6 +611,12 @@ def _grasp(graph: CagingGraph, node: int, swapped: bool, record=None) -> Grasp:
 def _no_names(poly) -> dict:
     """Return an empty per-polyhedron table of feature names (:func:`_grasp` fills it)."""
     return {}
+
+
+def _feature_name(poly, names: dict, fid: int) -> tuple[str, str]:
+    """Return ``(kind name, label)`` of feature ``fid``, kept in ``names``."""
+    name = names[fid] = (KIND_NAMES[poly.kind_of(fid)], poly.feature_label(fid))
+    return name
 
 
 def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) -> Grasp:

@@ -80,7 +80,7 @@ import numpy as np
 from .analysis import _punctures
 from .caging_graph import CagingGraph
 from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
-                          plan_cage_at_node, to_user_frame)
+                          plan_cage_at_node, to_user_frame, trace_batches)
 from .classification import classify_node, false_immobilizing_nodes
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
@@ -110,6 +110,9 @@ PREFETCH = 256
 #: Minima classified in one vectorised batch between two time checks
 #: (:func:`_false_minima`).
 CLASSIFY_BLOCK = 256
+
+#: Kept cages whose results are assembled together (:class:`_Searches`).
+ASSEMBLE_BLOCK = 64
 
 #: Searches from which an enumeration loads the compiled engine up front
 #: (:func:`_load_compiled_engine`).
@@ -275,12 +278,16 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         if deadline is None:
             raise  # not our time limit: a search bound of its own
         partial = True  # out of time: what was found so far, marked partial
+    if found:
+        search.drain()   # every kept cage not deferred is assembled, as it was kept
     found.sort(key=lambda f: (-f.robustness, f.sigma_0))
     if dedupe_copies:
         groups = _groups([(f.sigma_0, f.sigma_max) for f in found], eps)
     else:
         groups = [[k] for k in range(len(found))]
     stats['duplicates'] = len(found) - len(groups)
+    if found:
+        search.assemble([found[group[0]] for group in groups[:max_results]])
     ranked = []
     for group in groups[:max_results]:
         first = found[group[0]]
@@ -368,13 +375,17 @@ class _Searches:
     ``defer``: results are assembled only when asked for (:meth:`result`);
     an assembly reads the graph's neighbourhoods, which a tunnel edge
     added later could change, so pending assemblies are done first
-    whenever a search is about to add one.
+    whenever a search is about to add one. Not deferred, a kept cage's
+    result is assembled with the next :data:`ASSEMBLE_BLOCK` kept ones (or
+    before a tunnel edge, or at the end: :meth:`drain`), their traces'
+    closed forms evaluated together (:func:`caging_sets.trace_batches`).
     """
 
     def __init__(self, graph, tunnels, clear, defer, stats):
         self.graph, self.tunnels, self.clear = graph, tunnels, clear
         self.defer, self.stats = defer, stats
         self.pending: list[_Found] = []
+        self.queued: list[_Found] = []
 
     def __call__(self, key: int, time_limit: float | None) -> _Found | None:
         t0 = time.perf_counter()
@@ -420,24 +431,43 @@ class _Searches:
         return at_minimum
 
     def keep(self, entry: _Found) -> None:
-        """Assemble ``entry`` now, or when asked for (``defer``)."""
+        """Assemble ``entry`` with the next block of kept ones, or when asked for (``defer``)."""
         if self.defer:
             self.pending.append(entry)
-        else:
-            self.result(entry)
+            return
+        self.queued.append(entry)
+        if len(self.queued) >= ASSEMBLE_BLOCK:
+            self.drain()
+
+    def drain(self) -> None:
+        """Assemble the kept entries not yet assembled (not deferred ones)."""
+        queued, self.queued = self.queued, []
+        self.assemble(queued)
+
+    def assemble(self, entries: list[_Found]) -> None:
+        """Assemble the results of ``entries``, their traces' closed forms evaluated together."""
+        todo = [entry for entry in entries if entry.result is None]
+        batches = trace_batches(self.graph, [entry.trace for entry in todo])
+        for entry, batch in zip(todo, batches):
+            self.result(entry, batch)
 
     def _flush(self) -> None:
-        if not self.pending:
+        if not self.pending and not self.queued:
             return
         graph = self.graph
         pairs = graph.pairs_evaluated  # mid-search: keep the search's own count
-        for entry in list(self.pending):
-            self.result(entry)
+        self.drain()
+        if self.pending:
+            self.assemble(list(self.pending))
+            self.stats['flushes'] += 1
         graph.pairs_evaluated = pairs
-        self.stats['flushes'] += 1
 
-    def result(self, entry: _Found) -> CagingResult:
-        """Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
+    def result(self, entry: _Found, batch=None) -> CagingResult:
+        """
+        Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it.
+
+        ``batch``: the closed forms of its trace (:func:`caging_sets.trace_batches`), if known.
+        """
         if entry.result is None:
             t0 = time.perf_counter()
             graph = self.graph
@@ -447,7 +477,7 @@ class _Searches:
             squeezed = SqueezeResult(entry.key, record.d, False, [entry.key])
             entry.result = assemble_result(graph, squeezed, entry.trace, requested, None,
                                            entry.seconds + time.perf_counter() - t0,
-                                           entry.tunnels)
+                                           entry.tunnels, batch)
             entry.trace = None  # the result holds what is needed of it
             self.stats['assembled'] += 1
         if any(entry is other for other in self.pending):
