@@ -177,12 +177,15 @@ def test_results_from_batches_are_the_record_by_record_ones(name, monkeypatch):
     assert searches
     batches = caging_sets.trace_batches(graph, [trace for trace, _ in searches])
 
-    def assembled(trace, q0, batch):
+    def assembled(trace, q0, batch, grasps=None):
         requested = {'p1': q0.p1.tolist(), 'p2': q0.p2.tolist(), 'distance': q0.distance}
         squeezed = SqueezeResult(q0.node, q0.distance, False, [q0.node])
         return caging_sets.assemble_result(graph, squeezed, trace, requested, None, 0.0, (),
-                                           batch)
-    fast = [assembled(trace, q0, batch) for (trace, q0), batch in zip(searches, batches)]
+                                           batch, grasps)
+    shared = {}   # grasps shared by the results, as the enumeration shares them
+    fast = [assembled(trace, q0, batch, shared)
+            for (trace, q0), batch in zip(searches, batches)]
+    assert shared and all(not g.p1.flags.writeable for g in shared.values())
     monkeypatch.setattr(caging_sets, '_trace_batch', _no_batch)
     for (trace, q0), got in zip(searches, fast):
         want = assembled(trace, q0, None)

@@ -246,7 +246,7 @@ def _set_to_user(caging_set: CagingSet | None, frame) -> CagingSet | None:
 
 def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTrace | None,
                     requested: dict, nodes_total: int | None, seconds: float,
-                    tunnels=(), batch=None) -> CagingResult:
+                    tunnels=(), batch=None, grasps=None) -> CagingResult:
     """
     Read a search's closed list and return the planner's answer.
 
@@ -268,6 +268,9 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         Tunnel curves added while planning.
     batch : PairBatch, optional
         :func:`trace_batches`' batch of ``trace``, if evaluated already.
+    grasps : dict, optional
+        Grasps of G's nodes made for earlier results (an enumeration's), to
+        share: their finger points are then read-only.
 
     """
     swapped = squeezed.swapped
@@ -285,7 +288,7 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
     analysis = analyse_closed_list(graph, trace)
     if batch is None:
         batch = _trace_batch(graph, trace)
-    near = _NearQ0(graph, trace, q0, batch)
+    near = _NearQ0(graph, trace, q0, batch, grasps)
     sets = _caging_sets(graph, trace, analysis, q0, near)
     escape = near(len(trace.nodes) - 1) if trace.escaped else None
     request_in = next((s.kind for s in sets if requested['distance'] < s.sigma), None)
@@ -300,7 +303,8 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         nodes_total=nodes_total, seconds=seconds, closed_list_openings=trace.d,
         puncture_steps=[p.position for p in analysis.punctures],
         minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
-        tunnels=tunnel_reports, escape_path=_escape_path(graph, trace, q0, batch, near.points),
+        tunnels=tunnel_reports,
+        escape_path=_escape_path(graph, trace, q0, batch, near.points, grasps),
         closed_list_points=_closed_list_points(graph, trace, q0, batch, near.swap))
 
 
@@ -362,14 +366,15 @@ def _split_batch(graph, traces, group: list[int], out: list) -> None:
 
 
 def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None,
-                 points=None) -> list[Grasp]:
+                 points=None, grasps=None) -> list[Grasp]:
     """
     Return the search tree's path from v0 to the escape (parents walked back), as grasps.
 
     Each grasp is oriented as :func:`_grasp_near` orients it against the one
     before. ``batch``: :func:`_trace_batch` of the trace, if evaluated
     already (the path's rows are read off it and oriented all at once,
-    :func:`_chained_swaps`); ``points``: its :func:`_finger_points`, if known.
+    :func:`_chained_swaps`); ``points``: its :func:`_finger_points`, if
+    known; ``grasps``: :func:`_row_grasps`' memo.
     """
     if not trace.escaped:
         return []
@@ -384,7 +389,7 @@ def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None,
         rows = np.asarray(positions, dtype=np.int64)
         swapped = _chained_swaps(_finger_points(batch)[rows] if points is None else points[rows],
                                  q0)
-        return [q0] + _row_grasps(graph, batch, rows, nodes, swapped)
+        return [q0] + _row_grasps(graph, batch, rows, nodes, swapped, grasps)
     path = [q0]
     for node, record in zip(nodes, _records(graph, nodes)):
         path.append(_grasp_near(graph, node, path[-1], record))
@@ -450,13 +455,16 @@ def _check_nodes(batch, rows, nodes: list[int]) -> None:
         raise ValueError(f'node {nodes[int(np.argmin(valid))]} is not a node of G')
 
 
-def _row_grasps(graph: CagingGraph, batch, rows: np.ndarray, nodes: list[int],
-                swapped) -> list[Grasp]:
+def _row_grasps(graph: CagingGraph, batch, rows: np.ndarray, nodes: list[int], swapped,
+                memo: dict | None = None) -> list[Grasp]:
     """
     Return the grasps of nodes ``nodes``, rows ``rows`` of a batch: :func:`_grasp`'s.
 
     ``rows``: (m,) int or a list; ``swapped`` (m,) bool: finger 1 on the
-    node's feature y.
+    node's feature y. ``memo``: grasps made before, by ``2 node + swapped``
+    (a grasp is a function of the two: the closed forms are elementwise),
+    shared across results, so with read-only finger points; None: every
+    grasp new.
     """
     _check_nodes(batch, rows, nodes)
     poly = graph.poly
@@ -465,12 +473,19 @@ def _row_grasps(graph: CagingGraph, batch, rows: np.ndarray, nodes: list[int],
     out = []
     for node, a, b, d, p, q, swap in zip(nodes, x.tolist(), y.tolist(), batch.d[rows].tolist(),
                                          batch.p1[rows], batch.p2[rows], swapped):
-        if swap:
-            a, b, p, q = b, a, q, p
-        first = names.get(a) or _feature_name(poly, names, a)
-        second = names.get(b) or _feature_name(poly, names, b)
-        out.append(Grasp(p, q, d, (a, b), (first[1], second[1]), f'{first[0]}-{second[0]}',
-                         node))
+        grasp = None if memo is None else memo.get(2 * node + swap)
+        if grasp is None:
+            if swap:
+                a, b, p, q = b, a, q, p
+            first = names.get(a) or _feature_name(poly, names, a)
+            second = names.get(b) or _feature_name(poly, names, b)
+            grasp = Grasp(p, q, d, (a, b), (first[1], second[1]), f'{first[0]}-{second[0]}',
+                          node)
+            if memo is not None:
+                p.setflags(write=False)
+                q.setflags(write=False)
+                memo[2 * node + swap] = grasp
+        out.append(grasp)
     return out
 
 
@@ -480,11 +495,12 @@ class _NearQ0:
 
     ``batch``: the trace's :func:`_trace_batch` (its rows are oriented all
     at once: :attr:`points` (k, 2, 3) as recorded, :attr:`swap` (k,) bool)
-    or None (record by record).
+    or None (record by record). ``grasps``: :func:`_row_grasps`' memo.
     """
 
-    def __init__(self, graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch):
+    def __init__(self, graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch, grasps=None):
         self.graph, self.trace, self.q0, self.batch = graph, trace, q0, batch
+        self.grasps = grasps
         self.points = None if batch is None else _finger_points(batch)
         self.swap = None if batch is None else _swaps_towards(self.points, q0)
         self.made: dict[int, Grasp] = {}
@@ -498,7 +514,7 @@ class _NearQ0:
                 grasp = _grasp_near(self.graph, node, self.q0)
             else:
                 grasp = _row_grasps(self.graph, self.batch, [position], [node],
-                                    [bool(self.swap[position])])[0]
+                                    [bool(self.swap[position])], self.grasps)[0]
             self.made[position] = grasp
         return grasp
 

@@ -386,6 +386,7 @@ class _Searches:
         self.defer, self.stats = defer, stats
         self.pending: list[_Found] = []
         self.queued: list[_Found] = []
+        self.grasps: dict[int, Grasp] = {}   # shared by the results (assemble_result)
 
     def __call__(self, key: int, time_limit: float | None) -> _Found | None:
         t0 = time.perf_counter()
@@ -477,7 +478,7 @@ class _Searches:
             squeezed = SqueezeResult(entry.key, record.d, False, [entry.key])
             entry.result = assemble_result(graph, squeezed, entry.trace, requested, None,
                                            entry.seconds + time.perf_counter() - t0,
-                                           entry.tunnels, batch)
+                                           entry.tunnels, batch, self.grasps)
             entry.trace = None  # the result holds what is needed of it
             self.stats['assembled'] += 1
         if any(entry is other for other in self.pending):
