@@ -458,35 +458,54 @@ def _check_nodes(batch, rows, nodes: list[int]) -> None:
 def _row_grasps(graph: CagingGraph, batch, rows: np.ndarray, nodes: list[int], swapped,
                 memo: dict | None = None) -> list[Grasp]:
     """
-    Return the grasps of nodes ``nodes``, rows ``rows`` of a batch: :func:`_grasp`'s.
+    Return the grasps of nodes ``nodes``, rows ``rows`` (m,) of a batch: :func:`_grasp`'s.
 
-    ``rows``: (m,) int or a list; ``swapped`` (m,) bool: finger 1 on the
-    node's feature y. ``memo``: grasps made before, by ``2 node + swapped``
-    (a grasp is a function of the two: the closed forms are elementwise),
-    shared across results, so with read-only finger points; None: every
-    grasp new.
+    ``swapped`` (m,) bool: finger 1 on the node's feature y. ``memo``:
+    grasps made before, by ``2 node + swapped`` (a grasp is a function of
+    the two: the closed forms are elementwise), shared across results, so
+    with read-only finger points; None: every grasp new.
     """
     _check_nodes(batch, rows, nodes)
     poly = graph.poly
     names = poly.derived('_feature_names', _no_names)   # fid -> (kind name, label)
     x, y = np.divmod(np.asarray(nodes, dtype=np.int64), graph.n_features)
-    out = []
-    for node, a, b, d, p, q, swap in zip(nodes, x.tolist(), y.tolist(), batch.d[rows].tolist(),
-                                         batch.p1[rows], batch.p2[rows], swapped):
-        grasp = None if memo is None else memo.get(2 * node + swap)
-        if grasp is None:
-            if swap:
-                a, b, p, q = b, a, q, p
-            first = names.get(a) or _feature_name(poly, names, a)
-            second = names.get(b) or _feature_name(poly, names, b)
-            grasp = Grasp(p, q, d, (a, b), (first[1], second[1]), f'{first[0]}-{second[0]}',
-                          node)
-            if memo is not None:
-                p.setflags(write=False)
-                q.setflags(write=False)
-                memo[2 * node + swap] = grasp
-        out.append(grasp)
-    return out
+    return [_made_grasp(poly, names, node, a, b, d, p, q, swap, memo)
+            for node, a, b, d, p, q, swap in zip(nodes, x.tolist(), y.tolist(),
+                                                 batch.d[rows].tolist(), batch.p1[rows],
+                                                 batch.p2[rows], swapped)]
+
+
+def _row_grasp(graph: CagingGraph, batch, row: int, node: int, swapped: bool,
+               memo: dict | None = None) -> Grasp:
+    """Return :func:`_row_grasps` of one row ``row`` (no fancy indexing)."""
+    if not batch.valid[row]:
+        raise ValueError(f'node {node} is not a node of G')
+    names = graph.poly.derived('_feature_names', _no_names)
+    x, y = divmod(node, graph.n_features)
+    return _made_grasp(graph.poly, names, node, x, y, float(batch.d[row]), batch.p1[row],
+                       batch.p2[row], swapped, memo)
+
+
+def _made_grasp(poly, names: dict, node: int, a: int, b: int, d: float, p: np.ndarray,
+                q: np.ndarray, swap: bool, memo: dict | None) -> Grasp:
+    """
+    Return the grasp of node ``node``: features a, b, points p, q (3,); finger 1 on b if ``swap``.
+
+    ``names``: the polyhedron's feature names (:func:`_feature_name`);
+    ``memo``: :func:`_row_grasps`'.
+    """
+    grasp = None if memo is None else memo.get(2 * node + swap)
+    if grasp is None:
+        if swap:
+            a, b, p, q = b, a, q, p
+        first = names.get(a) or _feature_name(poly, names, a)
+        second = names.get(b) or _feature_name(poly, names, b)
+        grasp = Grasp(p, q, d, (a, b), (first[1], second[1]), f'{first[0]}-{second[0]}', node)
+        if memo is not None:
+            p.setflags(write=False)
+            q.setflags(write=False)
+            memo[2 * node + swap] = grasp
+    return grasp
 
 
 class _NearQ0:
@@ -513,8 +532,8 @@ class _NearQ0:
             if self.batch is None:
                 grasp = _grasp_near(self.graph, node, self.q0)
             else:
-                grasp = _row_grasps(self.graph, self.batch, [position], [node],
-                                    [bool(self.swap[position])], self.grasps)[0]
+                grasp = _row_grasp(self.graph, self.batch, position, node,
+                                   bool(self.swap[position]), self.grasps)
             self.made[position] = grasp
         return grasp
 
