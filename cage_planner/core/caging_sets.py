@@ -305,7 +305,8 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
         tunnels=tunnel_reports,
         escape_path=_escape_path(graph, trace, q0, batch, near.points, grasps),
-        closed_list_points=_closed_list_points(graph, trace, q0, batch, near.swap))
+        closed_list_points=_closed_list_points(graph, trace, q0, batch, near.swap,
+                                               near.points))
 
 
 #: Closed lists longer than this get their finger points block by block, and no
@@ -556,15 +557,16 @@ def _batch_records(graph, nodes: list[int], batch, rows: np.ndarray) -> list:
 
 
 def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
-                        batch=None, swap=None) -> np.ndarray:
+                        batch=None, swap=None, points=None) -> np.ndarray:
     """
     Return the closed list's finger points ``(k, 2, 3)``, finger 1 nearer q0's finger 1.
 
     ``batch``: :func:`_trace_batch` of the trace, if evaluated already;
-    ``swap``: its rows' :func:`_swaps_towards` q0, if known.
+    ``swap``: its rows' :func:`_swaps_towards` q0, and ``points`` its
+    :func:`_finger_points` (left as they are), if known.
     """
     if batch is not None:  # one vectorised batch of closed forms (a CagingGraph)
-        return _oriented(_finger_points(batch), q0, swap)
+        return _oriented(_finger_points(batch) if points is None else points, q0, swap)
     if isinstance(graph, CagingGraph):  # block by block
         blocks = []
         for start in range(0, len(trace.nodes), POINTS_BLOCK):
@@ -579,7 +581,7 @@ def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
 
 def _oriented(points: np.ndarray, q0: Grasp, swap=None) -> np.ndarray:
     """
-    Return ``points`` ``(k, 2, 3)``, fingers swapped where finger 2 is the nearer q0's finger 1.
+    Return a copy of ``points`` ``(k, 2, 3)``, fingers swapped where finger 2 is nearer q0's 1.
 
     ``swap`` (k,) bool: :func:`_swaps_towards` of the points, if known.
     """

@@ -46,13 +46,16 @@ them before any closed form is evaluated; then one search per minimum.
 A noisy scan has thousands of minima (2,116 on a 5k-face blob), each
 searched in full (one search = a few dozen pops there), so what is around
 the searches counts: the search's JSON result (its escape path, the closed
-list's points, its minima; about 7 ms) is assembled only for a cage that
+list's points, its minima; about 1 ms one by one) is assembled only for a cage that
 is listed: caged and depth come from the trace's punctures, and with
-``max_results`` only the best are assembled (:class:`_Searches`); each true
+``max_results`` only the best are assembled (:class:`_Searches`); listed
+results are assembled in blocks (their traces' closed forms evaluated at
+once, each result's rows oriented at once, grasps shared between results:
+1.5 s of CPU one by one on that blob, 0.56 s in blocks); each true
 minimum is classified once, not again by its own search's tunnel hook, and
 all of them in vectorised blocks (:func:`_false_minima`: 1.6 s of CPU one
-by one on that blob, 0.02 s in blocks);
-many searches run on the compiled engine (:func:`_load_compiled_engine`);
+by one on that blob, 0.17 s in blocks, most of it building the link
+loops); many searches run on the compiled engine (:func:`_load_compiled_engine`);
 node records are remembered (:func:`_memoise_records`). Every search still
 runs in full and in the same order, on the same graph, so tunnel edges a
 search adds serve the later ones as before and every answer is the same
