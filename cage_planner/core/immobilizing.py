@@ -48,11 +48,16 @@ them before any closed form is evaluated; on a big mesh it runs compiled
 A noisy scan has thousands of minima (2,116 on a 5k-face blob), each
 searched in full (one search = a few dozen pops there), so what is around
 the searches counts: the search's JSON result (its escape path, the closed
-list's points, its minima; about 7 ms) is assembled only for a cage that
+list's points, its minima; about 1 ms one by one) is assembled only for a cage that
 is listed: caged and depth come from the trace's punctures, and with
-``max_results`` only the best are assembled (:class:`_Searches`); each true
-minimum is classified once, not again by its own search's tunnel hook;
-many searches run on the compiled engine (:func:`_load_compiled_engine`);
+``max_results`` only the best are assembled (:class:`_Searches`); listed
+results are assembled in blocks (their traces' closed forms evaluated at
+once, each result's rows oriented at once, grasps shared between results:
+1.5 s of CPU one by one on that blob, 0.56 s in blocks); each true
+minimum is classified once, not again by its own search's tunnel hook, and
+all of them in vectorised blocks (:func:`_false_minima`: 1.6 s of CPU one
+by one on that blob, 0.17 s in blocks, most of it building the link
+loops); many searches run on the compiled engine (:func:`_load_compiled_engine`);
 node records are remembered (:func:`_memoise_records`). Every search still
 runs in full and in the same order, on the same graph, so tunnel edges a
 search adds serve the later ones as before and every answer is the same
@@ -81,8 +86,8 @@ import numpy as np
 from .analysis import _punctures
 from .caging_graph import CagingGraph
 from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
-                          plan_cage_at_node, to_user_frame)
-from .classification import classify_node
+                          plan_cage_at_node, to_user_frame, trace_batches)
+from .classification import classify_node, false_immobilizing_nodes
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
@@ -107,6 +112,13 @@ PRUNE_DIRECTIONS = 6
 #: Screened nodes whose neighbourhoods the plateau tests evaluate in one batch
 #: (:func:`_memoise_neighbours`).
 PREFETCH = 256
+
+#: Minima classified in one vectorised batch between two time checks
+#: (:func:`_false_minima`).
+CLASSIFY_BLOCK = 256
+
+#: Kept cages whose results are assembled together (:class:`_Searches`).
+ASSEMBLE_BLOCK = 64
 
 #: Searches from which an enumeration loads the compiled engine up front
 #: (:func:`_load_compiled_engine`).
@@ -165,8 +177,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     time_limit : float, optional
         Seconds for the whole enumeration. When it runs out the cages found
         so far are returned, with ``partial`` set (checked before every
-        screening block, plateau, classification and search pop: a few
-        milliseconds apart).
+        screening block, plateau, block of classifications and search pop:
+        a few milliseconds apart).
     tunnels : bool
         True (default): only true immobilizing grasps (Theorem 1; false ones,
         Section IX.C, are dropped) and caging sets with tunnel curves. False:
@@ -185,9 +197,9 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         plain screen, kept as a reference.
     fast : bool
         The enumeration's shortcuts (default; module doc, *Cost*): a result
-        is assembled only for a listed cage, minima are classified once, the
-        compiled engine runs the searches when there are many, node records
-        are remembered. They change no answer, only the work. False: every
+        is assembled only for a listed cage, minima are classified once (in
+        vectorised blocks), the compiled engine runs the searches when there
+        are many, node records are remembered. They change no answer, only the work. False: every
         minimum through ``plan_cage_at_node`` as before, kept as the
         reference (tested equal, bench/bench_grasps.py's baseline).
     chunk : int
@@ -195,7 +207,7 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         screen's memory is O(n) tables plus a few arrays of this size.
     check : callable, optional
         Called with no argument where the time limit is checked (every
-        screening block, plateau, classification and search); what it
+        screening block, plateau, block of classifications and search); what it
         raises propagates: a caller's cooperative cancel (the worker pool's).
 
     Returns
@@ -242,11 +254,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                 covered |= plateau
         stats['minima'] = len(minima)
         if tunnels:
-            true_minima = []
-            for key in minima:
-                _check_deadline(deadline, time_limit, check)
-                if not classify_node(graph, key).false_immobilizing:
-                    true_minima.append(key)
+            false = _false_minima(graph, minima, fast, deadline, time_limit, check)
+            true_minima = [key for key, is_false in zip(minima, false) if not is_false]
             stats['false'] = len(minima) - len(true_minima)
             minima = true_minima
             clear.update(minima)
@@ -275,12 +284,16 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
         if deadline is None:
             raise  # not our time limit: a search bound of its own
         partial = True  # out of time: what was found so far, marked partial
+    if found:
+        search.drain()   # every kept cage not deferred is assembled, as it was kept
     found.sort(key=lambda f: (-f.robustness, f.sigma_0))
     if dedupe_copies:
         groups = _groups([(f.sigma_0, f.sigma_max) for f in found], eps)
     else:
         groups = [[k] for k in range(len(found))]
     stats['duplicates'] = len(found) - len(groups)
+    if found:
+        search.assemble([found[group[0]] for group in groups[:max_results]])
     ranked = []
     for group in groups[:max_results]:
         first = found[group[0]]
@@ -290,6 +303,29 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                                  first.robustness / poly.scale, copies))
     stats['seconds'] = time.perf_counter() - t0
     return RankedCages(ranked, partial, stats)
+
+
+def _false_minima(graph: CagingGraph, minima: list[int], fast: bool, deadline, time_limit,
+                  check) -> list[bool]:
+    """
+    Return whether each minimum is a false immobilizing grasp (Theorem 1, Section IX.C).
+
+    Fast: :data:`CLASSIFY_BLOCK` minima at a time
+    (:func:`classification.false_immobilizing_nodes`, the same answers),
+    the time checked before each block; else one by one
+    (``classify_node``, the reference), the time checked before each.
+    """
+    if not fast:
+        false = []
+        for key in minima:
+            _check_deadline(deadline, time_limit, check)
+            false.append(classify_node(graph, key).false_immobilizing)
+        return false
+    false = []
+    for start in range(0, len(minima), CLASSIFY_BLOCK):
+        _check_deadline(deadline, time_limit, check)
+        false += false_immobilizing_nodes(graph, minima[start:start + CLASSIFY_BLOCK]).tolist()
+    return false
 
 
 def _in_working_frame(poly: Polyhedron, max_results, *, min_depth, **options) -> 'RankedCages':
@@ -345,13 +381,18 @@ class _Searches:
     ``defer``: results are assembled only when asked for (:meth:`result`);
     an assembly reads the graph's neighbourhoods, which a tunnel edge
     added later could change, so pending assemblies are done first
-    whenever a search is about to add one.
+    whenever a search is about to add one. Not deferred, a kept cage's
+    result is assembled with the next :data:`ASSEMBLE_BLOCK` kept ones (or
+    before a tunnel edge, or at the end: :meth:`drain`), their traces'
+    closed forms evaluated together (:func:`caging_sets.trace_batches`).
     """
 
     def __init__(self, graph, tunnels, clear, defer, stats):
         self.graph, self.tunnels, self.clear = graph, tunnels, clear
         self.defer, self.stats = defer, stats
         self.pending: list[_Found] = []
+        self.queued: list[_Found] = []
+        self.grasps: dict[int, Grasp] = {}   # shared by the results (assemble_result)
 
     def __call__(self, key: int, time_limit: float | None) -> _Found | None:
         t0 = time.perf_counter()
@@ -397,24 +438,43 @@ class _Searches:
         return at_minimum
 
     def keep(self, entry: _Found) -> None:
-        """Assemble ``entry`` now, or when asked for (``defer``)."""
+        """Assemble ``entry`` with the next block of kept ones, or when asked for (``defer``)."""
         if self.defer:
             self.pending.append(entry)
-        else:
-            self.result(entry)
+            return
+        self.queued.append(entry)
+        if len(self.queued) >= ASSEMBLE_BLOCK:
+            self.drain()
+
+    def drain(self) -> None:
+        """Assemble the kept entries not yet assembled (not deferred ones)."""
+        queued, self.queued = self.queued, []
+        self.assemble(queued)
+
+    def assemble(self, entries: list[_Found]) -> None:
+        """Assemble the results of ``entries``, their traces' closed forms evaluated together."""
+        todo = [entry for entry in entries if entry.result is None]
+        batches = trace_batches(self.graph, [entry.trace for entry in todo])
+        for entry, batch in zip(todo, batches):
+            self.result(entry, batch)
 
     def _flush(self) -> None:
-        if not self.pending:
+        if not self.pending and not self.queued:
             return
         graph = self.graph
         pairs = graph.pairs_evaluated  # mid-search: keep the search's own count
-        for entry in list(self.pending):
-            self.result(entry)
+        self.drain()
+        if self.pending:
+            self.assemble(list(self.pending))
+            self.stats['flushes'] += 1
         graph.pairs_evaluated = pairs
-        self.stats['flushes'] += 1
 
-    def result(self, entry: _Found) -> CagingResult:
-        """Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it."""
+    def result(self, entry: _Found, batch=None) -> CagingResult:
+        """
+        Return the entry's :class:`CagingResult`, as ``plan_cage_at_node`` returns it.
+
+        ``batch``: the closed forms of its trace (:func:`caging_sets.trace_batches`), if known.
+        """
         if entry.result is None:
             t0 = time.perf_counter()
             graph = self.graph
@@ -424,7 +484,7 @@ class _Searches:
             squeezed = SqueezeResult(entry.key, record.d, False, [entry.key])
             entry.result = assemble_result(graph, squeezed, entry.trace, requested, None,
                                            entry.seconds + time.perf_counter() - t0,
-                                           entry.tunnels)
+                                           entry.tunnels, batch, self.grasps)
             entry.trace = None  # the result holds what is needed of it
             self.stats['assembled'] += 1
         if any(entry is other for other in self.pending):
