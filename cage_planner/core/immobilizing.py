@@ -1036,14 +1036,14 @@ def _screen_kernels(poly: Polyhedron, engine: str | None, deadline: float | None
     ``'auto'``). ``'compiled'`` runs it whenever numba imports. ``'auto'``
     runs it when it is loaded already, or when numba's cache holds it and
     the mesh has enough candidate pairs to pay the loading: numba's import
-    and first kernel load cost about 0.75 s of CPU (measured; a 2.5k-face
+    and first kernel load cost about 0.5-0.75 s of CPU (measured; a 2.2k-face
     object's numpy screen, :data:`SCREEN_COMPILED_FROM` pairs), the screen's
     kernels alone about 0.05 s once numba is imported (the search kernels
     loaded, :data:`SCREEN_COMPILED_LOADED_FROM`); compiling them, some 8 s,
-    is for ``scripts/setup.sh``; nor when the ``deadline`` (``perf_counter``
-    seconds) leaves less than :data:`SCREEN_LOAD_SECONDS`: the screen
-    checks its deadline between blocks of milliseconds, the loading is one
-    step. Either way numpy screens when numba is missing or its ``einsum``
+    is for ``scripts/setup.sh``. But not when the ``deadline``
+    (``perf_counter`` seconds) leaves less than :data:`SCREEN_LOAD_SECONDS`:
+    the screen checks its deadline between blocks of milliseconds, the
+    loading is one step. Either way numpy screens when numba is missing or its ``einsum``
     sums in an order the kernels do not reproduce
     (:func:`screen_kernels.einsum_order`).
     """
