@@ -157,7 +157,7 @@ def _product_cases():
 
 @pytest.mark.parametrize('case', list(_product_cases()), ids=lambda c: c[0])
 def test_compiled_products_are_the_numpy_ones(case, monkeypatch):
-    # star_kernels.product_nodes (used where the compiled engine runs) must
+    # kernels.product_nodes (used where the compiled engine runs) must
     # give the numpy closed forms' nodes bit for bit: keys, openings and
     # their order, batched neighbourhoods, single ones, tunnel edges added,
     # the squeeze's nodes_among, and the same pairs_evaluated
@@ -193,4 +193,4 @@ def test_products_run_compiled_only_where_the_engine_does(monkeypatch):
     assert caging_graph._compiled_products() is None   # a plain request: no numba import
     pytest.importorskip('numba', reason='numba is not installed')
     monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'compiled')
-    assert caging_graph._compiled_products().__name__ == 'cage_planner.core.star_kernels'
+    assert caging_graph._compiled_products().__name__ == 'cage_planner.core.kernels'

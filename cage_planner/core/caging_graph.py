@@ -224,8 +224,8 @@ class CagingGraph:
         }
         return self._evaluate_blocks(blocks, k)
 
-    def _compiled_nodes_in_products(self, star_kernels, first, second):
-        """:meth:`_nodes_in_products` in one compiled call (:mod:`star_kernels`), bit for bit."""
+    def _compiled_nodes_in_products(self, kernels, first, second):
+        """:meth:`_nodes_in_products` in one compiled call (``kernels.product_nodes``)."""
         poly = self.poly
         if len(first) == 1:   # one neighbourhood (the squeeze, a plateau step): no joins
             arrays = [np.asarray(part, dtype=np.int64) for part in first[0] + second[0]]
@@ -241,8 +241,8 @@ class CagingGraph:
             a_v, a_e, a_f, b_v, b_e, b_f = counts
         self.pairs_evaluated += int(np.sum(a_v * b_v + a_e * b_e + a_v * b_e + b_v * a_e
                                            + a_v * b_f + b_v * a_f))
-        tables = poly.derived('_product_tables', star_kernels.product_tables)
-        keys, d, bounds = star_kernels.product_nodes(
+        tables = poly.derived('_product_tables', kernels.product_tables)
+        keys, d, bounds = kernels.product_nodes(
             ptr, *arrays, poly.derived('_contiguous_vertices', _contiguous_vertices), *tables,
             poly.n_vertices, poly.n_edges, self.n_features, poly.tol.interior,
             poly.tol.parallel ** 2)
@@ -493,7 +493,7 @@ class CagingGraph:
 
 def _compiled_products():
     """
-    Return the :mod:`star_kernels` module where the compiled engine runs, else None.
+    Return the :mod:`kernels` module where the compiled engine runs, else None.
 
     As the search chooses its engine (``search._handoff``):
     ``CAGE_PLANNER_ENGINE=python`` never, ``compiled`` always, and ``auto``
@@ -505,8 +505,8 @@ def _compiled_products():
     loaded = f'{__package__}.kernels' in sys.modules
     if engine == 'python' or (engine != 'compiled' and not loaded):
         return None
-    from . import star_kernels
-    return star_kernels
+    from . import kernels
+    return kernels
 
 
 def _contiguous_vertices(poly: Polyhedron) -> np.ndarray:

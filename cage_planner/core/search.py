@@ -339,10 +339,10 @@ def warm_up() -> None:
     start = graph.key(1, 2)
     best_first_search(graph, start, graph.record(start).d, engine='compiled',
                       at_minimum=lambda key, d: [])
-    from . import star_kernels  # the neighbourhoods' closed forms (CagingGraph)
+    from . import kernels  # and the neighbourhoods' closed forms (CagingGraph)
     nothing = np.zeros(0, dtype=np.int64)
-    star_kernels.product_nodes(np.zeros((2, 6), dtype=np.int64), *[nothing] * 6, poly.vertices,
-                               *star_kernels.product_tables(poly), 4, 6, 14, 0.0, 0.0)
+    kernels.product_nodes(np.zeros((2, 6), dtype=np.int64), *[nothing] * 6, poly.vertices,
+                          *kernels.product_tables(poly), 4, 6, 14, 0.0, 0.0)
 
 
 def load_cached_kernels() -> bool:
@@ -362,16 +362,14 @@ def load_cached_kernels() -> bool:
     loaded = name in sys.modules
     from . import kernels
     try:  # numba's own check: its index for this source (a stale one reads as empty)
-        from . import star_kernels
         cached = all(bool(kernel._cache._cache_file._load_index())
-                     for kernel in (kernels.run, star_kernels.product_nodes))
+                     for kernel in (kernels.run, kernels.product_nodes))
     except Exception:  # noqa: B902  numba internals of another version: do not guess
         cached = False
     if not cached:
         if not loaded:
-            for module in (name, f'{__package__}.star_kernels'):
-                sys.modules.pop(module, None)
-                vars(sys.modules[__package__]).pop(module.rsplit('.', 1)[1], None)
+            sys.modules.pop(name, None)
+            vars(sys.modules[__package__]).pop('kernels', None)
         return False
     warm_up()
     return True
