@@ -177,4 +177,13 @@ log "compiling the search and screen kernels (numba, cached) ..."
 from cage_planner.core.immobilizing import warm_up_screen; warm_up_screen()' \
     || die "the compiled kernels do not build (numba); the Python engine still works"
 
+# --- 6. the package's bytecode ------------------------------------------------
+# An editable install is imported from the source tree, whose .pyc files Python
+# writes on first import only where it may (not under PYTHONDONTWRITEBYTECODE, as
+# on this project's machines, nor in a read-only checkout): without them every
+# process compiles the package from source, ~100 ms of a 0.4 s `solve` (README,
+# start-up). compileall only rewrites what changed.
+"$PY" -m compileall -q "$ROOT/cage_planner" >/dev/null \
+    || die "the package does not byte-compile"
+
 log "done: $VENV"
