@@ -287,6 +287,31 @@ def test_auto_screens_compiled_on_big_meshes_only():
     assert proc.stdout.strip().splitlines()[-1] == 'False True True True'
 
 
+def test_auto_without_the_kernels_cached_screens_in_numpy_and_compiles_nothing(tmp_path):
+    # numba's cache empty (another cache directory): auto declines, and unloads the
+    # module again, so a later call asks again instead of compiling in a request
+    code = textwrap.dedent("""
+        import sys
+        import numpy as np
+        import trimesh
+        from cage_planner.core import immobilizing, Polyhedron
+        mesh = trimesh.creation.icosphere(subdivisions=3)
+        radius = 1 + np.random.default_rng(3).uniform(-0.02, 0.02, len(mesh.vertices))
+        big = Polyhedron.from_arrays(mesh.vertices * radius[:, None], mesh.faces)
+        immobilizing.SCREEN_COMPILED_FROM = 4_000_000
+        name = 'cage_planner.core.screen_kernels'
+        first = immobilizing._screen_kernels(big, 'auto')
+        second = immobilizing._screen_kernels(big, 'auto')
+        print(first is None, second is None, name in sys.modules)
+        """)
+    env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
+    env['NUMBA_CACHE_DIR'] = str(tmp_path)
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          cwd=ROOT, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == 'True True False'
+
+
 def test_auto_does_not_load_the_kernels_into_a_short_deadline():
     # loading is one uninterruptible step: a deadline closer than SCREEN_LOAD_SECONDS
     # keeps auto on numpy, whose blocks check it (test_time_limit_is_checked_often)

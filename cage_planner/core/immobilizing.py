@@ -1122,7 +1122,9 @@ def _screen_kernels(poly: Polyhedron, engine: str | None, deadline: float | None
         if deadline is not None and deadline - time.perf_counter() < SCREEN_LOAD_SECONDS:
             return None
         from . import screen_kernels
-        if not screen_kernels.is_cached():
+        if not screen_kernels.is_cached():   # unloaded again: later calls ask again
+            sys.modules.pop(f'{__package__}.screen_kernels', None)
+            vars(sys.modules[__package__]).pop('screen_kernels', None)
             return None
     from . import screen_kernels
     return screen_kernels if screen_kernels.einsum_order() >= 0 else None
