@@ -29,7 +29,9 @@ pairs share one arithmetic (the closed-form kernels of critical_points and
   :mod:`polygons`, go through the product of the two faces' closures);
 * per product of stars (:meth:`CagingGraph.neighbours`,
   :meth:`CagingGraph.nodes_among`): a whole neighbourhood in a handful of
-  numpy calls.
+  numpy calls, or, where the compiled engine runs, in one compiled call
+  (``kernels.product_nodes``: the same closed forms per pair, in their
+  order, so the same keys, openings and order bit for bit).
 
 A neighbourhood *is* the union of the nodes on the polychora holding the
 node (test_caging_graph checks it, bit for bit, values and order), but it is
