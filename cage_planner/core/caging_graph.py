@@ -243,7 +243,7 @@ class CagingGraph:
             a_v, a_e, a_f, b_v, b_e, b_f = counts
         self.pairs_evaluated += int(np.sum(a_v * b_v + a_e * b_e + a_v * b_e + b_v * a_e
                                            + a_v * b_f + b_v * a_f))
-        tables = poly.derived('_product_tables', kernels.product_tables)
+        tables = poly.derived('_kernel_polygon_tables', kernels.polygon_tables)
         keys, d, bounds = kernels.product_nodes(
             ptr, *arrays, poly.derived('_contiguous_vertices', _contiguous_vertices), *tables,
             poly.n_vertices, poly.n_edges, self.n_features, poly.tol.interior,

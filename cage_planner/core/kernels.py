@@ -337,34 +337,12 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
         for a in range(fptr[fa], fptr[fa + 1]):
             u = pi[a, 0]
             px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
-            rx, ry, rz = px - ox, py - oy, pz - oz
-            height = _dot(rx, ry, rz, nx, ny, nz)
-            if last - first == 3:   # a triangle: barycentric (critical_points.face_height)
-                ok = (_in_triangle(rx, ry, rz, ff[fb, 6], ff[fb, 7], ff[fb, 8], ff[fb, 9],
-                                   ff[fb, 10], ff[fb, 11], ff[fb, 12], ff[fb, 13], ff[fb, 14],
-                                   ff[fb, 15], interior)
-                      and pi[first, 0] != u and pi[first + 1, 0] != u and pi[first + 2, 0] != u)
-            else:                   # the edge lines (critical_points.polygon_height)
-                ok = True
-                for b in range(first, last):
-                    if pi[b, 0] == u or not (_dot(px - pf[b, 0], py - pf[b, 1], pz - pf[b, 2],
-                                                  pf[b, 3], pf[b, 4], pf[b, 5])
-                                             > interior * pf[b, 6]):
-                        ok = False
-                        break
-            if ok:
+            if _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff, interior):
+                height = _dot(px - ox, py - oy, pz - oz, nx, ny, nz)
                 keys[c] = u * n + nv + ne + fb
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
                 c += 1
-    order = np.argsort(keys[:c])
-    sorted_keys = keys[:c][order]
-    sorted_d = d[:c][order]
-    m = 0
-    for a in range(c):
-        if m == 0 or sorted_keys[a] != keys[m - 1]:
-            keys[m], d[m] = sorted_keys[a], sorted_d[a]
-            m += 1
-    return m
+    return _sorted_unique(keys, d, 0, c)
 
 
 # ------------------------------------------- neighbourhoods (CagingGraph)
@@ -378,28 +356,6 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
 # (test/test_caging_graph.py). It lives in this module because numba's
 # cache keys a function on its own file only: beside the closed forms it
 # calls, an edit to them recompiles it too.
-def product_tables(poly) -> tuple:
-    """
-    Return the tables :func:`product_nodes` reads: ``(fptr, pf, pi, ef, ei, ff)``.
-
-    Those of the compiled polygon model (:func:`polygon_tables`);
-    in the triangle model, whose faces all take the barycentric test, the
-    corners' inward normals and widths are not read and are zeros.
-    """
-    if not poly.is_triangulated:
-        return poly.derived('_kernel_polygon_tables', polygon_tables)
-    geo = poly.geometry
-    corners = poly.face_corners
-    pi = np.ascontiguousarray(np.column_stack([corners, poly.face_edge_ids]), dtype=np.int64)
-    ef = np.ascontiguousarray(np.column_stack([geo.edge_start, geo.edge_vector, geo.edge_length2,
-                                               geo.edge_inv_length2]), dtype=np.float64)
-    ff = np.ascontiguousarray(np.column_stack([
-        geo.face_origin, poly.face_normals, geo.face_e0, geo.face_e1,
-        geo.face_g00, geo.face_g01, geo.face_g11, geo.face_inv_det]), dtype=np.float64)
-    return (np.ascontiguousarray(poly.face_ptr, dtype=np.int64), np.zeros((len(corners), 7)),
-            pi, ef, np.ascontiguousarray(poly.edges, dtype=np.int64), ff)
-
-
 @njit(cache=True)
 def product_nodes(ptr, v1, e1, f1, v2, e2, f2, vertices, fptr, pf, pi, ef, ei, ff,
                   nv, ne, n, interior, parallel2):
@@ -418,7 +374,7 @@ def product_nodes(ptr, v1, e1, f1, v2, e2, f2, vertices, fptr, pf, pi, ef, ei, f
     vertices : (nv, 3) float
         Vertex coordinates (metres).
     fptr, pf, pi, ef, ei, ff : arrays
-        :func:`kernels.polygon_tables` of the polyhedron.
+        :func:`polygon_tables` of the polyhedron.
     nv, ne, n : int
         Numbers of vertices, edges and features.
     interior, parallel2 : float
@@ -1206,16 +1162,21 @@ class LoopState:
 
 def polygon_tables(poly):
     """
-    Return the tables :func:`polygon_nodes` reads: ``(fptr, pf, pi, ef, ei, ff)``.
+    Return the tables ``(fptr, pf, pi, ef, ei, ff)`` of polygon_nodes and product_nodes.
 
     Built from ``Polyhedron``'s corner CSR and ``GeometryTables`` (the same
-    numbers the numpy closed forms use).
+    numbers the numpy closed forms use). In the triangle model, whose faces
+    all take the barycentric test, the corners' inward normals and widths
+    are never read and are zeros.
     """
     geo = poly.geometry
     corners = poly.face_corners
-    inward = geo.corner_inward
-    pf = np.ascontiguousarray(np.column_stack([poly.vertices[corners], inward,
-                                               geo.corner_width]), dtype=np.float64)
+    if poly.is_triangulated:
+        inward, width = np.zeros((len(corners), 3)), np.zeros(len(corners))
+    else:
+        inward, width = geo.corner_inward, geo.corner_width
+    pf = np.ascontiguousarray(np.column_stack([poly.vertices[corners], inward, width]),
+                              dtype=np.float64)
     pi = np.ascontiguousarray(np.column_stack([corners, poly.face_edge_ids]), dtype=np.int64)
     ef = np.ascontiguousarray(np.column_stack([geo.edge_start, geo.edge_vector, geo.edge_length2,
                                                geo.edge_inv_length2]), dtype=np.float64)

@@ -339,10 +339,8 @@ def warm_up() -> None:
     start = graph.key(1, 2)
     best_first_search(graph, start, graph.record(start).d, engine='compiled',
                       at_minimum=lambda key, d: [])
-    from . import kernels  # and the neighbourhoods' closed forms (CagingGraph)
-    nothing = np.zeros(0, dtype=np.int64)
-    kernels.product_nodes(np.zeros((2, 6), dtype=np.int64), *[nothing] * 6, poly.vertices,
-                          *kernels.product_tables(poly), 4, 6, 14, 0.0, 0.0)
+    from . import kernels  # and the neighbourhoods' closed forms, as the graph calls them
+    graph._compiled_nodes_in_products(kernels, [graph._star(1)], [graph._star(2)])
 
 
 def load_cached_kernels() -> bool:
