@@ -19,6 +19,7 @@ import numpy as np
 from .analysis import analyse_closed_list, ClosedListAnalysis
 from .caging_graph import CagingGraph, NodeRecord
 from .critical_points import dot, evaluate_pairs, NODE_TYPE_NAMES, PairBatch
+from .deferred import Deferred, DeferredFields, EvaluatedOnRead
 from .polyhedron import KIND_NAMES
 from .search import best_first_search, SearchTrace
 from .squeeze import SqueezeResult
@@ -94,7 +95,7 @@ class CagingSet:
 
 
 @dataclass(frozen=True)
-class CagingResult:
+class CagingResult(DeferredFields):
     """
     Everything the planner found for one request.
 
@@ -113,7 +114,10 @@ class CagingResult:
     or there was no search (not caged). ``closed_list_points`` holds the
     finger points of the closed list in pop order, ``(k, 2, 3)`` (the paper's
     Figs. 1-2: the contacts explored), oriented as ``immobilizing``; it is
-    not part of the JSON form.
+    not part of the JSON form, and after a long search (more than
+    ``POINTS_BLOCK`` pops) it is computed when first read (:mod:`deferred`;
+    the result holds the polyhedron and the closed list's keys until then;
+    pickling and copying compute it).
     """
 
     caged: bool
@@ -135,8 +139,8 @@ class CagingResult:
     squeeze_path: list[Grasp] = field(default_factory=list, repr=False)
     tunnels: list[dict] = field(default_factory=list)
     escape_path: list[Grasp] = field(default_factory=list, repr=False)
-    closed_list_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 3)),
-                                           repr=False)
+    closed_list_points: np.ndarray = field(
+        default=EvaluatedOnRead(lambda: np.zeros((0, 2, 3))), repr=False)
 
     def to_dict(self) -> dict:
         """Return the CLI's JSON contract (README, "Output format")."""
@@ -218,7 +222,13 @@ def to_user_frame(result: CagingResult, frame) -> CagingResult:
                       hit=None if t['hit'] is None else frame.to_user(t['hit']).tolist())
                  for t in result.tunnels],
         escape_path=[grasp_to_user(g, frame) for g in result.escape_path],
-        closed_list_points=frame.to_user(result.closed_list_points))
+        closed_list_points=_mapped_points(result, frame.to_user))
+
+
+def _mapped_points(result: CagingResult, function):
+    """Return ``function`` of a result's closed-list points: deferred while they are."""
+    points = CagingResult.closed_list_points.raw(result)
+    return points.then(function) if isinstance(points, Deferred) else function(points)
 
 
 def grasp_to_user(grasp: Grasp | None, frame) -> Grasp | None:
@@ -306,7 +316,10 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         tunnels=tunnel_reports,
         escape_path=_escape_path(graph, trace, q0, batch, near.points, grasps),
         closed_list_points=_closed_list_points(graph, trace, q0, batch, near.swap,
-                                               near.points))
+                                               near.points)
+        if batch is not None or not isinstance(graph, CagingGraph) else
+        # a long search's (over POINTS_BLOCK pops): when first read (not in the JSON form)
+        Deferred(_points_by_blocks, graph.poly, graph.n_features, trace.nodes, q0))
 
 
 #: Closed lists longer than this get their finger points block by block, and no
@@ -318,8 +331,13 @@ POINTS_BLOCK = 1 << 16
 
 def _closed_forms(graph: CagingGraph, keys: np.ndarray):
     """Return ``evaluate_pairs`` of nodes ``keys`` (elementwise: as one at a time)."""
-    x, y = np.divmod(np.asarray(keys, dtype=np.int64), graph.n_features)
-    return evaluate_pairs(graph.poly, x, y)
+    return _pair_forms(graph.poly, graph.n_features, keys)
+
+
+def _pair_forms(poly, n_features: int, keys: np.ndarray):
+    """:func:`_closed_forms` from the polyhedron and the graph's feature count."""
+    x, y = np.divmod(np.asarray(keys, dtype=np.int64), n_features)
+    return evaluate_pairs(poly, x, y)
 
 
 def _trace_batch(graph, trace: SearchTrace):
@@ -568,15 +586,26 @@ def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,
     if batch is not None:  # one vectorised batch of closed forms (a CagingGraph)
         return _oriented(_finger_points(batch) if points is None else points, q0, swap)
     if isinstance(graph, CagingGraph):  # block by block
-        blocks = []
-        for start in range(0, len(trace.nodes), POINTS_BLOCK):
-            block = _closed_forms(graph, trace.nodes[start:start + POINTS_BLOCK])
-            blocks.append(_oriented(_finger_points(block), q0))
-        return np.concatenate(blocks) if blocks else np.zeros((0, 2, 3))
+        return _points_by_blocks(graph.poly, graph.n_features, trace.nodes, q0)
     # any graph of the protocol (graph_protocol.SqueezeGraph): node by node
     records = [graph.record(int(k)) for k in trace.nodes]
     points = np.array([[r.p1, r.p2] for r in records], dtype=float).reshape(-1, 2, 3)
     return _oriented(points, q0)
+
+
+def _points_by_blocks(poly, n_features: int, nodes: np.ndarray, q0: Grasp) -> np.ndarray:
+    """
+    Return the finger points ``(k, 2, 3)`` of nodes ``nodes`` (k,), oriented towards q0.
+
+    ``POINTS_BLOCK`` nodes at a time (the closed forms are elementwise: the
+    values of one batch). Takes the polyhedron, not its graph, so that a
+    result waiting to compute them holds no search caches.
+    """
+    blocks = []
+    for start in range(0, len(nodes), POINTS_BLOCK):
+        block = _pair_forms(poly, n_features, nodes[start:start + POINTS_BLOCK])
+        blocks.append(_oriented(_finger_points(block), q0))
+    return np.concatenate(blocks) if blocks else np.zeros((0, 2, 3))
 
 
 def _oriented(points: np.ndarray, q0: Grasp, swap=None) -> np.ndarray:
