@@ -180,6 +180,39 @@ def test_set_order_is_cpythons(seed):
 
 
 
+@pytest.mark.parametrize('count', [0, 1, 2, 7, 42, kernels.INSERTION_SORT_MAX,
+                                   kernels.INSERTION_SORT_MAX + 1, 500])
+def test_sorted_unique_sorts_and_drops_repeats_in_place_or_by_argsort(count):
+    # both of its paths (insertion up to INSERTION_SORT_MAX keys, else argsort) give
+    # numpy's np.unique of the keys, each with its own opening, inside [start, stop)
+    rng = np.random.default_rng(count)
+    start = 3
+    keys = rng.integers(0, max(count // 2, 1), size=count + 6).astype(np.int64)
+    d = keys * 0.5 + 0.25     # a repeated key has the same opening, as in the kernels
+    before_keys, before_d = keys.copy(), d.copy()
+    m = kernels._sorted_unique(keys, d, start, start + count)
+    want = np.unique(before_keys[start:start + count])
+    assert keys[start:start + m].tolist() == want.tolist()
+    assert d[start:start + m].tolist() == (want * 0.5 + 0.25).tolist()
+    assert keys[:start].tolist() == before_keys[:start].tolist()   # outside: untouched
+    assert d[:start].tolist() == before_d[:start].tolist()
+
+
+def test_prefetch_changes_nothing_even_past_the_end():
+    # a hint: it reads no value into the program and cannot fault
+    from numba import njit
+
+    @njit
+    def touch(table, index):
+        kernels._prefetch(table, index)
+        kernels._prefetch_tag(table, index)
+        return table.sum()
+    table = np.arange(16, dtype=np.int64)
+    for index in (0, 15, 16, 10 ** 9, -5):
+        assert touch(table, index) == 120
+    assert table.tolist() == list(range(16))
+
+
 @pytest.mark.parametrize('name', ['crossed_grooves', 'pocket_block', 'c_bracket'])
 def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
     # every polychoron of a polygon-face mesh (faces of up to 4-6 corners here)

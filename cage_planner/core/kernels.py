@@ -39,8 +39,19 @@ a 64-bit word per slot, at most half full: the keys of one node's
 polychora, and the nodes of one polychoron, share few slots and cache
 lines), the closed list; no per-node Python objects.
 
-The helpers called once per push or pop are compiled without numba's
-reference counting (``_nrt=False``: they allocate nothing), and the seen
+The tables are tens of MB at 20k faces and more (the seen set, the
+polychoron states, the face rows, the heap), so most of a step's time was
+cache misses, taken one after another. The loop asks for what a step will
+read before it reads it (:func:`_prefetch`: LLVM's prefetch hint, which
+changes no value and cannot fault): the slots of the popped node's
+polychora, the look-ahead's and a polychoron's new nodes, the rows of the
+faces at the node, the parent's opening. The misses then overlap
+(worst_case(20000): 21.7 -> 16.2 s; README, performance).
+
+The helpers called once per push or pop, and the closed forms called once
+per polychoron, are compiled without numba's reference counting
+(``_nrt=False``: they allocate nothing; a few keys are sorted by insertion,
+in place, :func:`_insertion_unique`), and the seen
 test is made before the call to :func:`push`: a call passes every array
 as about seven machine words, and a counted one adds two atomic operations
 per array (measured: a third of the loop's time before).
@@ -55,7 +66,10 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 import numpy as np
 
 # run()'s status codes: why the loop returned to Python
@@ -152,7 +166,7 @@ def _foot_opening(px, py, pz, height, nx, ny, nz):
     return math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
     """
     Write the nodes on polychoron ``pid``'s boundary into ``keys``, ``d``; return their number.
@@ -238,19 +252,7 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
                 c += 1
     # sort by key (insertion sort: at most 42) and drop repeats (the same value)
-    for a in range(1, c):
-        k, v = keys[a], d[a]
-        b = a - 1
-        while b >= 0 and keys[b] > k:
-            keys[b + 1], d[b + 1] = keys[b], d[b]
-            b -= 1
-        keys[b + 1], d[b + 1] = k, v
-    m = 0
-    for a in range(c):
-        if m == 0 or keys[a] != keys[m - 1]:
-            keys[m], d[m] = keys[a], d[a]
-            m += 1
-    return m
+    return _insertion_unique(keys, d, 0, c)
 
 
 @njit(cache=True)
@@ -258,12 +260,27 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
     """
     :func:`polychoron_nodes` for polygon faces (``CagingGraph._polygon_polychoron_nodes``).
 
+    :func:`_polygon_candidates`, then sorted by key and unique; the
+    arguments are theirs.
+    """
+    c = _polygon_candidates(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parallel2,
+                            keys, d)
+    return _sorted_unique(keys, d, 0, c)
+
+
+@njit(cache=True, _nrt=False)
+def _polygon_candidates(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parallel2,
+                        keys, d):
+    """
+    Write the node candidates of polychoron ``pid`` of polygon faces, unsorted; return c.
+
     The candidate pairs of ``closure(i) x closure(j)`` (p q VV, p q EE,
     2 p q VE, p + q VF for faces of p and q corners), each computed as the
     numpy closed forms compute it (``critical_points``; VF on a face of more
-    than three corners as ``polygon_height``); keys come out sorted and
-    unique. A pair met twice has the same value both times (the closed
-    forms are symmetric bit for bit), so either copy will do.
+    than three corners as ``polygon_height``), in the order of the loops
+    (:func:`polygon_nodes` sorts them and drops repeats). A pair met twice
+    has the same value both times (the closed forms are symmetric bit for
+    bit), so either copy will do.
 
     Parameters
     ----------
@@ -342,7 +359,7 @@ def polygon_nodes(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, parall
                 keys[c] = u * n + nv + ne + fb
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
                 c += 1
-    return _sorted_unique(keys, d, 0, c)
+    return c
 
 
 # ------------------------------------------- neighbourhoods (CagingGraph)
@@ -464,7 +481,7 @@ def product_nodes(ptr, v1, e1, f1, v2, e2, f2, vertices, fptr, pf, pi, ef, ei, f
     return keys[:c], d[:c], bounds
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff, interior):
     """Whether vertex u's foot lies strictly inside face fb (``vertex_face``'s test)."""
     if last - first == 3:   # a triangle: barycentric (critical_points.face_height)
@@ -479,9 +496,39 @@ def _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff, interior):
     return True
 
 
+#: :func:`_sorted_unique` sorts up to this many keys by insertion, in place (a
+#: triangle pair's 42 candidates): np.argsort and its copies allocate three arrays.
+INSERTION_SORT_MAX = 64
+
+
+@njit(cache=True, _nrt=False)
+def _insertion_unique(keys, d, start, stop):
+    """:func:`_sorted_unique` by insertion, in place (for a few keys: allocates nothing)."""
+    for a in range(start + 1, stop):
+        key, value = keys[a], d[a]
+        b = a - 1
+        while b >= start and keys[b] > key:
+            keys[b + 1], d[b + 1] = keys[b], d[b]
+            b -= 1
+        keys[b + 1], d[b + 1] = key, value
+    m = 0
+    for a in range(start, stop):
+        if m == 0 or keys[a] != keys[start + m - 1]:
+            keys[start + m], d[start + m] = keys[a], d[a]
+            m += 1
+    return m
+
+
 @njit(cache=True)
 def _sorted_unique(keys, d, start, stop):
-    """Sort ``keys[start:stop]`` (with ``d``) in place and drop repeats; return how many stay."""
+    """
+    Sort ``keys[start:stop]`` (with ``d``) in place and drop repeats; return how many stay.
+
+    Repeated keys carry the same opening (the same closed form evaluated
+    twice), so which copy stays does not matter.
+    """
+    if stop - start <= INSERTION_SORT_MAX:
+        return _insertion_unique(keys, d, start, stop)
     order = np.argsort(keys[start:stop])
     sorted_keys = keys[start:stop][order]
     sorted_d = d[start:stop][order]
@@ -623,6 +670,40 @@ def _polygon_star_counts(fid, nv, ne, inc_ptr, inc_faces, fptr, pi):
 
 
 # --------------------------------------------------- bit-group tables (int64)
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """
+    Ask the CPU to bring element ``index`` of a C-contiguous array into cache (flat index).
+
+    LLVM's prefetch: a hint, which cannot fault (an index past the end is
+    harmless) and changes no value. The tables' probes are cache misses (a
+    table of tens of MB, hashed): the loop first asks for every slot and row
+    a step will read, then reads them, so the misses overlap instead of
+    following one another.
+    """
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        pointer = builder.gep(ary.data, [args[1]])
+        byte_pointer = ir.IntType(8).as_pointer()
+        int32 = ir.IntType(32)
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [byte_pointer, int32, int32, int32]),
+            'llvm.prefetch.p0')
+        # read (0), high locality (3), data (1)
+        builder.call(function, [builder.bitcast(pointer, byte_pointer), int32(0), int32(3),
+                                int32(1)])
+        return context.get_dummy_value()
+    return types.void(array, index), codegen
+
+
+@njit(cache=True)
+def _home(table, tag):
+    """Return the first slot :func:`_gslot` probes for ``tag`` (its hash)."""
+    mask = (len(table) >> 1) - 1
+    h = np.uint64(tag) * np.uint64(0x9E3779B97F4A7C15)
+    return np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
+
+
 @njit(cache=True)
 def _gslot(table, tag):
     """
@@ -632,11 +713,16 @@ def _gslot(table, tag):
     ``2 s`` (EMPTY if free) and its bits at ``2 s + 1``; linear probes.
     """
     mask = (len(table) >> 1) - 1
-    h = np.uint64(tag) * np.uint64(0x9E3779B97F4A7C15)
-    i = np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
+    i = _home(table, tag)
     while table[2 * i] != EMPTY and table[2 * i] != tag:
         i = (i + 1) & mask
     return i
+
+
+@njit(cache=True)
+def _prefetch_tag(table, tag):
+    """Prefetch the home slot of ``tag`` in a bit-group table (:func:`_gslot`)."""
+    _prefetch(table, 2 * _home(table, tag))
 
 
 @njit(cache=True)
@@ -806,6 +892,24 @@ def _pop(h, st):
 
 
 # ------------------------------------------------------------ the loop
+@njit(cache=True, _nrt=False)
+def _prefetch_faces(x, y, inc_ptr, inc_faces, floats, ints, fptr, pf, pi, ef, ff):
+    """Prefetch the table rows of the faces at features x and y (those the closed forms read)."""
+    for feature in (x, y):
+        for a in range(inc_ptr[feature], inc_ptr[feature + 1]):
+            f = inc_faces[a]
+            if len(fptr) > 1:  # polygon faces: the face, its corner slots and its sides
+                _prefetch(ff, f * 16)
+                _prefetch(ff, f * 16 + 8)
+                for b in range(fptr[f], fptr[f + 1]):
+                    _prefetch(pf, b * 7)
+                    _prefetch(ef, pi[b, 1] * 8)
+            else:  # triangle faces: a row of 49 floats (7 lines) and one of 13 ints
+                for k in range(0, 49, 8):
+                    _prefetch(floats, f * 49 + k)
+                _prefetch(ints, f * 13)
+
+
 @njit(cache=True)
 def _pstate(ptab, pid):
     """``(slot, shift)`` of polychoron ``pid``: its state, ``(ptab[2 slot + 1] >> shift) & 3``."""
@@ -906,8 +1010,16 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             break
         # the polychora at the node not pushed before; evaluate (count) those not
         # evaluated, with the look-ahead's (PolychoronBatcher.fresh_nodes)
+        if parent >= 0:  # read at the end of the step
+            _prefetch(x_d, parent)
         m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist, set_table, set_spare)
+        last = EMPTY
+        for a in range(m):  # their tags' slots asked for first: the misses overlap
+            if plist[a] >> POLY_SHIFT != last:
+                last = plist[a] >> POLY_SHIFT
+                _prefetch_tag(ptab, last)
         missing = False  # their states, read once (the tag of the last read kept)
+        unpushed = False
         last = EMPTY
         for a in range(m):
             if plist[a] >> POLY_SHIFT != last:
@@ -916,6 +1028,11 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 word = ptab[2 * s + 1] if ptab[2 * s] != EMPTY else 0
             pstate[a] = (word >> (2 * (plist[a] & 31))) & 3
             missing |= pstate[a] == 0
+            unpushed |= not pstate[a] & 2
+        if unpushed:  # polychora to evaluate below: their faces' rows asked for now
+            x = node // n
+            _prefetch_faces(x, node - x * n, inc_ptr, inc_faces, floats, ints, fptr, pf, pi,
+                            ef, ff)
         if missing:
             while 2 * (st[S_PGROUPS] + m) > len(ptab) >> 1:
                 ptab = regroup(ptab, len(ptab))
@@ -924,15 +1041,35 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                     _mark(plist[a], ptab, st)
                     _count(plist[a], st, nf, fptr)
             rec = h[0]
+            more = 0  # the look-ahead's polychora: room for all, their slots asked for
+            for e in range(min(window - 1, st[S_HEAP])):
+                if rec[e, 3] & COVERED:
+                    continue
+                x = rec[e, 2] // n
+                y = rec[e, 2] - x * n
+                more += (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
+            while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
+                ptab = regroup(ptab, len(ptab))
+            for e in range(min(window - 1, st[S_HEAP])):
+                if rec[e, 3] & COVERED:
+                    continue
+                x = rec[e, 2] // n
+                y = rec[e, 2] - x * n
+                last = EMPTY
+                for ia in range(inc_ptr[x], inc_ptr[x + 1]):
+                    i = inc_faces[ia]
+                    for ja in range(inc_ptr[y], inc_ptr[y + 1]):
+                        j = inc_faces[ja]
+                        pid = i * nf + j if i <= j else j * nf + i
+                        if pid >> POLY_SHIFT != last:
+                            last = pid >> POLY_SHIFT
+                            _prefetch_tag(ptab, last)
             for e in range(min(window - 1, st[S_HEAP])):
                 if rec[e, 3] & COVERED:
                     continue
                 rec[e, 3] |= COVERED
                 x = rec[e, 2] // n
                 y = rec[e, 2] - x * n
-                more = (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
-                while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
-                    ptab = regroup(ptab, len(ptab))
                 last = EMPTY
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
@@ -955,9 +1092,10 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 continue
             s, shift = _pstate(ptab, plist[a])  # evaluated by now
             ptab[2 * s + 1] |= np.int64(2) << shift
-            if polygons:
-                c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
-                                  parallel2, keys, values)
+            if polygons:  # (the parts: without counting references to 13 arrays a call)
+                c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
+                                        interior, parallel2, keys, values)
+                c = _sorted_unique(keys, values, 0, c)
             else:
                 c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
                                      keys, values)
@@ -965,6 +1103,11 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 h = _heap_grown(h, st[S_HEAP])
             if 2 * (st[S_SGROUPS] + c) > len(seen) >> 1:
                 seen = regroup(seen, len(seen))
+            last = EMPTY
+            for b in range(c):
+                if keys[b] >> SEEN_SHIFT != last:
+                    last = keys[b] >> SEEN_SHIFT
+                    _prefetch_tag(seen, last)
             for b in range(c):
                 if not _seen(seen, keys[b]):  # push's own test, without its call
                     push(h, st, seen, keys[b], values[b], position)
@@ -984,8 +1127,9 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 if not pstate[a] & 2:
                     continue
                 if polygons:
-                    c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
-                                      interior, parallel2, keys, values)
+                    c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
+                                            interior, parallel2, keys, values)
+                    c = _sorted_unique(keys, values, 0, c)
                 else:
                     c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
                                          keys, values)
