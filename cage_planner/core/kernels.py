@@ -1092,7 +1092,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 continue
             s, shift = _pstate(ptab, plist[a])  # evaluated by now
             ptab[2 * s + 1] |= np.int64(2) << shift
-            if polygons:  # (the parts: without counting references to 13 arrays a call)
+            if polygons:  # polygon_nodes in two calls: the first counts no references
                 c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
                                         interior, parallel2, keys, values)
                 c = _sorted_unique(keys, values, 0, c)
