@@ -225,7 +225,8 @@ def node_ab(trees, mesh, trips, worker_processes=1):
     Each tree's node runs as its own process (``cage_planner.ros.node.main``
     in the tree, so with that tree's executor) in a namespace of its own;
     this process publishes the mesh to both, then sends ``trips`` rounds of
-    one ``compute_caging_sets`` call to each node in turn and one in-process
+    one ``compute_caging_sets`` call to each node in turn (which goes first
+    alternates) and one in-process
     ``plan_cage`` (the core alone, same engine), so a drift of the machine's
     speed hits all three alike. Returns ``{tree: [ms, ...], 'core': [ms, ...]}``.
     """
@@ -294,8 +295,11 @@ def node_ab(trees, mesh, trips, worker_processes=1):
             for _ in range(3):   # warm: DDS endpoints matched, the worker's cache
                 assert call(service).success
         cpu_before = {name: _cpu_seconds(child.pid) for name, child in children.items()}
+        wakeups = {name: _wakeups(child.pid) for name, child in children.items()}
+        order = list(services.items())
         for _ in range(trips):
-            for name, service in services.items():
+            order.reverse()  # each tree first every other round: no order bias
+            for name, service in order:
                 t0 = time.perf_counter()
                 response = call(service)
                 times[name].append(1e3 * (time.perf_counter() - t0))
@@ -307,7 +311,8 @@ def node_ab(trees, mesh, trips, worker_processes=1):
             after, before = _cpu_seconds(child.pid), cpu_before[name]
             node = after[child.pid] - before[child.pid]
             rest = sum(v - before.get(p, 0.0) for p, v in after.items() if p != child.pid)
-            times[f'{name} cpu'] = (1e3 * node / trips, 1e3 * rest / trips)
+            times[f'{name} cpu'] = (1e3 * node / trips, 1e3 * rest / trips,
+                                    (_wakeups(child.pid) - wakeups[name]) / trips)
     finally:
         for child in children.values():
             child.send_signal(2)  # SIGINT: main's clean exit
@@ -341,6 +346,18 @@ def _cpu_seconds(pid):
             tree[current] = stats[current][1]
             todo += [p for p, (ppid, _) in stats.items() if ppid == current]
     return tree
+
+
+def _wakeups(pid):
+    """Return the voluntary context switches (thread wake-ups) of all threads of ``pid``."""
+    total = 0
+    for task in os.listdir(f'/proc/{pid}/task'):
+        try:
+            status = Path(f'/proc/{pid}/task/{task}/status').read_text()
+        except OSError:
+            continue
+        total += int(status.split('voluntary_ctxt_switches:')[1].split()[0])
+    return total
 
 
 def _load():
@@ -435,9 +452,10 @@ def _node_figures(args, trees, rows):
         if name != 'core':
             rows[name]['node_ab_cpu_ms'] = times[f'{name} cpu']
     for name in trees:
-        node, rest = times[f'{name} cpu']
-        print(f'{name:>5} CPU per request: node process {node:.2f} ms, its workers '
-              f'{rest:.2f} ms (/proc, {os.sysconf("SC_CLK_TCK")} ticks/s)')
+        node, rest, woken = times[f'{name} cpu']
+        print(f'{name:>5} per request: CPU of the node process {node:.2f} ms, of its workers '
+              f'{rest:.2f} ms (/proc, {os.sysconf("SC_CLK_TCK")} ticks/s); the node\'s '
+              f'threads woke {woken:.1f} times')
     paired = [n - b for n, b in zip(times['new'], times['base'])]
     print(f'new - base, paired per round: median {statistics.median(paired):+.1f} ms; '
           f'load average after: {_load()}')
