@@ -164,8 +164,9 @@ def node_round_trip(mesh, runs):
     rclpy.init(context=context)
     namespace = f'/bench_startup_{os.getpid()}'
     node = CagePlannerNode(context=context, namespace=namespace,
-                           parameter_overrides=[Parameter('worker_processes', value=1)])
-    server = MultiThreadedExecutor(num_threads=executor_threads(), context=context)
+                           parameter_overrides=[Parameter('worker_processes', value=1)],
+                           hold_threads=True)   # as main spins it
+    server = MultiThreadedExecutor(num_threads=executor_threads(node), context=context)
     server.add_node(node)
     import threading
     spinner = threading.Thread(target=server.spin, daemon=True)

@@ -7,6 +7,7 @@ client node by a SingleThreadedExecutor that the test drives with
 ``spin_until_future_complete``. Teardown destroys everything.
 """
 
+import concurrent.futures
 import functools
 import importlib.util
 import operator
@@ -15,6 +16,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 from cage_planner.core import find_immobilizing_grasps, MeshValidationError, plan_cage
@@ -23,7 +25,7 @@ from cage_planner.objects import bundled as bundled_meshes, families
 from cage_planner.objects.test_solids import pit_bracket, ragged_cup
 from cage_planner.ros import conversions, markers
 from cage_planner.ros.node import build_object, CagePlannerNode, check_max_results, DropMonitor
-from cage_planner.ros.node import MeshCache, RequestRangeError
+from cage_planner.ros.node import executor_threads, MeshCache, RequestRangeError
 from cage_planner.ros.node import UnknownObjectError
 from cage_planner.ros.parameters import config_path, load_defaults, NodeConfig
 from cage_planner_interfaces.msg import ObjectMesh
@@ -32,6 +34,7 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.service import Service
 from std_msgs.msg import Header
@@ -549,6 +552,163 @@ def test_subscription_receives_during_a_long_request(shared, big_search):
         assert response.message.startswith('time limit exceeded (parameter time_limit = 2 s)')
     finally:
         shared.node.set_parameters([Parameter('time_limit', value=30.0)])
+
+
+# ------------------------------------------------ held threads, after-send
+@pytest.fixture
+def bare_node():
+    """Make nodes in threads mode (no worker process), not spun; destroy them after."""
+    context = Context()
+    rclpy.init(context=context)
+    made = []
+
+    def make(**kwargs):
+        node = CagePlannerNode(context=context, namespace=f'/test_bare_{os.getpid()}',
+                               parameter_overrides=[Parameter('worker_processes', value=0)],
+                               **kwargs)
+        made.append(node)
+        return node
+
+    yield make
+    for node in made:
+        node.destroy_node()
+    context.try_shutdown()
+
+
+def _first_step(coroutine):
+    """Run a coroutine to its first suspension: ('suspended', None) or ('returned', value)."""
+    try:
+        coroutine.send(None)
+    except StopIteration as stop:
+        return 'returned', stop.value
+    coroutine.close()
+    return 'suspended', None
+
+
+class _Query(concurrent.futures.Future):
+    """A pool query's future that tells when a thread starts waiting for its result."""
+
+    def __init__(self):
+        super().__init__()
+        self.waited = threading.Event()
+
+    def result(self, timeout=None):
+        self.waited.set()
+        return super().result(timeout)
+
+
+def _answered_later(value=None, exc=None, delay=0.2):
+    """Return a pending query future completed from a timer thread."""
+    future = _Query()
+    timer = threading.Timer(delay, future.set_exception if exc else future.set_result,
+                            (exc or value,))
+    timer.start()
+    return future
+
+
+@pytest.mark.parametrize('executor_kind', [MultiThreadedExecutor, SingleThreadedExecutor])
+def test_a_service_query_holds_its_thread_only_under_a_multithreaded_executor(
+        bare_node, executor_kind):
+    node = bare_node(hold_threads=True)
+    assert node.held_threads == 1  # max(1, worker_processes)
+    executor = executor_kind(context=node.context)
+    executor.add_node(node)
+    step = _first_step(node._run(_answered_later('answer'), hold=True))
+    if executor_kind is MultiThreadedExecutor:
+        assert step == ('returned', 'answer')   # waited in this thread: no second round
+    else:
+        assert step == ('suspended', None)      # the only thread is never held
+    executor.remove_node(node)
+    executor.shutdown()
+
+
+def test_requests_beyond_the_held_threads_and_the_action_await_without_a_thread(bare_node):
+    node = bare_node(hold_threads=True)
+    executor = MultiThreadedExecutor(num_threads=executor_threads(node), context=node.context)
+    executor.add_node(node)
+    assert executor_threads(node) == executor_threads() + 1
+    held = _answered_later(delay=1.0)
+    holder = threading.Thread(target=_first_step, args=(node._run(held, hold=True),))
+    holder.start()
+    assert held.waited.wait(TIMEOUT_SEC)  # the one held thread is taken
+    try:
+        assert not held.done()
+        assert _first_step(node._run(_answered_later(), hold=True)) == ('suspended', None)
+        assert _first_step(node._run(_answered_later(), hold=False)) == ('suspended', None)
+    finally:
+        holder.join()
+    # free again; a failed query raises in the holding thread as it would when awaited
+    with pytest.raises(MeshValidationError, match='bad'):
+        _first_step(node._run(_answered_later(exc=MeshValidationError('bad')), hold=True))
+    executor.remove_node(node)
+    executor.shutdown()
+
+
+def test_a_node_without_hold_threads_never_holds_one(bare_node):
+    node = bare_node()
+    assert node.held_threads == 0
+    executor = MultiThreadedExecutor(num_threads=executor_threads(node), context=node.context)
+    executor.add_node(node)
+    assert executor_threads(node) == executor_threads()
+    assert _first_step(node._run(_answered_later(), hold=True)) == ('suspended', None)
+    executor.remove_node(node)
+    executor.shutdown()
+
+
+def test_work_after_a_response_runs_in_the_after_send_thread_and_destroy_waits_for_it(
+        bare_node):
+    node = bare_node()
+    ran = []
+    response = ComputeCagingSets.Response()
+
+    def slow_markers():
+        time.sleep(0.3)
+        ran.append(threading.current_thread().name)
+
+    node._defer(response, [slow_markers])
+    node._then_after_send(lambda response, header: None)(response, None)
+    node.destroy_node()  # publishes what is queued first
+    assert ran == ['cage_planner_after_send']
+    node._run_later([lambda: ran.append('late')])  # once destroyed: dropped
+    time.sleep(0.1)
+    assert ran == ['cage_planner_after_send']
+
+
+def test_more_requests_than_executor_threads_leave_the_node_responsive(
+        make_harness, big_search):
+    """With one worker (one held thread) the rest wait without threads: new work is served."""
+    harness = make_harness(worker_processes=1, time_limit=3.0)
+    node = harness.node
+    harness.publish_and_wait(mesh_msg('crossed_grooves'))
+    mesh, grasp = big_search
+    harness.publish_and_wait(mesh_msg(mesh, 'big_search'))
+    clients = [harness.new_client(ComputeCagingSets, 'compute_caging_sets')
+               for _ in range(executor_threads(node) + 2)]
+    for client in clients:  # match each client's response reader first
+        assert harness.call(client, compute_request('crossed_grooves')).success
+    # the first runs into the 3 s limit on the only worker; the others queue behind it
+    slow = clients[0].call_async(compute_request('big_search', grasp=grasp))
+    assert harness.spin_until(lambda: node.pool.busy_pids())
+    node.set_parameters([Parameter('time_limit', value=30.0)])  # the queued ones' limit
+    queued = [client.call_async(compute_request('crossed_grooves')) for client in clients[1:]]
+    assert harness.spin_until(lambda: node.pool.stats()['queued'] == len(queued))
+    # the executor still serves a request that needs no worker, and the subscription
+    response = harness.call(harness.compute, compute_request('crossed_grooves',
+                                                             object_id='no_such_object'))
+    assert 'unknown object_id' in response.message
+    probe = mesh_msg('crossed_grooves', 'probe')
+    harness.publish(probe)
+    assert harness.spin_until(lambda: 'probe' in node.object_ids())
+    assert not slow.done(), 'the long request ended before the checks: they proved nothing'
+    for future in [slow, *queued]:
+        harness.executor.spin_until_future_complete(future, timeout_sec=60.0)
+        assert future.done()
+    assert slow.result().message.startswith('time limit exceeded')
+    _, expected = core_result('crossed_grooves')
+    for future in queued:
+        assert future.result().success, future.result().message
+        assert future.result().result.maximal.max_opening == pytest.approx(
+            expected.maximal.sigma)
 
 
 # --------------------------------------------------------------- parameters

@@ -17,9 +17,10 @@ Interfaces (docs/ros.md has the details):
   markers on ``caging_markers`` (visualization_msgs/MarkerArray), and the
   node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) once
   a second. A service request's markers and its success log line come
-  after its response is sent (:meth:`CagePlannerNode._then_after_send`:
-  an executor task, in the order the responses went out), off the
-  client's path; the action's before its result.
+  after its response is sent
+  (:meth:`CagePlannerNode._then_after_send`: the node's after-send
+  thread, in the order the responses went out), off the client's path;
+  the action's before its result.
 
 Concurrency: queries run in worker processes (:mod:`cage_planner.app.compute_pool`,
 ``worker_processes`` of them): a search holds the GIL nearly all the time,
@@ -27,8 +28,13 @@ and in a thread of this process it delayed the subscription by seconds.
 The service callbacks are coroutines in a ReentrantCallbackGroup: each
 submits its query and awaits it without holding an executor thread, so
 any number of requests may wait while the subscription (its own
-MutuallyExclusiveCallbackGroup) and new clients are served at once. Queries
-beyond ``worker_processes`` queue in the pool. Each request carries a
+MutuallyExclusiveCallbackGroup) and new clients are served at once. Under
+:func:`main` (``hold_threads``) up to ``worker_processes`` service requests
+at a time wait for their query in the executor thread that took them
+instead, threads the executor has on top of the ones for the rest
+(:func:`executor_threads`): such a request costs the executor one round,
+not several; the ones beyond await as before. Queries beyond
+``worker_processes`` queue in the pool. Each request carries a
 deadline (``time_limit`` from its arrival) to the pool, which answers at the
 deadline and replaces a worker still computing; a dead worker fails only
 its own request. The cache is guarded by a lock. A goal's progress comes
@@ -76,9 +82,10 @@ from ..core import SearchLimitError, Tolerances
 from ..core.planner import cage_depth
 from ..core.polyhedron import MAX_FACES, object_size
 
-#: Threads of the executor :func:`main` spins. Callbacks only convert and
-#: dispatch (queries run in worker processes and are awaited without a
-#: thread), so a few suffice for the subscription and new requests at once.
+#: Threads of the executor :func:`main` spins, besides those service requests may
+#: hold (:func:`executor_threads`). Callbacks only convert and dispatch (queries
+#: run in worker processes), so a few suffice for the subscription and new
+#: requests at once.
 MIN_EXECUTOR_THREADS = 4
 
 #: Range of the uint32 fields of the requests (max_results, vertex indices).
@@ -89,6 +96,9 @@ DROP_LOG_PERIOD = 1.0
 
 #: Seconds between two DiagnosticArrays on /diagnostics (the ROS convention: 1 Hz).
 DIAGNOSTICS_PERIOD = 1.0
+
+#: Seconds destroy_node waits for the after-send thread to publish what is queued.
+AFTER_SEND_JOIN = 2.0
 
 #: Seconds a cancelled goal's execution waits for rclpy to mark it CANCELING
 #: (the cancel callback runs just before; the worker's answer is not faster).
@@ -410,13 +420,21 @@ class CagePlannerNode(Node):
     ----------
     defaults : NodeConfig, optional
         Parameter defaults; default: ``config/cage_planner.yaml``.
+    hold_threads : bool, optional
+        The node is spun by a ``MultiThreadedExecutor`` of
+        :func:`executor_threads(node) <executor_threads>` threads (as
+        :func:`main` does): up to :attr:`held_threads` service requests at a
+        time then wait for their query in the executor thread that took
+        them, so a request costs the executor one round instead of several;
+        later ones, and every request under another executor, await their
+        query without a thread. Default False.
     **kwargs
         Passed to :class:`rclpy.node.Node` (``context``,
         ``parameter_overrides``, ``namespace``, ...).
 
     """
 
-    def __init__(self, node_name=NODE_NAME, *, defaults=None, **kwargs):
+    def __init__(self, node_name=NODE_NAME, *, defaults=None, hold_threads=False, **kwargs):
         super().__init__(node_name, **kwargs)
         self._config = declare_parameters(self, load_defaults() if defaults is None else defaults)
         config = self._config
@@ -430,6 +448,9 @@ class CagePlannerNode(Node):
         self._last_request = None      # (name, seconds, success, time.monotonic() at the end)
         self._pool = ComputePool(config.worker_processes)
         self._pool.warm_up()
+        # one per worker: a query beyond them waits in the pool's queue, no thread needed
+        self._held_threads = max(1, config.worker_processes) if hold_threads else 0
+        self._holds = threading.BoundedSemaphore(max(1, self._held_threads))
 
         services = ReentrantCallbackGroup()
         objects = MutuallyExclusiveCallbackGroup()
@@ -455,8 +476,10 @@ class CagePlannerNode(Node):
         self._result_pub = self.create_publisher(CagingResult, 'caging_results', results_qos)
         self._after_send = {}          # id(response) -> (response, [work after it is sent])
         self._later = deque()          # work of responses sent, for _drain (FIFO)
-        self._draining = False         # a _drain task is queued or running
         self._after_send_lock = threading.Lock()
+        self._later_ready = threading.Condition(self._after_send_lock)
+        self._later_thread = None      # runs _drain; started by the first response
+        self._later_closed = False     # destroy_node: no more work taken
         for srv_type, name, callback in (
                 (ComputeCagingSets, 'compute_caging_sets', self._on_compute),
                 (FindImmobilizingGrasps, 'find_immobilizing_grasps', self._on_find)):
@@ -487,6 +510,11 @@ class CagePlannerNode(Node):
     def pool(self):
         """Return the ComputePool running the queries (its ``worker_pids``, ``busy_pids``)."""
         return self._pool
+
+    @property
+    def held_threads(self):
+        """Return how many executor threads service requests may hold at once (0: none)."""
+        return self._held_threads
 
     @property
     def drops(self):
@@ -569,21 +597,23 @@ class CagePlannerNode(Node):
 
     async def _compute(self, request, response, config, deadline, later):
         stored, result, response.result = await self._plan(request, config, deadline,
-                                                           later=later)
+                                                           later=later, hold=True)
         response.success = True
         response.message = _summary(result)
         return stored.object_id
 
-    async def _plan(self, request, config, deadline, progress=None, started=None, later=None):
+    async def _plan(self, request, config, deadline, progress=None, started=None, later=None,
+                    hold=False):
         """
         Plan a ComputeCagingSets request or a PlanCage goal: the path both take.
 
         Resolves the object, submits ``plan_cage`` to the pool (with the
         ``progress`` callable, from the pool's thread), hands the query's
-        future to ``started`` (the action's cancel needs it), awaits it,
-        converts the result once and publishes it, and its markers (now, or
-        appended to ``later``, the list of what runs after the response is
-        sent: :meth:`_publish`).
+        future to ``started`` (the action's cancel needs it), waits for it
+        (with ``hold``, perhaps in this thread: :meth:`_run`), converts the
+        result once and publishes it and its markers (now, or appended to
+        ``later``, the list of what runs after the response is sent:
+        :meth:`_publish`).
 
         Returns
         -------
@@ -599,7 +629,7 @@ class CagePlannerNode(Node):
                                 all_tunnels=config.all_tunnels)
         if started is not None:
             started(query)
-        result = await self._query(request.object_id, stored, query)
+        result = await self._query(request.object_id, stored, query, hold)
         header = self._header(stored, config)
         msg = conversions.result_to_msg(result, header, stored.object_id)
         marker_header = self._marker_header(stored, header)
@@ -728,7 +758,7 @@ class CagePlannerNode(Node):
         # 0: each body's relative default (core); else the parameter's metres
         min_depth = config.min_cage_depth if config.min_cage_depth > 0.0 else None
         ranked = await self._query(request.object_id, stored, self._pool.find(
-            job, max_results, deadline=deadline, min_depth=min_depth))
+            job, max_results, deadline=deadline, min_depth=min_depth), hold=True)
         response.grasps, response.max_openings = conversions.ranked_cages_to_msgs(ranked)
         # out of time (the core's own check, before the pool's): the grasps found so
         # far, said to be partial; none found is a failure like any other time limit
@@ -824,16 +854,29 @@ class CagePlannerNode(Node):
     def destroy_node(self):
         """Stop the worker processes (running queries are abandoned), then destroy the node."""
         self._pool.shutdown(wait=False, terminate=True)
+        self._stop_after_send()
         return super().destroy_node()
 
     # -------------------------------------------------------------- helpers
-    async def _run(self, query):
+    async def _run(self, query, hold=False):
         """
-        Await a pool query (a concurrent.futures.Future) without holding a thread.
+        Wait for a pool query (a concurrent.futures.Future): in this thread, or awaiting it.
 
-        The rclpy Future is completed from the pool's thread, which then
-        wakes the executor so that it resumes this coroutine.
+        With ``hold`` (a service request), while fewer than
+        :attr:`held_threads` requests do so and the node is spun by a
+        ``MultiThreadedExecutor``, the executor thread running this callback
+        waits for the answer itself (the pool answers at the deadline at the
+        latest; the GIL is free meanwhile): the callback ends in the round
+        that started it. Otherwise it awaits the query without a thread: the
+        rclpy Future is completed from the pool's thread, which then wakes
+        the executor so that it resumes this coroutine.
         """
+        if hold and self._held_threads and isinstance(self.executor, MultiThreadedExecutor) \
+                and self._holds.acquire(blocking=False):
+            try:
+                return query.result()
+            finally:
+                self._holds.release()
         done = Future()
 
         def finished(_):
@@ -849,10 +892,10 @@ class CagePlannerNode(Node):
         await done
         return query.result()
 
-    async def _query(self, object_id, stored, query):
-        """Await a query; a worker's verdict that the mesh is invalid names the object."""
+    async def _query(self, object_id, stored, query, hold=False):
+        """Wait for a query (:meth:`_run`); a worker's verdict on the mesh names the object."""
         try:
-            return await self._run(query)
+            return await self._run(query, hold)
         except MeshValidationError as exc:
             if not object_id:
                 raise MeshValidationError(f'inline object (object_id is empty): {exc}') from exc
@@ -919,9 +962,10 @@ class CagePlannerNode(Node):
         rclpy calls ``send_response`` with the object the callback returned,
         in the thread that ran the callback, right after it; what
         :meth:`_defer` kept for that object is queued then (also when the
-        send fails: the client went away) for :meth:`_drain`, an executor
-        task: the thread that sent the response returns to the executor at
-        once (a client in this process, needing the GIL to take its
+        send fails: the client went away) for the node's after-send thread
+        (:meth:`_drain`): the thread that sent the response returns to the
+        executor at once, and the work costs the executor no round of its
+        own (a client in this process, needing the GIL to take its
         response, is not held up by the markers either).
         """
         def send_then_queue(response, header):
@@ -936,29 +980,36 @@ class CagePlannerNode(Node):
         return send_then_queue
 
     def _run_later(self, work):
-        """Queue ``work`` after the earlier ones; start a drain task unless one is running."""
-        with self._after_send_lock:
+        """Queue ``work`` after the earlier ones for the after-send thread (made on first use)."""
+        with self._later_ready:
+            if self._later_closed:
+                return  # the node is being destroyed: its publishers are going
             self._later.append(work)
-            if self._draining:
-                return
-            self._draining = True
-        executor = self.executor
-        try:
-            if executor is None:
-                raise RuntimeError('no executor')
-            executor.create_task(self._drain)
-        except Exception:  # not spun (or shut down): now, in this thread
-            self._drain()
+            if self._later_thread is None:
+                self._later_thread = threading.Thread(
+                    target=self._drain, name='cage_planner_after_send', daemon=True)
+                self._later_thread.start()
+            self._later_ready.notify()
 
     def _drain(self):
         """Run the queued work, first queued first (in the order the responses were sent)."""
         while True:
-            with self._after_send_lock:
+            with self._later_ready:
+                while not self._later and not self._later_closed:
+                    self._later_ready.wait()
                 if not self._later:
-                    self._draining = False
-                    return
+                    return  # closed, and nothing left
                 work = self._later.popleft()
             self._run_all(work)
+
+    def _stop_after_send(self):
+        """Let the after-send thread finish what is queued, then stop it (destroy_node)."""
+        with self._later_ready:
+            self._later_closed = True
+            self._later_ready.notify()
+            thread = self._later_thread
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout=AFTER_SEND_JOIN)
 
     def _run_all(self, work):
         """Run callables in order; a failure is logged and the rest still run."""
@@ -1053,9 +1104,16 @@ def _summary(result):
             f'{result.seconds:.3f} s')
 
 
-def executor_threads():
-    """Return the thread count of the MultiThreadedExecutor (>= MIN_EXECUTOR_THREADS)."""
-    return max(MIN_EXECUTOR_THREADS, os.cpu_count() or 1)
+def executor_threads(node=None):
+    """
+    Return the thread count of the MultiThreadedExecutor that spins ``node``.
+
+    ``max(MIN_EXECUTOR_THREADS, CPU count)`` for the subscription, timers and
+    new requests, plus the threads the node's requests may hold
+    (:attr:`CagePlannerNode.held_threads`), so that those never take the others'.
+    """
+    held = 0 if node is None else node.held_threads
+    return max(MIN_EXECUTOR_THREADS, os.cpu_count() or 1) + held
 
 
 def main(args=None):
@@ -1063,8 +1121,8 @@ def main(args=None):
     rclpy.init(args=args)
     node = None
     try:
-        node = CagePlannerNode()
-        executor = MultiThreadedExecutor(num_threads=executor_threads())
+        node = CagePlannerNode(hold_threads=True)
+        executor = MultiThreadedExecutor(num_threads=executor_threads(node))
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

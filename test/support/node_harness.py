@@ -2,8 +2,9 @@
 A launch-free harness for the cage_planner node: the node and a client in one private Context.
 
 The node is spun by a MultiThreadedExecutor in a background thread (as
-``main`` does), the client node by a SingleThreadedExecutor that the test
-drives (``spin_until_future_complete``, :meth:`Harness.spin_until`).
+``main`` does: ``hold_threads``, ``executor_threads(node)`` threads), the
+client node by a SingleThreadedExecutor that the test drives
+(``spin_until_future_complete``, :meth:`Harness.spin_until`).
 Teardown (:meth:`Harness.close`) destroys everything.
 """
 
@@ -47,8 +48,9 @@ class Harness:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = CagePlannerNode(context=self.context, namespace=self.namespace,
-                                    parameter_overrides=list(parameter_overrides))
-        self.server = MultiThreadedExecutor(num_threads=executor_threads(),
+                                    parameter_overrides=list(parameter_overrides),
+                                    hold_threads=True)
+        self.server = MultiThreadedExecutor(num_threads=executor_threads(self.node),
                                             context=self.context)
         self.server.add_node(self.node)
         self.spinner = threading.Thread(target=self.server.spin, daemon=True)
