@@ -279,8 +279,8 @@ def test_result_published_on_caging_results(shared):
     shared.publish_and_wait(mesh_msg(name))
     shared.results.clear()
     response = shared.call(shared.compute, compute_request(name))
-    assert shared.spin_until(lambda: shared.results)
-    assert shared.results[-1] == response.result
+    # published after the response: one of an earlier test may come after the clear
+    assert shared.spin_until(lambda: response.result in shared.results)
 
 
 @pytest.mark.parametrize('make_request, expected', [

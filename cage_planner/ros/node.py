@@ -16,8 +16,8 @@ Interfaces (docs/ros.md has the details):
 * publishes every result on ``caging_results`` (CagingResult) and its
   markers on ``caging_markers`` (visualization_msgs/MarkerArray), and the
   node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) once
-  a second. A service request's markers and its success log line come
-  after its response is sent
+  a second. A service request's caging_results message(s), its markers
+  and its success log line come after its response is sent
   (:meth:`CagePlannerNode._then_after_send`: the node's after-send
   thread, in the order the responses went out), off the client's path;
   the action's before its result.
@@ -782,10 +782,10 @@ class CagePlannerNode(Node):
         """
         Run the coroutine ``compute`` for a service call; errors become a failed response.
 
-        With ``after_send`` (the services) the markers and the log line of a
-        success wait until the response is sent (:meth:`_then_after_send`):
-        they are not on the client's path; without (the action) they come
-        before the answer.
+        With ``after_send`` (the services) the caging_results message(s),
+        the markers and the log line of a success wait until the response
+        is sent (:meth:`_then_after_send`): they are not on the client's
+        path; without (the action) they come before the answer.
 
         The request's deadline (``time_limit`` from now: the wait for a
         worker counts) goes with its query to the pool, which answers at
@@ -927,16 +927,18 @@ class CagePlannerNode(Node):
 
     def _publish(self, results, stored, header, build_markers, later=None):
         """
-        Publish result messages on caging_results now, and markers replacing every old one.
+        Publish result messages on caging_results, then markers replacing every old one.
 
         ``build_markers(points)`` builds the markers with the object's
-        ``points``; they are built and published now, or appended to
-        ``later`` (what runs after the response is sent). The array goes out
-        serialised, the object's corners spliced in from the stored object's
-        cache (``markers.serialize_replacing``): the same message, cheaper.
+        ``points``. Both are published now, or appended to ``later`` (what
+        runs after the response is sent: the results first). The array goes
+        out serialised, the object's corners spliced in from the stored
+        object's cache (``markers.serialize_replacing``): the same message,
+        cheaper.
         """
-        for result in results:
-            self._result_pub.publish(result)
+        def publish_results():
+            for result in results:
+                self._result_pub.publish(result)
 
         def publish_markers():
             data = marker_builder.serialize_replacing(
@@ -945,9 +947,10 @@ class CagePlannerNode(Node):
                 self._marker_pub.publish(data)
 
         if later is None:
+            publish_results()
             publish_markers()
         else:
-            later.append(publish_markers)
+            later += [publish_results, publish_markers]
 
     def _defer(self, response, work):
         """Keep ``work`` (callables) to run once ``response`` is sent (``_then_after_send``)."""
