@@ -674,6 +674,24 @@ def test_work_after_a_response_runs_in_the_after_send_thread_and_destroy_waits_f
     assert ran == ['cage_planner_after_send']
 
 
+def test_destroying_the_node_under_a_held_request_logs_no_internal_error(
+        make_harness, big_search, capfd):
+    """As main does on Ctrl-C: the executor stops, then destroy_node stops the pool."""
+    harness = make_harness(worker_processes=1)
+    node = harness.node
+    mesh, grasp = big_search
+    harness.publish_and_wait(mesh_msg(mesh, 'big_search'))
+    harness.compute.call_async(compute_request('big_search', grasp=grasp))
+    assert harness.spin_until(lambda: node.pool.busy_pids())
+    assert not node._holds.acquire(blocking=False)  # the request holds its thread
+    harness.server.shutdown()
+    node.destroy_node()
+    assert node._holds.acquire(timeout=TIMEOUT_SEC)  # the held request woke and went on
+    time.sleep(0.2)  # its answer, and the error it would log, come right after
+    err = capfd.readouterr().err
+    assert 'internal error' not in err, err
+
+
 def test_more_requests_than_executor_threads_leave_the_node_responsive(
         make_harness, big_search):
     """With one worker (one held thread) the rest wait without threads: new work is served."""

@@ -480,6 +480,7 @@ class CagePlannerNode(Node):
         self._later_ready = threading.Condition(self._after_send_lock)
         self._later_thread = None      # runs _drain; started by the first response
         self._later_closed = False     # destroy_node: no more work taken
+        self._destroying = False       # destroy_node has begun
         for srv_type, name, callback in (
                 (ComputeCagingSets, 'compute_caging_sets', self._on_compute),
                 (FindImmobilizingGrasps, 'find_immobilizing_grasps', self._on_find)):
@@ -809,6 +810,9 @@ class CagePlannerNode(Node):
             return self._refuse(service, exc, response, config, start)
         except Exception as exc:  # a bug: log it and keep serving
             response.success = False
+            if self._destroying:  # destroy_node stopped the pool under a held request
+                response.message = f'the node is shutting down: {exc}'
+                return response
             response.message = f'internal error (please report): {type(exc).__name__}: {exc}'
             self.get_logger().error(f'{service}: {response.message}\n{traceback.format_exc()}')
             self._count(service, start, False, 'internal error')
@@ -852,7 +856,14 @@ class CagePlannerNode(Node):
             {p.name: p.value for p in parameters if p.name in SPECS}, self._config)
 
     def destroy_node(self):
-        """Stop the worker processes (running queries are abandoned), then destroy the node."""
+        """
+        Stop the worker processes (running queries are abandoned), then destroy the node.
+
+        A request holding its thread (``hold_threads``) wakes with its query
+        stopped; it answers that the node is shutting down, not with an
+        internal error.
+        """
+        self._destroying = True
         self._pool.shutdown(wait=False, terminate=True)
         self._stop_after_send()
         return super().destroy_node()
