@@ -194,3 +194,27 @@ def test_products_run_compiled_only_where_the_engine_does(monkeypatch):
     pytest.importorskip('numba', reason='numba is not installed')
     monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'compiled')
     assert caging_graph._compiled_products().__name__ == 'cage_planner.core.kernels'
+
+
+def test_records_in_one_batch_are_the_single_ones(full):
+    keys = full.keys[::5].tolist()[:60]
+    together = full.graph.records(keys)
+    assert len(together) == len(keys)
+    for key, got in zip(keys, together):
+        want = full.graph.record(key)
+        assert (got.key, got.x, got.y, got.node_type) == (want.key, want.x, want.y,
+                                                          want.node_type)
+        assert type(got.key) is int and type(got.d) is float
+        assert np.float64(got.d).tobytes() == np.float64(want.d).tobytes()
+        assert got.p1.tobytes() == want.p1.tobytes() and got.p2.tobytes() == want.p2.tobytes()
+    assert full.graph.records([]) == []
+
+
+def test_records_raise_for_a_pair_that_is_no_node(full):
+    graph, n = full.graph, full.graph.n_features
+    faces = full.poly.n_vertices + full.poly.n_edges   # the first face's id
+    not_a_node = faces * n + faces + 1   # face-face: never a node
+    with pytest.raises(ValueError, match='not a node'):
+        graph.record(not_a_node)
+    with pytest.raises(ValueError, match='not a node'):
+        graph.records([int(full.keys[0]), not_a_node])

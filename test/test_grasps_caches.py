@@ -158,3 +158,18 @@ def test_norm_is_numpys():
         assert caging_sets._norm(v) == np.linalg.norm(v)
     v32 = np.array([0.1, 0.2, 0.3], dtype=np.float32)
     assert caging_sets._norm(v32) == np.linalg.norm(v32)
+
+
+def test_remembered_records_are_the_evaluated_ones():
+    poly = bumpy()
+    plain, memo = CagingGraph(poly), CagingGraph(poly)
+    remember = immobilizing._memoise_records(memo)
+    nodes = _some_nodes(plain)
+    remember(nodes[::2])   # half of them in one batch, the others one by one
+    for key in nodes + nodes[:3]:
+        want, got = plain.record(key), memo.record(key)
+        assert got is memo.record(key)   # remembered
+        assert (got.key, got.x, got.y, got.node_type, got.d) == \
+            (want.key, want.x, want.y, want.node_type, want.d)
+        assert got.p1.tobytes() == want.p1.tobytes() and got.p2.tobytes() == want.p2.tobytes()
+        assert not got.p1.flags.writeable and not got.p2.flags.writeable

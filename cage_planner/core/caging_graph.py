@@ -132,6 +132,26 @@ class CagingGraph:
         return NodeRecord(int(key), x, y, NODE_TYPE_NAMES[int(batch.node_type[0])],
                           float(batch.d[0]), batch.p1[0], batch.p2[0])
 
+    def records(self, keys) -> list[NodeRecord]:
+        """
+        :meth:`record` of each of ``keys`` (m,), from one vectorised batch of closed forms.
+
+        The closed forms are elementwise (critical_points), so every record
+        holds the bits :meth:`record` gives it alone, for a fraction of the
+        cost per node (some 60 us alone: an enumeration's 2k minima). Raises
+        ValueError, as :meth:`record` does, if a key is not a node.
+        """
+        x, y = np.divmod(np.asarray(keys, dtype=np.int64).reshape(-1), self.n_features)
+        batch = evaluate_pairs(self.poly, x, y)
+        if not batch.valid.all():
+            bad = int(np.argmin(batch.valid))
+            raise ValueError(f'pair {self.poly.feature_label(int(x[bad]))} / '
+                             f'{self.poly.feature_label(int(y[bad]))} is not a node of G')
+        names = [NODE_TYPE_NAMES[t] for t in batch.node_type.tolist()]
+        return [NodeRecord(k, a, b, name, d, p, q) for k, a, b, name, d, p, q in zip(
+            (x * self.n_features + y).tolist(), x.tolist(), y.tolist(), names,
+            batch.d.tolist(), batch.p1, batch.p2)]
+
     def is_escape(self, d: float) -> bool:
         """Return True for an opening that counts as the fingers coinciding (Definition 7)."""
         return d <= self._escape_below

@@ -226,9 +226,9 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
-    prefetch = None
+    prefetch = remember = None
     if fast:
-        _memoise_records(graph)
+        remember = _memoise_records(graph)
         prefetch = _memoise_neighbours(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
@@ -253,6 +253,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                 minima.append(key)
                 covered |= plateau
         stats['minima'] = len(minima)
+        if remember is not None:   # every later step reads the minima's records
+            remember(minima)
         if tunnels:
             false = _false_minima(graph, minima, fast, deadline, time_limit, check)
             true_minima = [key for key, is_false in zip(minima, false) if not is_false]
@@ -505,23 +507,37 @@ def _memoise_records(graph: CagingGraph) -> None:
     A record is a pure function of its key (the closed forms of the two
     features), read one node at a time by the classification, the tunnel
     curves and above all the result assembly (every node of an escape path,
-    twice: ``caging_sets._grasp_near``), about 90 us a call; the minima's
+    twice: ``caging_sets._grasp_near``), about 60-90 us a call; the minima's
     searches and escape paths overlap. The finger points are made read-only,
     so no caller can change a remembered one. (This belongs in
     :class:`CagingGraph` itself; it is kept here, on the enumeration's own
     graph, while that module is being rewritten.)
+
+    Returns ``remember(keys)``: evaluate the records of ``keys`` not
+    remembered yet in one batch (:meth:`CagingGraph.records`, the same
+    bits) and remember them: every minimum's record is read by its
+    classification, its search and its result.
     """
-    plain = graph.record
+    plain, batch = graph.record, graph.records
     memo: dict[int, object] = {}
+
+    def keep(found):
+        found.p1.setflags(write=False)
+        found.p2.setflags(write=False)
+        memo[found.key] = found
+        return found
 
     def record(key: int):
         found = memo.get(key)
-        if found is None:
-            found = memo[key] = plain(key)
-            found.p1.setflags(write=False)
-            found.p2.setflags(write=False)
-        return found
+        return keep(plain(key)) if found is None else found
+
+    def remember(keys) -> None:
+        wanted = [k for k in dict.fromkeys(map(int, keys)) if k not in memo]
+        if wanted:
+            for found in batch(wanted):
+                keep(found)
     graph.record = record
+    return remember
 
 
 def _memoise_neighbours(graph: CagingGraph):
