@@ -163,6 +163,12 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
     handoff = _handoff(engine, graph)
     pairs_before = graph.pairs_evaluated
     deadline = None if time_limit is None else t0 + time_limit
+    if handoff == 0:   # compiled from the first pop: v0 alone in O, as pushed below
+        closed = _compiled_search(graph, (int(start), float(start_d)), lookahead=lookahead,
+                                  max_steps=max_steps, deadline=deadline,
+                                  time_limit=time_limit, at_minimum=at_minimum,
+                                  progress=progress)
+        return _trace(graph, closed, pairs_before, t0)
     eps = graph.poly.plateau_eps
     batcher = PolychoronBatcher(graph, lookahead)
     open_list: list[tuple[float, int, int, int]] = []  # O: (d, tie counter, key, parent in X)
@@ -252,12 +258,19 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
     Run the rest of the search in the compiled loop (:func:`kernels.run`) from the Python state.
 
     ``python_state`` is ``(open_list, seen, next counter, batcher, X lists)``
-    at a pop boundary. Returns ``(nodes, d, parent, min_nb, nodes_evaluated)``.
+    at a pop boundary, or ``(start, start_d)``: a search compiled from its
+    start, v0 pushed first as the Python loop pushes it (counter 0, no
+    parent), nothing evaluated. Returns ``(nodes, d, parent, min_nb,
+    nodes_evaluated)``.
     """
     from . import kernels
-    open_list, seen, counter, batcher, closed = python_state
     state = kernels.LoopState.take(graph)
-    state.load(open_list, seen, counter, batcher.pushed, batcher.evaluated, closed)
+    if len(python_state) == 2:
+        start, start_d = python_state
+        state.push([start], [start_d], -1)
+    else:
+        open_list, seen, counter, batcher, closed = python_state
+        state.load(open_list, seen, counter, batcher.pushed, batcher.evaluated, closed)
     poly, st = graph.poly, state.st
     eps = poly.plateau_eps
     cfg = np.array([graph.n_features, poly.n_faces, poly.n_vertices, poly.n_edges,
