@@ -15,6 +15,7 @@ merged, ``kernels.polygon_nodes``) and in the triangle model
 
 import numpy as np
 import pytest
+import trimesh
 
 from cage_planner.core import CagingGraph, plan_cage, Polyhedron, SearchLimitError
 from cage_planner.core import search
@@ -135,6 +136,81 @@ def test_a_graphs_searches_share_one_state(keep_slots, monkeypatch):
         assert isinstance(spare, kernels.LoopState)
     else:
         assert spare is None   # the dumbbell's searches outgrow 64 slots: none kept
+
+
+@pytest.mark.parametrize('lows', [1, 1 << 12], ids=['colliding', 'default'])
+def test_lowest_neighbour_memo_in_any_size(lows, monkeypatch):
+    # the memo of polychora's two lowest openings (LoopState.LOWS slots): one
+    # slot (every polychoron evicts the last) or the default, kept over a
+    # graph's searches; the Python engine's traces each time
+    monkeypatch.setattr(kernels.LoopState, 'LOWS', lows)
+    for name in ('dimpled_dumbbell', 'crossed_grooves_perturbed', 'pit_bracket'):
+        vertices, faces, grasp = CASES[name]
+        for merge in (True, False):
+            poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=merge)
+            graph = CagingGraph(poly)
+            s1, s2 = (locate_on_surface(poly, p) for p in grasp)
+            start = squeeze(graph, s1.face, s2.face, s1.point).node
+            closed = search.best_first_search(CagingGraph(poly), start,
+                                              graph.record(start).d).nodes
+            for key in [start] + [int(k) for k in closed[1::max(1, len(closed) // 4)]]:
+                d = graph.record(key).d
+                if graph.is_escape(d):
+                    continue
+                _assert_same(search.best_first_search(CagingGraph(poly), key, d,
+                                                      engine='python'),
+                             search.best_first_search(graph, key, d, engine='compiled'))
+            assert len(vars(graph)['_spare_loop_state'].lows[0]) == lows
+
+
+class _Hook:
+    """An ``at_minimum`` hook that lists where it was asked and names no tunnel."""
+
+    def __init__(self, quiet=None):
+        self.asked = []
+        if quiet is not None:
+            self.quiet = np.array(sorted(quiet), dtype=np.int64)
+
+    def __call__(self, key, d):
+        self.asked.append(int(key))
+        return []
+
+
+def _bumpy(subdivisions=3, seed=3, amplitude=0.02):
+    """A scan-like blob (bench/bench_grasps.py): its searches pass several minima."""
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    radius = 1 + np.random.default_rng(seed).uniform(-amplitude, amplitude, len(mesh.vertices))
+    return Polyhedron.from_arrays(mesh.vertices * radius[:, None], mesh.faces)
+
+
+def test_quiet_minima_are_not_asked():
+    # a hook's quiet nodes (where it is known to return []): the compiled loop
+    # asks it everywhere else, and the trace is the one of a hook asked everywhere
+    from cage_planner.core.immobilizing import screen_minima
+    poly = _bumpy()
+    graph = CagingGraph(poly)
+    tried = 0
+    for start in screen_minima(poly, engine='python')[0].tolist():
+        d = graph.record(start).d
+        everywhere = _Hook()
+        reference = search.best_first_search(graph, start, d, at_minimum=everywhere,
+                                             engine='python')
+        if len(everywhere.asked) < 2:
+            continue
+        tried += 1
+        for quiet in (everywhere.asked[::2], everywhere.asked[1::2], [start + 1]):
+            hook = _Hook(quiet)
+            _assert_same(reference, search.best_first_search(graph, start, d, at_minimum=hook,
+                                                              engine='compiled'))
+            assert hook.asked == [k for k in everywhere.asked if k not in quiet]
+            python = _Hook(quiet)   # the Python loop asks it everywhere
+            _assert_same(reference, search.best_first_search(graph, start, d,
+                                                              at_minimum=python,
+                                                              engine='python'))
+            assert python.asked == everywhere.asked
+        if tried == 3:
+            break
+    assert tried == 3
 
 
 def test_step_limit_in_both_engines():

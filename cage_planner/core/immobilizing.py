@@ -378,7 +378,10 @@ class _Searches:
     for them without classifying them again. A ``TunnelSet`` of its own
     still serves each search (tunnel curves are found and added to the
     graph exactly as before; they cost ``pairs_evaluated``, a negative
-    classification does not, so skipping one changes no count).
+    classification does not, so skipping one changes no count). The hook
+    names ``clear`` as its ``quiet`` nodes (sorted, rebuilt when ``clear``
+    grew), so the compiled loop does not return to Python to ask it there:
+    every search starts at such a minimum, and most pass one or two more.
 
     ``defer``: results are assembled only when asked for (:meth:`result`);
     an assembly reads the graph's neighbourhoods, which a tunnel edge
@@ -395,6 +398,7 @@ class _Searches:
         self.pending: list[_Found] = []
         self.queued: list[_Found] = []
         self.grasps: dict[int, Grasp] = {}   # shared by the results (assemble_result)
+        self._quiet = np.zeros(0, dtype=np.int64)   # clear, sorted (for the compiled loop)
 
     def __call__(self, key: int, time_limit: float | None) -> _Found | None:
         t0 = time.perf_counter()
@@ -437,6 +441,9 @@ class _Searches:
                 return []
             self._flush()  # a tunnel edge is coming: assemble what read the graph before
             return curves(key, d)
+        if len(self._quiet) != len(clear):   # clear only grows
+            self._quiet = np.array(sorted(clear), dtype=np.int64)
+        at_minimum.quiet = self._quiet   # where it returns [] (best_first_search)
         return at_minimum
 
     def keep(self, entry: _Found) -> None:

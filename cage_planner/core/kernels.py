@@ -807,6 +807,50 @@ def _pop(h, st):
 
 # ------------------------------------------------------------ the loop
 @njit(cache=True)
+def _star_row(fid, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons):
+    """
+    Fill row ``fid`` of the star-count table ``stars`` (n, 3) if it is not yet (-1).
+
+    The row is :func:`_star_counts` (or :func:`_polygon_star_counts`) of the
+    feature: a pure function of the polyhedron, so a graph keeps the table
+    for all its searches (:class:`LoopState`).
+    """
+    if stars[fid, 0] < 0:
+        if polygons:
+            counts = _polygon_star_counts(fid, nv, ne, inc_ptr, inc_faces, fptr, pi)
+        else:
+            counts = _star_counts(fid, nv, ne, inc_ptr, inc_faces, ints)
+        stars[fid, 0], stars[fid, 1], stars[fid, 2] = counts[0], counts[1], counts[2]
+
+
+@njit(cache=True)
+def _low_slot(lows_key, pid):
+    """Slot of polychoron ``pid`` in the lowest-opening memo (direct-mapped: one place)."""
+    h = np.uint64(pid) * np.uint64(0x9E3779B97F4A7C15)
+    return np.int64((h ^ (h >> np.uint64(29))) & np.uint64(lows_key.shape[0] - 1))
+
+
+@njit(cache=True)
+def _remember_lows(lows_key, lows_d, pid, keys, values, c):
+    """
+    Keep the two lowest openings of polychoron ``pid``'s nodes ``keys[:c]`` (distinct keys).
+
+    ``lows_key[s] = (pid, k1)``, ``lows_d[s] = (d1, d2)``: d1 the lowest
+    opening, at node k1 (its first), d2 the lowest among the other nodes;
+    the lowest opening other than node v's is d2 when v is k1, else d1.
+    """
+    d1, d2, k1 = np.inf, np.inf, EMPTY
+    for b in range(c):
+        if values[b] < d1:
+            d2, d1, k1 = d1, values[b], keys[b]
+        elif values[b] < d2:
+            d2 = values[b]
+    s = _low_slot(lows_key, pid)
+    lows_key[s, 0], lows_key[s, 1] = pid, k1
+    lows_d[s, 0], lows_d[s, 1] = d1, d2
+
+
+@njit(cache=True)
 def _pstate(ptab, pid):
     """``(slot, shift)`` of polychoron ``pid``: its state, ``(ptab[2 slot + 1] >> shift) & 3``."""
     return _gslot(ptab, pid >> POLY_SHIFT), 2 * (pid & 31)
@@ -833,7 +877,7 @@ def _count(pid, st, nf, fptr):
 
 @njit(cache=True)
 def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, geo, cfg, h,
-        st, seen, ptab, x_nodes, x_d, x_parent, x_min):
+        st, seen, ptab, x_nodes, x_d, x_parent, x_min, stars, lows_key, lows_d, quiet):
     """
     Run Section V's loop until an escape or an event Python must handle; return the status.
 
@@ -864,6 +908,14 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         per polychoron: evaluated, pushed), bit-group tables (:func:`_gslot`).
     x_nodes, x_d, x_parent, x_min : arrays
         The closed list and what the trace keeps of it.
+    stars : (n, 3) int64
+        Star counts per feature, -1 where not yet known (:func:`_star_row`).
+    lows_key, lows_d : (L, 2) int64, (L, 2) float
+        The lowest-opening memo of polychora (:func:`_remember_lows`; L a
+        power of two, a tag of -1 is empty).
+    quiet : (q,) int64
+        Sorted nodes where the ``at_minimum`` hook is known to return no
+        tunnel: the loop does not return MINIMUM there.
 
     Returns
     -------
@@ -970,6 +1022,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                     push(h, st, seen, keys[b], values[b], position)
                 if keys[b] != node and values[b] < fresh_lowest:
                     fresh_lowest = values[b]
+            _remember_lows(lows_key, lows_d, plist[a], keys, values, c)
         if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
             at = np.searchsorted(extra_keys, node)
             if at < len(extra_keys) and extra_keys[at] == node:
@@ -979,35 +1032,36 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
             x_min[position] = x_d[parent]
         else:  # the lowest neighbour, over the polychora at the node: those pushed
-            lowest = fresh_lowest  # now gave theirs above, the others are re-evaluated
-            for a in range(m):  # (a minimum: the same in any order)
+            lowest = fresh_lowest  # now gave theirs above, the others from the memo of their
+            for a in range(m):  # two lowest, or re-evaluated (a minimum: the same in any order)
                 if not pstate[a] & 2:
                     continue
-                if polygons:
-                    c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
-                                      interior, parallel2, keys, values)
-                else:
-                    c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
-                                         keys, values)
-                for b in range(c):
-                    if keys[b] != node and values[b] < lowest:
-                        lowest = values[b]
+                s = _low_slot(lows_key, plist[a])
+                if lows_key[s, 0] != plist[a]:
+                    if polygons:
+                        c = polygon_nodes(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
+                                          interior, parallel2, keys, values)
+                    else:
+                        c = polychoron_nodes(plist[a], nf, n, floats, ints, interior,
+                                             parallel2, keys, values)
+                    _remember_lows(lows_key, lows_d, plist[a], keys, values, c)
+                other = lows_d[s, 1] if lows_key[s, 1] == node else lows_d[s, 0]
+                if other < lowest:
+                    lowest = other
             x = node // n
             y = node - x * n
-            if polygons:
-                first = _polygon_star_counts(x, nv, ne, inc_ptr, inc_faces, fptr, pi)
-                second = _polygon_star_counts(y, nv, ne, inc_ptr, inc_faces, fptr, pi)
-            else:
-                first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
-                second = _star_counts(y, nv, ne, inc_ptr, inc_faces, ints)
-            st[S_PAIRS] += (first[0] * second[0] + first[1] * second[1]
-                            + first[0] * second[1] + second[0] * first[1]
-                            + first[0] * second[2] + second[0] * first[2])
+            _star_row(x, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
+            _star_row(y, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
+            st[S_PAIRS] += (stars[x, 0] * stars[y, 0] + stars[x, 1] * stars[y, 1]
+                            + stars[x, 0] * stars[y, 1] + stars[y, 0] * stars[x, 1]
+                            + stars[x, 0] * stars[y, 2] + stars[y, 0] * stars[x, 2])
             x_min[position] = lowest
             if cfg[7] and lowest >= d - eps:
-                st[S_STATUS_NODE] = position
-                status = MINIMUM
-                break
+                at = np.searchsorted(quiet, node)   # the hook's known no-tunnel nodes
+                if at == len(quiet) or quiet[at] != node:
+                    st[S_STATUS_NODE] = position
+                    status = MINIMUM
+                    break
         if max_steps >= 0 and st[S_NX] >= max_steps:
             status = LIMIT
             break
@@ -1022,6 +1076,16 @@ class LoopState:
     """
     The compiled loop's state: the open list, the seen set, the polychoron table, X.
 
+    Two memos outlive a search (each a pure function of the polyhedron, so
+    a graph's later searches, :meth:`take`, read what earlier ones found):
+    ``stars``, the star counts per feature the loop counts a neighbourhood
+    query's pairs by (``(n, 3)`` int64, -1 until asked for: 24 bytes a
+    feature, held by the graph), and ``lows``, the two lowest openings of
+    the :data:`LOWS` most recently pushed polychora (direct-mapped by
+    polychoron id), from which the loop reads a node's lowest neighbour on
+    the polychora pushed before it instead of evaluating them again
+    (:func:`_remember_lows`).
+
     Parameters
     ----------
     graph : CagingGraph
@@ -1031,6 +1095,12 @@ class LoopState:
 
     #: The largest tables (slots, entries) a graph keeps for its next search (:meth:`give_back`).
     KEEP_SLOTS = 1 << 14
+
+    #: Slots of the lowest-opening memo, a power of two: 32 bytes each, 128 KB in all
+    #: (in a core's L2 cache). Bounded, as it must be: a 5k-face scan's enumeration
+    #: pushes 690k distinct polychora. Of its 1.49M polychoron evaluations, 208k
+    #: were such re-evaluations, nearly all of polychora pushed a few pops before.
+    LOWS = 1 << 12
 
     def __init__(self, graph):
         poly = graph.poly
@@ -1049,6 +1119,11 @@ class LoopState:
             self.max_pairs = 4 * k * k + 2 * k
         self.inc_ptr, self.inc_faces = graph.incidence()
         self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
+        self.stars = vars(graph).get('_kernel_star_counts')
+        if self.stars is None:
+            self.stars = vars(graph).setdefault(
+                '_kernel_star_counts', np.full((graph.n_features, 3), -1, dtype=np.int64))
+        self.lows = (np.full((self.LOWS, 2), EMPTY, dtype=np.int64), np.empty((self.LOWS, 2)))
         self.st = np.zeros(N_SCALARS, dtype=np.int64)
         self.h = _heap(1024)
         self.seen = np.full(2 * 2048, EMPTY, dtype=np.int64)  # bit-group tables of 2048 slots

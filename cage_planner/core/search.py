@@ -66,6 +66,9 @@ HANDOFF = 4000
 #: The compiled loop returns to Python every YIELD_EVERY pops when a time limit is set.
 YIELD_EVERY = 1024
 
+#: No nodes (an ``at_minimum`` hook's ``quiet`` when it names none).
+_NO_NODES = np.zeros(0, dtype=np.int64)
+
 
 @dataclass(frozen=True)
 class SearchTrace:
@@ -142,6 +145,9 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         Called as ``at_minimum(key, d)`` for every popped node none of whose
         neighbours is lower (a contact-space local minimum); returns extra
         neighbours ``[(key, d), ...]`` (the tunnel curves of Section IX.E).
+        It may carry ``quiet``, a sorted int64 array of nodes where it is
+        known to return ``[]``: the compiled loop does not leave its loop
+        to call it there (the Python loop calls it: the same answer).
     engine : {'auto', 'compiled', 'python'}, optional
         Which loop runs (module doc); default: ``CAGE_PLANNER_ENGINE``, else
         ``'auto'``. No choice changes the result. A graph other than a
@@ -280,12 +286,15 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     at_minimum is not None,
                     state.per_node, state.max_pairs], dtype=np.int64)
     geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
+    quiet = getattr(at_minimum, 'quiet', None)
+    quiet = _NO_NODES if quiet is None else quiet
     reported, peak = 0, 0.0  # for progress: pops already scanned for their largest opening
     while True:
         status, state.h, state.seen, state.ptab, *x = kernels.run(
             state.floats, state.ints, *state.polygon, state.inc_ptr, state.inc_faces,
             graph.tunnel_nodes(), geo,
-            cfg, state.h, st, state.seen, state.ptab, *state.x)
+            cfg, state.h, st, state.seen, state.ptab, *state.x, state.stars, *state.lows,
+            quiet)
         state.x = x_nodes, x_d, x_parent, x_min = tuple(x)
         if status in (kernels.DONE, kernels.ESCAPED):
             break
