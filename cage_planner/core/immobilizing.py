@@ -88,6 +88,7 @@ from .caging_graph import CagingGraph
 from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
                           plan_cage_at_node, to_user_frame, trace_batches)
 from .classification import classify_node, false_immobilizing_nodes
+from .collector import paused_during
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
@@ -160,6 +161,7 @@ class RankedCage:
     body: int = 0
 
 
+@paused_during   # it keeps the objects it makes until it returns (collector module doc)
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
