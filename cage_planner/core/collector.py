@@ -9,13 +9,14 @@ objects that all stay alive until it returns (node records, grasps,
 results, memo entries) and, in a fresh process, imports numba on the way
 (10^5 more): on a 5k-face scan the collector ran some 300 times, 2 of them
 over the whole heap, for 0.14 s of CPU with the kernels loaded and 0.3 s
-without (``gc.callbacks``), and freed nothing the enumeration made (it
-builds no reference cycles). :func:`paused` turns it off for such a span,
-:func:`paused_during` for a function's calls.
+without (``gc.callbacks``), and freed nothing the enumeration made: its
+one reference cycle, its caging graph with the memos bound to it (6k
+objects there), is garbage only once it returns. :func:`paused` turns the
+collector off for such a span, :func:`paused_during` for a function's calls.
 
-Bound: nothing the collector would have freed is lost; garbage in reference
-cycles made during the span (none is known) waits until the next
-collection after it. Reference counting frees everything else as usual.
+Bound: nothing is lost; garbage in reference cycles made during the span
+waits for the first collection after it (the graph's cycle did so
+before too). Reference counting frees everything else as usual.
 """
 
 from __future__ import annotations
