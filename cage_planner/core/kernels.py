@@ -809,7 +809,7 @@ def _pop(h, st):
 @njit(cache=True)
 def _star_row(fid, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons):
     """
-    Fill row ``fid`` of the star-count table ``stars`` (n, 3) if it is not yet (-1).
+    Fill row ``fid`` of the star-count table ``stars`` (n, 3), not yet filled (-1).
 
     The row is :func:`_star_counts` (or :func:`_polygon_star_counts`) of the
     feature: a pure function of the polyhedron, so a graph keeps the table
@@ -823,14 +823,14 @@ def _star_row(fid, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons):
         stars[fid, 0], stars[fid, 1], stars[fid, 2] = counts[0], counts[1], counts[2]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _low_slot(lows_key, pid):
     """Slot of polychoron ``pid`` in the lowest-opening memo (direct-mapped: one place)."""
     h = np.uint64(pid) * np.uint64(0x9E3779B97F4A7C15)
     return np.int64((h ^ (h >> np.uint64(29))) & np.uint64(lows_key.shape[0] - 1))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _remember_lows(lows_key, lows_d, pid, keys, values, c):
     """
     Keep the two lowest openings of polychoron ``pid``'s nodes ``keys[:c]`` (distinct keys).
@@ -1050,8 +1050,10 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                     lowest = other
             x = node // n
             y = node - x * n
-            _star_row(x, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
-            _star_row(y, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
+            if stars[x, 0] < 0:  # (a call passes its arrays counted: only to fill a row)
+                _star_row(x, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
+            if stars[y, 0] < 0:
+                _star_row(y, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
             st[S_PAIRS] += (stars[x, 0] * stars[y, 0] + stars[x, 1] * stars[y, 1]
                             + stars[x, 0] * stars[y, 1] + stars[y, 0] * stars[x, 1]
                             + stars[x, 0] * stars[y, 2] + stars[y, 0] * stars[x, 2])
