@@ -39,11 +39,12 @@ a 64-bit word per slot, at most half full: the keys of one node's
 polychora, and the nodes of one polychoron, share few slots and cache
 lines), the closed list; no per-node Python objects.
 
-The helpers called once per push or pop are compiled without numba's
-reference counting (``_nrt=False``: they allocate nothing), and the seen
-test is made before the call to :func:`push`: a call passes every array
-as about seven machine words, and a counted one adds two atomic operations
-per array (measured: a third of the loop's time before).
+The helpers called once per push, pop or polychoron are compiled without
+numba's reference counting (``_nrt=False``: they allocate nothing; the
+triangle closed forms, the set order, the memos), and the seen test is
+made before the call to :func:`push`: a call passes every array as about
+seven machine words, and a counted one adds two atomic operations per
+array (measured: a third of the loop's time before).
 
 numba compiles each function once per install into its cache directory
 (``cache=True``): lazily, on the first compiled search, or ahead by
@@ -152,7 +153,7 @@ def _foot_opening(px, py, pz, height, nx, ny, nz):
     return math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
     """
     Write the nodes on polychoron ``pid``'s boundary into ``keys``, ``d``; return their number.
@@ -494,7 +495,7 @@ def _sorted_unique(keys, d, start, stop):
 
 
 # ----------------------------------------------------- CPython's set order
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _set_insert(table, mask, value, check):
     """Probe as CPython's ``set_add_entry`` (hash = value); return the slot, -1 if present."""
     i = value & mask
@@ -512,7 +513,7 @@ def _set_insert(table, mask, value, check):
         i = (i * 5 + 1 + perturb) & mask
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def set_order(values, count, out, table, spare):
     """
     Write the iteration order of a Python set of ``values[:count]`` into ``out``; return m.
@@ -558,7 +559,7 @@ def set_table_size(count):
     return 8 * max(int(count), 1) + 16
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out, table, spare):
     """
     Write the polychora at node ``key``, in ``CagingGraph.polychora`` order, into ``out``.
