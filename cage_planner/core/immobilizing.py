@@ -241,6 +241,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     try:
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune, check=check)
         stats['screened'] = len(keys)
+        if fast and 'numba' in sys.modules:   # cheap now: the plateau tests' and the
+            _load_compiled_engine(len(keys))  # classification's neighbourhoods compiled too
         minima, covered = [], set()
         ordered = sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1])
         for index, (key, level) in enumerate(ordered):
@@ -623,6 +625,11 @@ def _load_compiled_engine(searches: int) -> None:
     25 pops each on a 5k-face scan), each 10-30x dearer in Python. Loading
     costs about 0.7 s of CPU, so it is done from :data:`COMPILED_FROM`
     searches on. Answers are the same on both engines (test_engines).
+    Where numba is imported already (the compiled screen ran), loading the
+    kernels costs some 0.05 s, and it is done as soon as the screen passed
+    that many nodes (they bound the minima from above): the neighbourhoods
+    of the plateau tests and the classification are then evaluated by the
+    compiled product kernel too (the same values, test_caging_graph).
     """
     if searches < COMPILED_FROM or os.environ.get('CAGE_PLANNER_ENGINE', 'auto') != 'auto':
         return
