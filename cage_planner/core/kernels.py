@@ -32,8 +32,9 @@ the Python engine stays the reference and either may be used:
 The loop returns to Python (a status code) when a popped node has tunnel
 edges, when a contact-space minimum needs the ``at_minimum`` hook
 (Section IX.E: rare; not at the nodes the hook names ``quiet``), at
-``max_steps`` and every ``yield_every`` pops (the time limit). Its state lives in numpy arrays (:class:`LoopState`), grown
-by doubling inside the loop: the heap, the seen set and the polychoron
+``max_steps`` and every ``yield_every`` pops (the time limit). Its state
+lives in numpy arrays (:class:`LoopState`), grown by doubling inside the
+loop: the heap, the seen set and the polychoron
 states (bit-group tables: open addressing on ``value >> shift``, a tag and
 a 64-bit word per slot, at most half full: the keys of one node's
 polychora, and the nodes of one polychoron, share few slots and cache
