@@ -88,6 +88,7 @@ from .caging_graph import CagingGraph
 from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
                           plan_cage_at_node, to_user_frame, trace_batches)
 from .classification import classify_node, false_immobilizing_nodes
+from .collector import paused_during
 from .critical_points import CLOSED_FORMS, dot, EE, VE, VF, VV
 from .exceptions import SearchLimitError
 from .polyhedron import Polyhedron
@@ -160,6 +161,7 @@ class RankedCage:
     body: int = 0
 
 
+@paused_during   # it keeps the objects it makes until it returns (collector module doc)
 def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *,
                              time_limit: float | None = None, tunnels: bool = True,
                              min_depth: float | None = None, dedupe_copies: bool = True,
@@ -226,9 +228,9 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     if min_depth is None:
         min_depth = poly.tol.min_depth * poly.scale
     graph = CagingGraph(poly)
-    prefetch = None
+    prefetch = remember = None
     if fast:
-        _memoise_records(graph)
+        remember = _memoise_records(graph)
         prefetch = _memoise_neighbours(graph)
     eps = poly.plateau_eps
     stats = dict.fromkeys(('screened', 'minima', 'false', 'searched', 'not_caged', 'shallow',
@@ -239,6 +241,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     try:
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune, check=check)
         stats['screened'] = len(keys)
+        if fast and 'numba' in sys.modules:   # cheap now: the plateau tests' and the
+            _load_compiled_engine(len(keys))  # classification's neighbourhoods compiled too
         minima, covered = [], set()
         ordered = sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1])
         for index, (key, level) in enumerate(ordered):
@@ -253,6 +257,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
                 minima.append(key)
                 covered |= plateau
         stats['minima'] = len(minima)
+        if remember is not None:   # every later step reads the minima's records
+            remember(minima)
         if tunnels:
             false = _false_minima(graph, minima, fast, deadline, time_limit, check)
             true_minima = [key for key, is_false in zip(minima, false) if not is_false]
@@ -376,7 +382,10 @@ class _Searches:
     for them without classifying them again. A ``TunnelSet`` of its own
     still serves each search (tunnel curves are found and added to the
     graph exactly as before; they cost ``pairs_evaluated``, a negative
-    classification does not, so skipping one changes no count).
+    classification does not, so skipping one changes no count). The hook
+    names ``clear`` as its ``quiet`` nodes (sorted, rebuilt when ``clear``
+    grew), so the compiled loop does not return to Python to ask it there:
+    every search starts at such a minimum, and most pass one or two more.
 
     ``defer``: results are assembled only when asked for (:meth:`result`);
     an assembly reads the graph's neighbourhoods, which a tunnel edge
@@ -393,6 +402,7 @@ class _Searches:
         self.pending: list[_Found] = []
         self.queued: list[_Found] = []
         self.grasps: dict[int, Grasp] = {}   # shared by the results (assemble_result)
+        self._quiet = np.zeros(0, dtype=np.int64)   # clear, sorted (for the compiled loop)
 
     def __call__(self, key: int, time_limit: float | None) -> _Found | None:
         t0 = time.perf_counter()
@@ -435,6 +445,9 @@ class _Searches:
                 return []
             self._flush()  # a tunnel edge is coming: assemble what read the graph before
             return curves(key, d)
+        if len(self._quiet) != len(clear):   # clear only grows
+            self._quiet = np.array(sorted(clear), dtype=np.int64)
+        at_minimum.quiet = self._quiet   # where it returns [] (best_first_search)
         return at_minimum
 
     def keep(self, entry: _Found) -> None:
@@ -505,23 +518,37 @@ def _memoise_records(graph: CagingGraph) -> None:
     A record is a pure function of its key (the closed forms of the two
     features), read one node at a time by the classification, the tunnel
     curves and above all the result assembly (every node of an escape path,
-    twice: ``caging_sets._grasp_near``), about 90 us a call; the minima's
+    twice: ``caging_sets._grasp_near``), about 60-90 us a call; the minima's
     searches and escape paths overlap. The finger points are made read-only,
     so no caller can change a remembered one. (This belongs in
     :class:`CagingGraph` itself; it is kept here, on the enumeration's own
     graph, while that module is being rewritten.)
+
+    Returns ``remember(keys)``: evaluate the records of ``keys`` not
+    remembered yet in one batch (:meth:`CagingGraph.records`, the same
+    bits) and remember them: every minimum's record is read by its
+    classification, its search and its result.
     """
-    plain = graph.record
+    plain, batch = graph.record, graph.records
     memo: dict[int, object] = {}
+
+    def keep(found):
+        found.p1.setflags(write=False)
+        found.p2.setflags(write=False)
+        memo[found.key] = found
+        return found
 
     def record(key: int):
         found = memo.get(key)
-        if found is None:
-            found = memo[key] = plain(key)
-            found.p1.setflags(write=False)
-            found.p2.setflags(write=False)
-        return found
+        return keep(plain(key)) if found is None else found
+
+    def remember(keys) -> None:
+        wanted = [k for k in dict.fromkeys(map(int, keys)) if k not in memo]
+        if wanted:
+            for found in batch(wanted):
+                keep(found)
     graph.record = record
+    return remember
 
 
 def _memoise_neighbours(graph: CagingGraph):
@@ -598,6 +625,11 @@ def _load_compiled_engine(searches: int) -> None:
     25 pops each on a 5k-face scan), each 10-30x dearer in Python. Loading
     costs about 0.7 s of CPU, so it is done from :data:`COMPILED_FROM`
     searches on. Answers are the same on both engines (test_engines).
+    Where numba is imported already (the compiled screen ran), loading the
+    kernels costs some 0.05 s, and it is done as soon as the screen passed
+    that many nodes (they bound the minima from above): the neighbourhoods
+    of the plateau tests and the classification are then evaluated by the
+    compiled product kernel too (the same values, test_caging_graph).
     """
     if searches < COMPILED_FROM or os.environ.get('CAGE_PLANNER_ENGINE', 'auto') != 'auto':
         return

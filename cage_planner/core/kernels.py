@@ -31,9 +31,10 @@ the Python engine stays the reference and either may be used:
 
 The loop returns to Python (a status code) when a popped node has tunnel
 edges, when a contact-space minimum needs the ``at_minimum`` hook
-(Section IX.E: rare), at ``max_steps`` and every ``yield_every`` pops (the
-time limit). Its state lives in numpy arrays (:class:`LoopState`), grown
-by doubling inside the loop: the heap, the seen set and the polychoron
+(Section IX.E: rare; not at the nodes the hook names ``quiet``), at
+``max_steps`` and every ``yield_every`` pops (the time limit). Its state
+lives in numpy arrays (:class:`LoopState`), grown by doubling inside the
+loop: the heap, the seen set and the polychoron
 states (bit-group tables: open addressing on ``value >> shift``, a tag and
 a 64-bit word per slot, at most half full: the keys of one node's
 polychora, and the nodes of one polychoron, share few slots and cache
@@ -48,13 +49,13 @@ polychora, the look-ahead's and a polychoron's new nodes, the rows of the
 faces at the node, the parent's opening. The misses then overlap
 (worst_case(20000): 21.7 -> 16.2 s; README, performance).
 
-The helpers called once per push or pop, and the closed forms called once
-per polychoron, are compiled without numba's reference counting
-(``_nrt=False``: they allocate nothing; a few keys are sorted by insertion,
-in place, :func:`_insertion_unique`), and the seen
-test is made before the call to :func:`push`: a call passes every array
-as about seven machine words, and a counted one adds two atomic operations
-per array (measured: a third of the loop's time before).
+The helpers called once per push, pop or polychoron are compiled without
+numba's reference counting (``_nrt=False``: they allocate nothing; the
+closed forms, the set order, the memos; a few keys are sorted by
+insertion, in place, :func:`_insertion_unique`), and the seen test is
+made before the call to :func:`push`: a call passes every array as about
+seven machine words, and a counted one adds two atomic operations per
+array (measured: a third of the loop's time before).
 
 numba compiles each function once per install into its cache directory
 (``cache=True``): lazily, on the first compiled search, or ahead by
@@ -541,7 +542,7 @@ def _sorted_unique(keys, d, start, stop):
 
 
 # ----------------------------------------------------- CPython's set order
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _set_insert(table, mask, value, check):
     """Probe as CPython's ``set_add_entry`` (hash = value); return the slot, -1 if present."""
     i = value & mask
@@ -559,7 +560,7 @@ def _set_insert(table, mask, value, check):
         i = (i * 5 + 1 + perturb) & mask
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def set_order(values, count, out, table, spare):
     """
     Write the iteration order of a Python set of ``values[:count]`` into ``out``; return m.
@@ -605,7 +606,7 @@ def set_table_size(count):
     return 8 * max(int(count), 1) + 16
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out, table, spare):
     """
     Write the polychora at node ``key``, in ``CagingGraph.polychora`` order, into ``out``.
@@ -911,6 +912,50 @@ def _prefetch_faces(x, y, inc_ptr, inc_faces, floats, ints, fptr, pf, pi, ef, ff
 
 
 @njit(cache=True)
+def _star_row(fid, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons):
+    """
+    Fill row ``fid`` of the star-count table ``stars`` (n, 3), not yet filled (-1).
+
+    The row is :func:`_star_counts` (or :func:`_polygon_star_counts`) of the
+    feature: a pure function of the polyhedron, so a graph keeps the table
+    for all its searches (:class:`LoopState`).
+    """
+    if stars[fid, 0] < 0:
+        if polygons:
+            counts = _polygon_star_counts(fid, nv, ne, inc_ptr, inc_faces, fptr, pi)
+        else:
+            counts = _star_counts(fid, nv, ne, inc_ptr, inc_faces, ints)
+        stars[fid, 0], stars[fid, 1], stars[fid, 2] = counts[0], counts[1], counts[2]
+
+
+@njit(cache=True, _nrt=False)
+def _low_slot(lows_key, pid):
+    """Slot of polychoron ``pid`` in the lowest-opening memo (direct-mapped: one place)."""
+    h = np.uint64(pid) * np.uint64(0x9E3779B97F4A7C15)
+    return np.int64((h ^ (h >> np.uint64(29))) & np.uint64(lows_key.shape[0] - 1))
+
+
+@njit(cache=True, _nrt=False)
+def _remember_lows(lows_key, lows_d, pid, keys, values, c):
+    """
+    Keep the two lowest openings of polychoron ``pid``'s nodes ``keys[:c]`` (distinct keys).
+
+    ``lows_key[s] = (pid, k1)``, ``lows_d[s] = (d1, d2)``: d1 the lowest
+    opening, at node k1 (its first), d2 the lowest among the other nodes;
+    the lowest opening other than node v's is d2 when v is k1, else d1.
+    """
+    d1, d2, k1 = np.inf, np.inf, EMPTY
+    for b in range(c):
+        if values[b] < d1:
+            d2, d1, k1 = d1, values[b], keys[b]
+        elif values[b] < d2:
+            d2 = values[b]
+    s = _low_slot(lows_key, pid)
+    lows_key[s, 0], lows_key[s, 1] = pid, k1
+    lows_d[s, 0], lows_d[s, 1] = d1, d2
+
+
+@njit(cache=True)
 def _pstate(ptab, pid):
     """``(slot, shift)`` of polychoron ``pid``: its state, ``(ptab[2 slot + 1] >> shift) & 3``."""
     return _gslot(ptab, pid >> POLY_SHIFT), 2 * (pid & 31)
@@ -937,7 +982,7 @@ def _count(pid, st, nf, fptr):
 
 @njit(cache=True)
 def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, geo, cfg, h,
-        st, seen, ptab, x_nodes, x_d, x_parent, x_min):
+        st, seen, ptab, x_nodes, x_d, x_parent, x_min, stars, lows_key, lows_d, quiet):
     """
     Run Section V's loop until an escape or an event Python must handle; return the status.
 
@@ -968,6 +1013,14 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         per polychoron: evaluated, pushed), bit-group tables (:func:`_gslot`).
     x_nodes, x_d, x_parent, x_min : arrays
         The closed list and what the trace keeps of it.
+    stars : (n, 3) int64
+        Star counts per feature, -1 where not yet known (:func:`_star_row`).
+    lows_key, lows_d : (L, 2) int64, (L, 2) float
+        The lowest-opening memo of polychora (:func:`_remember_lows`; L a
+        power of two, a tag of -1 is empty).
+    quiet : (q,) int64
+        Sorted nodes where the ``at_minimum`` hook is known to return no
+        tunnel: the loop does not return MINIMUM there.
 
     Returns
     -------
@@ -1113,6 +1166,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                     push(h, st, seen, keys[b], values[b], position)
                 if keys[b] != node and values[b] < fresh_lowest:
                     fresh_lowest = values[b]
+            _remember_lows(lows_key, lows_d, plist[a], keys, values, c)
         if len(extra_keys):  # tunnel edges known up front (Section IX.E): Python's
             at = np.searchsorted(extra_keys, node)
             if at < len(extra_keys) and extra_keys[at] == node:
@@ -1122,36 +1176,39 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
             x_min[position] = x_d[parent]
         else:  # the lowest neighbour, over the polychora at the node: those pushed
-            lowest = fresh_lowest  # now gave theirs above, the others are re-evaluated
-            for a in range(m):  # (a minimum: the same in any order)
+            lowest = fresh_lowest  # now gave theirs above, the others from the memo of their
+            for a in range(m):  # two lowest, or re-evaluated (a minimum: the same in any order)
                 if not pstate[a] & 2:
                     continue
-                if polygons:
-                    c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
-                                            interior, parallel2, keys, values)
-                    c = _sorted_unique(keys, values, 0, c)
-                else:
-                    c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
-                                         keys, values)
-                for b in range(c):
-                    if keys[b] != node and values[b] < lowest:
-                        lowest = values[b]
+                s = _low_slot(lows_key, plist[a])
+                if lows_key[s, 0] != plist[a]:
+                    if polygons:
+                        c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei,
+                                                ff, interior, parallel2, keys, values)
+                        c = _sorted_unique(keys, values, 0, c)
+                    else:
+                        c = polychoron_nodes(plist[a], nf, n, floats, ints, interior,
+                                             parallel2, keys, values)
+                    _remember_lows(lows_key, lows_d, plist[a], keys, values, c)
+                other = lows_d[s, 1] if lows_key[s, 1] == node else lows_d[s, 0]
+                if other < lowest:
+                    lowest = other
             x = node // n
             y = node - x * n
-            if polygons:
-                first = _polygon_star_counts(x, nv, ne, inc_ptr, inc_faces, fptr, pi)
-                second = _polygon_star_counts(y, nv, ne, inc_ptr, inc_faces, fptr, pi)
-            else:
-                first = _star_counts(x, nv, ne, inc_ptr, inc_faces, ints)
-                second = _star_counts(y, nv, ne, inc_ptr, inc_faces, ints)
-            st[S_PAIRS] += (first[0] * second[0] + first[1] * second[1]
-                            + first[0] * second[1] + second[0] * first[1]
-                            + first[0] * second[2] + second[0] * first[2])
+            if stars[x, 0] < 0:  # (a call passes its arrays counted: only to fill a row)
+                _star_row(x, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
+            if stars[y, 0] < 0:
+                _star_row(y, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons)
+            st[S_PAIRS] += (stars[x, 0] * stars[y, 0] + stars[x, 1] * stars[y, 1]
+                            + stars[x, 0] * stars[y, 1] + stars[y, 0] * stars[x, 1]
+                            + stars[x, 0] * stars[y, 2] + stars[y, 0] * stars[x, 2])
             x_min[position] = lowest
             if cfg[7] and lowest >= d - eps:
-                st[S_STATUS_NODE] = position
-                status = MINIMUM
-                break
+                at = np.searchsorted(quiet, node)   # the hook's known no-tunnel nodes
+                if at == len(quiet) or quiet[at] != node:
+                    st[S_STATUS_NODE] = position
+                    status = MINIMUM
+                    break
         if max_steps >= 0 and st[S_NX] >= max_steps:
             status = LIMIT
             break
@@ -1166,6 +1223,16 @@ class LoopState:
     """
     The compiled loop's state: the open list, the seen set, the polychoron table, X.
 
+    Two memos outlive a search (each a pure function of the polyhedron, so
+    a graph's later searches, :meth:`take`, read what earlier ones found):
+    ``stars``, the star counts per feature the loop counts a neighbourhood
+    query's pairs by (``(n, 3)`` int64, -1 until asked for: 24 bytes a
+    feature, held by the graph), and ``lows``, the two lowest openings of
+    the :data:`LOWS` most recently pushed polychora (direct-mapped by
+    polychoron id), from which the loop reads a node's lowest neighbour on
+    the polychora pushed before it instead of evaluating them again
+    (:func:`_remember_lows`).
+
     Parameters
     ----------
     graph : CagingGraph
@@ -1175,6 +1242,12 @@ class LoopState:
 
     #: The largest tables (slots, entries) a graph keeps for its next search (:meth:`give_back`).
     KEEP_SLOTS = 1 << 14
+
+    #: Slots of the lowest-opening memo, a power of two: 32 bytes each, 128 KB in all
+    #: (in a core's L2 cache). Bounded, as it must be: a 5k-face scan's enumeration
+    #: pushes 690k distinct polychora. Of its 1.49M polychoron evaluations, 208k
+    #: were such re-evaluations, nearly all of polychora pushed a few pops before.
+    LOWS = 1 << 12
 
     def __init__(self, graph):
         poly = graph.poly
@@ -1193,6 +1266,11 @@ class LoopState:
             self.max_pairs = 4 * k * k + 2 * k
         self.inc_ptr, self.inc_faces = graph.incidence()
         self.per_node = int(np.diff(self.inc_ptr).max()) ** 2
+        self.stars = vars(graph).get('_kernel_star_counts')
+        if self.stars is None:
+            self.stars = vars(graph).setdefault(
+                '_kernel_star_counts', np.full((graph.n_features, 3), -1, dtype=np.int64))
+        self.lows = (np.full((self.LOWS, 2), EMPTY, dtype=np.int64), np.empty((self.LOWS, 2)))
         self.st = np.zeros(N_SCALARS, dtype=np.int64)
         self.h = _heap(1024)
         self.seen = np.full(2 * 2048, EMPTY, dtype=np.int64)  # bit-group tables of 2048 slots
