@@ -205,7 +205,9 @@ def test_tiled_screen_is_the_plain_screen(poly):
 
 def test_tiles_prune_before_the_pair_bounds():
     # on a scan-like blob the tiles leave a small fraction of the candidate
-    # pairs to the per-pair bounds (the work the O(n^2) screen did before)
+    # pairs to the per-pair bounds (the work the O(n^2) screen did before);
+    # the numpy screen's, which this counts (not the compiled one's, which
+    # engine 'auto' picks once numba is loaded in the process)
     from cage_planner.core import immobilizing
     poly = bumpy()
     seen = []
@@ -216,7 +218,7 @@ def test_tiles_prune_before_the_pair_bounds():
         return original(x, t, *args)
     immobilizing._support_pairs = counting
     try:
-        immobilizing.screen_minima(poly)
+        immobilizing.screen_minima(poly, engine='python')
     finally:
         immobilizing._support_pairs = original
     nv, ne = poly.n_vertices, poly.n_edges
