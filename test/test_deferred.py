@@ -15,7 +15,7 @@ import threading
 import numpy as np
 import pytest
 
-from cage_planner.core import caging_sets, plan_cage, Polyhedron
+from cage_planner.core import caging_sets, find_immobilizing_grasps, plan_cage, Polyhedron
 from cage_planner.core.caging_graph import CagingGraph
 from cage_planner.core.caging_sets import CagingResult
 from cage_planner.core.deferred import Deferred, DeferredFields, EvaluatedOnRead
@@ -145,3 +145,48 @@ def test_a_long_searchs_points_in_the_users_frame_stay_deferred(monkeypatch):
     assert isinstance(CagingResult.closed_list_points.raw(lazy), Deferred)
     assert lazy.closed_list_points.tobytes() == eager.closed_list_points.tobytes()
     assert np.abs(lazy.closed_list_points).max() < 10 * scale
+
+
+def _blob(scale=1.0):
+    """bench/bench_grasps.py's bumpy_1280 (1,280 faces): 16 listed cages, all escaped."""
+    import trimesh
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    radius = 1 + np.random.default_rng(3).uniform(-0.02, 0.02, len(mesh.vertices))
+    return Polyhedron.from_arrays(mesh.vertices * radius[:, None] * scale, mesh.faces)
+
+
+def _path(result):
+    return [g.to_dict() for g in result.escape_path]
+
+
+def test_an_enumerations_escape_paths_wait_for_their_first_read():
+    # the enumeration's outputs (CLI grasps, FindImmobilizingGrasps) never read a
+    # cage's escape path: it is built when first read, the eager one bit for bit
+    poly = _blob()
+    lazy = find_immobilizing_grasps(poly)
+    eager = find_immobilizing_grasps(poly, fast=False)   # the reference loop: eager
+    assert len(lazy) == len(eager) > 3
+    pending = [CagingResult.escape_path.raw(r.result) for r in lazy]
+    assert all(isinstance(p, Deferred) for p in pending)
+    assert all(isinstance(CagingResult.escape_path.raw(r.result), list) for r in eager)
+    for p in pending:
+        assert not any(isinstance(a, CagingGraph) for a in p._call[1])   # no search caches
+    # read in reverse (not the assembly order): the shared grasp memo is order-free
+    for a, b in reversed(list(zip(lazy, eager))):
+        assert _path(a.result) == _path(b.result) and len(a.result.escape_path) > 1
+    assert [r.result.to_dict() | {'seconds': 0} for r in lazy] == \
+        [r.result.to_dict() | {'seconds': 0} for r in eager]
+
+
+def test_an_enumerations_escape_paths_travel_evaluated_and_map_to_the_users_frame():
+    scale = 1e-100   # a working frame: every point is mapped back (to_user_frame)
+    poly = _blob(scale)
+    assert poly.working is not poly
+    lazy = find_immobilizing_grasps(poly)
+    eager = find_immobilizing_grasps(poly, fast=False)
+    first = lazy[0].result
+    assert isinstance(CagingResult.escape_path.raw(first), Deferred)
+    sent = pickle.loads(pickle.dumps(first))   # a node worker's answer: plain data
+    assert isinstance(CagingResult.escape_path.raw(sent), list)
+    assert _path(sent) == _path(eager[0].result) == _path(first)
+    assert max(abs(v) for g in first.escape_path for v in (*g.p1, *g.p2)) < 10 * scale

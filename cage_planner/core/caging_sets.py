@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -111,7 +112,11 @@ class CagingResult(DeferredFields):
     the escape, each oriented to follow the one before; its largest opening
     is sigma_max (the puncture of the maximal set: the search is Prim's, so
     the tree path is a bottleneck path). Empty when the search did not escape
-    or there was no search (not caged). ``closed_list_points`` holds the
+    or there was no search (not caged); in a grasp enumeration's results
+    (:func:`immobilizing.find_immobilizing_grasps`) it is computed when first
+    read, like a long search's closed-list points below: the enumeration's
+    own outputs (the CLI's ``grasps``, the node's FindImmobilizingGrasps)
+    never read it. ``closed_list_points`` holds the
     finger points of the closed list in pop order, ``(k, 2, 3)`` (the paper's
     Figs. 1-2: the contacts explored), oriented as ``immobilizing``; it is
     not part of the JSON form, and after a long search (more than
@@ -138,7 +143,7 @@ class CagingResult(DeferredFields):
     minima_steps: list[int] = field(default_factory=list, repr=False)
     squeeze_path: list[Grasp] = field(default_factory=list, repr=False)
     tunnels: list[dict] = field(default_factory=list)
-    escape_path: list[Grasp] = field(default_factory=list, repr=False)
+    escape_path: list[Grasp] = field(default=EvaluatedOnRead(list), repr=False)
     closed_list_points: np.ndarray = field(
         default=EvaluatedOnRead(lambda: np.zeros((0, 2, 3))), repr=False)
 
@@ -221,7 +226,7 @@ def to_user_frame(result: CagingResult, frame) -> CagingResult:
                       end=grasp_dict_to_user(t['end'], frame),
                       hit=None if t['hit'] is None else frame.to_user(t['hit']).tolist())
                  for t in result.tunnels],
-        escape_path=[grasp_to_user(g, frame) for g in result.escape_path],
+        escape_path=_mapped_path(result, frame),
         closed_list_points=_mapped_points(result, frame.to_user))
 
 
@@ -229,6 +234,18 @@ def _mapped_points(result: CagingResult, function):
     """Return ``function`` of a result's closed-list points: deferred while they are."""
     points = CagingResult.closed_list_points.raw(result)
     return points.then(function) if isinstance(points, Deferred) else function(points)
+
+
+def _mapped_path(result: CagingResult, frame):
+    """Return a result's escape path in the user's frame: deferred while it is."""
+    path = CagingResult.escape_path.raw(result)
+    if isinstance(path, Deferred):
+        return path.then(lambda grasps: _path_to_user(grasps, frame))
+    return _path_to_user(path, frame)
+
+
+def _path_to_user(path: list[Grasp], frame) -> list[Grasp]:
+    return [grasp_to_user(g, frame) for g in path]
 
 
 def grasp_to_user(grasp: Grasp | None, frame) -> Grasp | None:
@@ -314,7 +331,11 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
         puncture_steps=[p.position for p in analysis.punctures],
         minima_steps=analysis.minima_positions.tolist(), squeeze_path=path,
         tunnels=tunnel_reports,
-        escape_path=_escape_path(graph, trace, q0, batch, near.points, grasps),
+        escape_path=_escape_path(graph, trace, q0, batch, near.points, grasps)
+        if grasps is None or batch is None else
+        # an enumeration's (its grasp memo given): when first read (its outputs do not)
+        Deferred(_escape_path, _Features(graph.poly, graph.n_features), trace, q0, batch,
+                 near.points, grasps),
         closed_list_points=_closed_list_points(graph, trace, q0, batch, near.swap,
                                                near.points)
         if batch is not None or not isinstance(graph, CagingGraph) else
@@ -384,6 +405,13 @@ def _split_batch(graph, traces, group: list[int], out: list) -> None:
         start = rows.stop
 
 
+class _Features(NamedTuple):
+    """What :func:`_row_grasps` reads of a graph: a deferred escape path holds no search caches."""
+
+    poly: object
+    n_features: int
+
+
 def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None,
                  points=None, grasps=None) -> list[Grasp]:
     """
@@ -393,7 +421,8 @@ def _escape_path(graph: CagingGraph, trace: SearchTrace, q0: Grasp, batch=None,
     before. ``batch``: :func:`_trace_batch` of the trace, if evaluated
     already (the path's rows are read off it and oriented all at once,
     :func:`_chained_swaps`); ``points``: its :func:`_finger_points`, if
-    known; ``grasps``: :func:`_row_grasps`' memo.
+    known; ``grasps``: :func:`_row_grasps`' memo. With ``batch`` only the
+    graph's ``poly`` and ``n_features`` are read (a :class:`_Features` will do).
     """
     if not trace.escaped:
         return []
