@@ -13,9 +13,11 @@ this process:
 3. kills (SIGKILL) the worker process running a long request while a second
    request runs on the other worker: the first must fail saying its worker
    died, the second must succeed, and the pool must be back to two workers;
-4. a deadline: ``find_immobilizing_grasps`` on the 2,048-face pocket block
+4. a deadline: ``find_immobilizing_grasps`` on a 3,000-face worst_case mesh
    with ``time_limit`` 0.5 s must answer "time limit exceeded" within
-   0.5 s + ``slack`` and a fresh worker must replace the killed one;
+   0.5 s + ``slack``, and the pool be back to two workers: a fresh one if
+   the pool killed the worker at the deadline, the same if the worker's
+   own clock stopped it first (:func:`deadline_answer`);
 5. publishes ``burst`` objects as fast as possible; the node must log the
    drops and still hold the last object;
 6. reads the node's VmRSS (/proc) before and after, and ends with a valid
@@ -287,8 +289,9 @@ def run(rounds=1, burst=2000, slack=0.1, domain_id=None, log=print):
         outcomes['killed worker'] = killed_worker(clients, node)
 
         # 4. a deadline the core does not check in time
-        deadline_seconds = deadline_answer(clients, node, slack)
-        outcomes['deadline'] = f'time limit exceeded after {deadline_seconds:.3f} s (limit 0.5 s)'
+        deadline_seconds, stopped = deadline_answer(clients, node, slack)
+        outcomes['deadline'] = (f'time limit exceeded after {deadline_seconds:.3f} s '
+                                f'(limit 0.5 s; {stopped})')
 
         # 5. a burst of objects
         outcomes['burst'] = object_burst(clients, node, burst)
@@ -410,7 +413,16 @@ def killed_worker(clients, node):
 
 
 def deadline_answer(clients, node, slack):
-    """Run find on a 3,000-face mesh with a 0.5 s limit; return the answer's latency."""
+    """
+    Run find on a 3,000-face mesh with a 0.5 s limit; return ``(latency, how it stopped)``.
+
+    The query stops at its deadline one of two ways, whichever comes first:
+    the pool kills its worker and starts a fresh one, or the worker's own
+    clock (the core's ``time_limit``, the pipeline's deadline checks, both
+    set from the same deadline) stops it and it stays. Either way the answer
+    must come on time and the pool must be back to two workers.
+    (test_compute_pool checks the kill path on its own, deterministically.)
+    """
     big, _ = families.worst_case(LONG_FACES)
     request = FindImmobilizingGrasps.Request(object=mesh_msg(big, 'big'))
     before = worker_pids(node.pid)
@@ -425,10 +437,11 @@ def deadline_answer(clients, node, slack):
     while time.monotonic() < deadline:
         after = worker_pids(node.pid)
         if len(after) == 2 and after != before:
-            break
+            return seconds, 'its worker was killed and replaced'
         time.sleep(0.1)
-    assert len(after) == 2 and after != before, (before, after)
-    return seconds
+    # not replaced in 10 s: then no worker was killed (both still the same)
+    assert after == before and len(after) == 2, (before, after)
+    return seconds, 'its worker stopped on its own clock'
 
 
 def object_burst(clients, node, count):

@@ -4,8 +4,9 @@ The node process against faults, from a client process (short run of bench/node_
 A real ``cage_planner_node`` process (launch-free, loopback discovery, this
 run's ROS_DOMAIN_ID): bad requests of every field, 8 concurrent clients
 checked against the in-process core, a worker killed while two requests
-run, a deadline that the core does not check in time, a burst of 2,000
-objects; the node stays alive, its memory bounded, and answers at the end.
+run, a deadline (met by killing the worker, or by the worker's own clock:
+whichever comes first), a burst of 2,000 objects; the node stays alive,
+its memory bounded, and answers at the end.
 """
 
 import importlib.util
