@@ -18,8 +18,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .analysis import analyse_closed_list, ClosedListAnalysis
-from .caging_graph import CagingGraph, NodeRecord
-from .critical_points import dot, evaluate_pairs, NODE_TYPE_NAMES, PairBatch
+from .caging_graph import CagingGraph
+from .critical_points import dot, evaluate_pairs, PairBatch
 from .deferred import Deferred, DeferredFields, EvaluatedOnRead
 from .polyhedron import KIND_NAMES
 from .search import best_first_search, SearchTrace
@@ -590,17 +590,7 @@ def _records(graph, nodes: list[int]) -> list:
     """Return ``graph.record`` of each node: on a CagingGraph from one batch of closed forms."""
     if not isinstance(graph, CagingGraph) or not nodes:
         return [graph.record(k) for k in nodes]
-    return _batch_records(graph, nodes, _closed_forms(graph, nodes), np.arange(len(nodes)))
-
-
-def _batch_records(graph, nodes: list[int], batch, rows: np.ndarray) -> list:
-    """Return the records of ``nodes``, row ``rows[i]`` of a batch of closed forms each."""
-    _check_nodes(batch, rows, nodes)
-    x, y = np.divmod(np.asarray(nodes, dtype=np.int64), graph.n_features)
-    names = [NODE_TYPE_NAMES[t] for t in batch.node_type[rows].tolist()]
-    p1, p2 = batch.p1[rows], batch.p2[rows]
-    return [NodeRecord(k, a, b, name, d, u, v) for k, a, b, name, d, u, v in zip(
-        nodes, x.tolist(), y.tolist(), names, batch.d[rows].tolist(), p1, p2)]
+    return graph.records(nodes)
 
 
 def _closed_list_points(graph: CagingGraph, trace: SearchTrace, q0: Grasp,

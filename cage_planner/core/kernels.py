@@ -698,11 +698,16 @@ def _prefetch(typingctx, array, index):
 
 
 @njit(cache=True)
-def _home(table, tag):
-    """Return the first slot :func:`_gslot` probes for ``tag`` (its hash)."""
-    mask = (len(table) >> 1) - 1
+def _hashed(tag, mask):
+    """Return ``tag``'s slot in a table of ``mask + 1`` slots (a power of two): Fibonacci hash."""
     h = np.uint64(tag) * np.uint64(0x9E3779B97F4A7C15)
     return np.int64((h ^ (h >> np.uint64(29))) & np.uint64(mask))
+
+
+@njit(cache=True)
+def _home(table, tag):
+    """Return the first slot :func:`_gslot` probes for ``tag`` (its hash)."""
+    return _hashed(tag, (len(table) >> 1) - 1)
 
 
 @njit(cache=True)
@@ -931,8 +936,7 @@ def _star_row(fid, stars, nv, ne, inc_ptr, inc_faces, ints, fptr, pi, polygons):
 @njit(cache=True, _nrt=False)
 def _low_slot(lows_key, pid):
     """Slot of polychoron ``pid`` in the lowest-opening memo (direct-mapped: one place)."""
-    h = np.uint64(pid) * np.uint64(0x9E3779B97F4A7C15)
-    return np.int64((h ^ (h >> np.uint64(29))) & np.uint64(lows_key.shape[0] - 1))
+    return _hashed(pid, lows_key.shape[0] - 1)
 
 
 @njit(cache=True, _nrt=False)
