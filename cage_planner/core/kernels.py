@@ -47,7 +47,10 @@ read before it reads it (:func:`_prefetch`: LLVM's prefetch hint, which
 changes no value and cannot fault): the slots of the popped node's
 polychora, the look-ahead's and a polychoron's new nodes, the rows of the
 faces at the node, the parent's opening. The misses then overlap
-(worst_case(20000): 21.7 -> 16.2 s; README, performance).
+(worst_case(20000): 21.7 -> 16.2 s; README, performance). A table of fewer
+than :data:`PREFETCH_FROM` entries is not prefetched: it stays in the
+caches, and the pass would hash every tag twice for nothing (an
+enumeration's searches, on tables of 2,048 slots, ran 10% faster).
 
 The helpers called once per push, pop or polychoron are compiled without
 numba's reference counting (``_nrt=False``: they allocate nothing; the
@@ -90,6 +93,11 @@ EVALUATED, PUSHED = 1, 3
 #: bits for a polychoron ``i nf + j`` (shift 5). The values of one node's polychora,
 #: and of one polychoron's nodes, share few slots.
 SEEN_SHIFT, POLY_SHIFT = 6, 5
+#: The loop asks for a table's slots ahead (:func:`_prefetch_tag`) only from this
+#: many entries (two per slot, 8 bytes each: 64 KB, twice a core's L1 cache). A
+#: smaller table stays cached and the prefetch pass's hashes only cost: an
+#: enumeration's short searches (tables of 2,048 slots) ran 10% faster without them.
+PREFETCH_FROM = 1 << 13
 
 
 # ------------------------------------------------------------ closed forms
@@ -1071,8 +1079,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             _prefetch(x_d, parent)
         m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist, set_table, set_spare)
         last = EMPTY
-        for a in range(m):  # their tags' slots asked for first: the misses overlap
-            if plist[a] >> POLY_SHIFT != last:
+        for a in range(m if len(ptab) >= PREFETCH_FROM else 0):  # their tags' slots asked
+            if plist[a] >> POLY_SHIFT != last:  # for first: the misses overlap
                 last = plist[a] >> POLY_SHIFT
                 _prefetch_tag(ptab, last)
         missing = False  # their states, read once (the tag of the last read kept)
@@ -1107,7 +1115,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 more += (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
             while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
                 ptab = regroup(ptab, len(ptab))
-            for e in range(min(window - 1, st[S_HEAP])):
+            for e in range(min(window - 1, st[S_HEAP]) if len(ptab) >= PREFETCH_FROM else 0):
                 if rec[e, 3] & COVERED:
                     continue
                 x = rec[e, 2] // n
@@ -1161,7 +1169,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             if 2 * (st[S_SGROUPS] + c) > len(seen) >> 1:
                 seen = regroup(seen, len(seen))
             last = EMPTY
-            for b in range(c):
+            for b in range(c if len(seen) >= PREFETCH_FROM else 0):
                 if keys[b] >> SEEN_SHIFT != last:
                     last = keys[b] >> SEEN_SHIFT
                     _prefetch_tag(seen, last)
