@@ -267,18 +267,51 @@ def test_the_first_descent_after_a_rise_has_its_saddle_as_parent():
     assert checked >= 200  # every search ends with a descent: the drop to its escape
 
 
-@pytest.mark.parametrize('seed', range(5))
-def test_positions_near_levels_is_the_floods_test_on_every_node(seed):
+@pytest.mark.parametrize('seed, count', [(seed, 2000) for seed in range(5)]
+                         + [(seed, 30) for seed in range(5, 10)])
+def test_positions_near_levels_is_the_floods_test_on_every_node(seed, count):
     # the index _minima's plateau flood reads: every node within eps of some level
-    # (by the flood's own test, brute force over all levels), none other
+    # (by the flood's own test, brute force over all levels), none other; a short
+    # trace (count 30, a few levels: analysis.SHORT_TRACE) takes the Python path
     rng = np.random.default_rng(seed)
-    count = 2000
     shifts = [0.0, EPS, -EPS, EPS / 2, 2 * EPS]
     d = np.round(rng.uniform(0, 1, count), 2) + rng.choice(shifts, count)
     nodes = rng.permutation(10 * count)[:count]
-    levels = d[rng.choice(count, size=int(rng.integers(1, 40)), replace=False)]
+    levels = d[rng.choice(count, size=int(rng.integers(1, min(40, count // 4))), replace=False)]
     expected = {int(nodes[q]): q for q in range(count)
                 if any(not abs(d[q] - level) > EPS for level in levels)}
     assert _positions_near_levels(nodes, d, levels, EPS) == expected
     assert _positions_near_levels(nodes, d, levels[:0], EPS) == {}
 
+
+
+@pytest.mark.parametrize('seed', range(40))
+def test_short_trace_punctures_equal_the_numpy_path(seed, monkeypatch):
+    # _punctures reads a short trace as Python lists (analysis.SHORT_TRACE):
+    # the same punctures, bit for bit, as its numpy path on searches of random
+    # graphs whose openings tie often (a few levels, some within eps).
+    from cage_planner.core import analysis
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(8, 120))
+    adjacency = {i: set() for i in range(n)}
+    for i in range(1, n):   # a random tree, then random chords
+        j = int(rng.integers(0, i))
+        adjacency[i].add(j)
+        adjacency[j].add(i)
+    for _ in range(n):
+        i, j = (int(k) for k in rng.integers(0, n, 2))
+        if i != j:
+            adjacency[i].add(j)
+            adjacency[j].add(i)
+    levels = np.array([1.0, 2.0, 2.0 + EPS / 2, 3.0, 3.0 - EPS, 4.0, 5.5])
+    d = np.where(rng.random(n) < 0.5, rng.choice(levels, n), rng.uniform(0.5, 6.0, n))
+    d[n - 1] = 0.0   # one escape
+    graph = GraphStub(adjacency, d=d, eps=EPS)
+    start = int(np.argmin(d[:-1]))
+    trace = best_first_search(graph, start, float(d[start]), engine='python')
+    short = analysis._punctures(trace, EPS)
+    monkeypatch.setattr(analysis, 'SHORT_TRACE', 0)
+    reference = analysis._punctures(trace, EPS)
+    assert [(p.position, p.node, repr(p.sigma)) for p in short] == \
+        [(p.position, p.node, repr(p.sigma)) for p in reference]
+    assert len(trace.d) >= 2

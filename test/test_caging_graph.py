@@ -79,6 +79,22 @@ def test_batched_neighbourhoods_equal_single(full):
         assert np.array_equal(keys, alone_keys) and np.array_equal(d, alone_d)
 
 
+@pytest.mark.parametrize('mesh', [m for _, m in small_meshes()]
+                         + [trimesh.creation.icosphere(3), trimesh.creation.uv_sphere(count=[8, 16])])
+def test_stars_in_one_batch_are_the_single_ones(mesh):
+    # CagingGraph._build_stars (the plateau tests' batch) against each feature's
+    # own star: Polyhedron.star_closure split by kind, as _star builds it alone
+    poly = Polyhedron.from_trimesh(mesh)
+    graph = CagingGraph(poly)
+    fids = np.random.default_rng(0).permutation(graph.n_features).tolist()
+    graph._build_stars(fids + fids[:5])   # repeats are built once
+    assert set(graph._stars) == set(fids)
+    for fid in fids:
+        expected = graph._split(poly.star_closure(fid))
+        got = graph._stars[fid]
+        assert all(a.dtype == b.dtype and np.array_equal(a, b) for a, b in zip(got, expected))
+
+
 def test_neighbourhood_is_the_union_of_its_polychora(full):
     # the two ways of gathering candidates (caging_graph module doc) give the
     # same neighbours with the same bits, in the same (sorted) order

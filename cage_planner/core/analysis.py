@@ -85,11 +85,22 @@ class ClosedListAnalysis:
         return self.minima_positions[self.minima_positions < position]
 
 
-def analyse_closed_list(graph: SearchGraph, trace: SearchTrace) -> ClosedListAnalysis:
-    """Punctures and minima of a search trace (module doc for the rules)."""
+#: Traces of at most this many pops are read by :func:`_punctures` as Python lists
+#: (an enumeration's searches, a few dozen pops each: a third of the numpy path's
+#: time there); longer ones with numpy. The same comparisons of the same floats.
+SHORT_TRACE = 256
+
+
+def analyse_closed_list(graph: SearchGraph, trace: SearchTrace,
+                        punctures: list[Puncture] | None = None) -> ClosedListAnalysis:
+    """
+    Punctures and minima of a search trace (module doc for the rules).
+
+    ``punctures``: ``_punctures(trace, eps)`` if already read (an enumeration's).
+    """
     eps = graph.poly.plateau_eps
     return ClosedListAnalysis(
-        punctures=_punctures(trace, eps),
+        punctures=_punctures(trace, eps) if punctures is None else punctures,
         minima_positions=_minima(graph, trace, eps),
     )
 
@@ -98,6 +109,8 @@ def _punctures(trace: SearchTrace, eps: float) -> list[Puncture]:
     d = trace.d
     if len(d) < 2:
         return []
+    if len(d) <= SHORT_TRACE:
+        return _short_punctures(trace, eps)
     running_max = np.maximum.accumulate(d)
     events = np.flatnonzero(d[1:] < running_max[:-1] - eps) + 1
     punctures: list[Puncture] = []
@@ -109,6 +122,22 @@ def _punctures(trace: SearchTrace, eps: float) -> list[Puncture]:
         position = _saddle_on_tree_path(trace, event, level - eps)
         punctures.append(Puncture(position, int(trace.nodes[position]), float(d[position])))
         last_level = level
+    return punctures
+
+
+def _short_punctures(trace: SearchTrace, eps: float) -> list[Puncture]:
+    """:func:`_punctures` of a short trace, on Python floats (the same IEEE operations)."""
+    d = trace.d.tolist()
+    punctures: list[Puncture] = []
+    last_level = -np.inf
+    level = d[0]   # the running maximum of d[:i]
+    for i in range(1, len(d)):
+        if d[i] < level - eps and level > last_level + eps:
+            position = _saddle_on_tree_path(trace, i, level - eps)
+            punctures.append(Puncture(position, int(trace.nodes[position]), d[position]))
+            last_level = level
+        if d[i] > level:
+            level = d[i]
     return punctures
 
 
@@ -168,9 +197,13 @@ def _positions_near_levels(nodes: np.ndarray, d: np.ndarray, levels: np.ndarray,
     """
     if len(levels) == 0:
         return {}
+    if len(d) * len(levels) <= SHORT_TRACE:   # a short trace: the flood's test on every pair
+        values = levels.tolist()
+        return {node: q for q, (node, dq) in enumerate(zip(nodes.tolist(), d.tolist()))
+                if any(not abs(dq - level) > eps for level in values)}
     sorted_levels = np.sort(levels)
-    right = np.clip(np.searchsorted(sorted_levels, d), 0, len(sorted_levels) - 1)
-    left = np.clip(right - 1, 0, len(sorted_levels) - 1)
+    right = np.minimum(np.searchsorted(sorted_levels, d), len(sorted_levels) - 1)
+    left = np.maximum(right - 1, 0)
     near = ~(np.abs(d - sorted_levels[right]) > eps) | ~(np.abs(d - sorted_levels[left]) > eps)
     positions = np.flatnonzero(near)
     return dict(zip(nodes[positions].tolist(), positions.tolist()))

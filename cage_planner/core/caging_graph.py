@@ -172,6 +172,7 @@ class CagingGraph:
     def neighbourhoods(self, keys) -> list[tuple[np.ndarray, np.ndarray]]:
         """:meth:`neighbours` of several nodes, evaluated in one vectorised batch."""
         pairs = [self.features(k) for k in keys]
+        self._build_stars([f for pair in pairs for f in pair])
         first = [self._star(x) for x, _ in pairs]
         second = [self._star(y) for _, y in pairs]
         result = self._nodes_in_products(first, second)
@@ -214,6 +215,40 @@ class CagingGraph:
             star = self._split(self.poly.star_closure(fid))
             self._stars[fid] = star
         return star
+
+    def _build_stars(self, fids) -> None:
+        """
+        Build the :meth:`_star` of the features ``fids`` not built yet, in one batch.
+
+        The closures of each feature's faces (``Polyhedron.closure``: corners,
+        sides and the face, per corner slot), made unique per feature by one
+        sort of ``owner * n + id``: the same sorted ids as ``star_closure``,
+        split by kind as :meth:`_split` splits them. An enumeration's plateau
+        tests read a few thousand stars.
+        """
+        todo = np.unique(np.asarray([f for f in fids if f not in self._stars], dtype=np.int64))
+        if len(todo) < 2:
+            return
+        poly, n = self.poly, self.n_features
+        nv, nve = poly.n_vertices, poly.n_vertices + poly.n_edges
+        ptr, faces = self.incidence()
+        owner, at = _csr_rows(ptr, todo, faces)        # each feature's faces
+        if poly.polygon_table is None:
+            owner = np.repeat(owner, 7)
+            ids = poly.face_closure[at].ravel()
+        else:
+            face_owner, slots = _csr_rows(poly.face_ptr, at)
+            owner = np.concatenate([owner[face_owner], owner[face_owner], owner])
+            ids = np.concatenate([poly.face_corners[slots], poly.face_edge_ids[slots] + nv,
+                                  at + nve])
+        packed = np.unique(owner * n + ids)
+        ids = packed % n
+        base = np.arange(len(todo)) * n
+        bounds = np.searchsorted(packed, np.concatenate([base, [len(todo) * n]]))
+        cuts = np.searchsorted(packed, np.stack([base + nv, base + nve], axis=1))
+        for k, fid in enumerate(todo.tolist()):
+            lo, c0, c1, hi = bounds[k], cuts[k, 0], cuts[k, 1], bounds[k + 1]
+            self._stars[fid] = (ids[lo:c0], ids[c0:c1] - nv, ids[c1:hi] - nve)
 
     def _split(self, ids) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Global ids split into LOCAL (vertex, edge, face) indices."""
@@ -637,3 +672,16 @@ class _FaceTables:
         face = FaceData(f[:, 33:36], f[:, 36:39], f[:, 39:42], f[:, 42:45],
                         f[:, 45], f[:, 46], f[:, 47], f[:, 48], i[:, 0], i[:, 1], i[:, 2])
         return _Side(f[:, :9].reshape(k, 3, 3), i[:, :3], edges, i[:, 3:6], face, i[:, 6])
+
+
+def _csr_rows(ptr: np.ndarray, rows: np.ndarray, values: np.ndarray | None = None):
+    """
+    Return ``(owner, entries)`` of the CSR rows ``rows``: row k's entries, owner k, in order.
+
+    ``entries`` are ``values[ptr[r]:ptr[r + 1]]`` concatenated over the rows,
+    or the slot indices themselves when ``values`` is None.
+    """
+    counts = ptr[rows + 1] - ptr[rows]
+    owner = np.repeat(np.arange(len(rows)), counts)
+    slots = np.repeat(ptr[rows] - (np.cumsum(counts) - counts), counts) + np.arange(len(owner))
+    return owner, slots if values is None else values[slots]

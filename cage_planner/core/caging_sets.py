@@ -273,7 +273,7 @@ def _set_to_user(caging_set: CagingSet | None, frame) -> CagingSet | None:
 
 def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTrace | None,
                     requested: dict, nodes_total: int | None, seconds: float,
-                    tunnels=(), batch=None, grasps=None) -> CagingResult:
+                    tunnels=(), batch=None, grasps=None, punctures=None) -> CagingResult:
     """
     Read a search's closed list and return the planner's answer.
 
@@ -298,6 +298,8 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
     grasps : dict, optional
         Grasps of G's nodes made for earlier results (an enumeration's), to
         share: their finger points are then read-only.
+    punctures : list of Puncture, optional
+        The trace's punctures, if read already (``analysis._punctures``).
 
     """
     swapped = squeezed.swapped
@@ -312,7 +314,7 @@ def assemble_result(graph: CagingGraph, squeezed: SqueezeResult, trace: SearchTr
             nodes_total=nodes_total, seconds=seconds,
             closed_list_openings=np.array([q0.distance]), squeeze_path=path,
             tunnels=tunnel_reports)
-    analysis = analyse_closed_list(graph, trace)
+    analysis = analyse_closed_list(graph, trace, punctures)
     if batch is None:
         batch = _trace_batch(graph, trace)
     near = _NearQ0(graph, trace, q0, batch, grasps)
@@ -708,6 +710,8 @@ def _grasp_near(graph: CagingGraph, node: int, reference: Grasp, record=None) ->
     """Orient a node so its fingers lie nearest the reference grasp's (``record``: if known)."""
     record = graph.record(node) if record is None else record
     a, b = record.p1, record.p2
+    if reference.p1 is a and reference.p2 is b:   # the reference's own record (an
+        return _grasp(graph, node, False, record)  # enumeration's v0): direct is 0, kept
     direct = _norm(a - reference.p1) + _norm(b - reference.p2)
     swapped = _norm(b - reference.p1) + _norm(a - reference.p2)
     return _grasp(graph, node, swapped < direct, record)

@@ -363,6 +363,7 @@ class _Found:
     tunnels: list
     seconds: float
     result: CagingResult | None = None
+    punctures: list | None = None   # of the trace (analysis._punctures), for its assembly
 
 
 class _Searches:
@@ -415,12 +416,14 @@ class _Searches:
         if trace is None:
             return None
         eps = graph.poly.plateau_eps
-        punctures = [p for p in _punctures(trace, eps) if p.sigma > d0 + eps]  # _caging_sets
-        if not punctures:
+        punctures = _punctures(trace, eps)
+        bounding = [p for p in punctures if p.sigma > d0 + eps]  # _caging_sets
+        if not bounding:
             return None
-        sigma_max = punctures[-1].sigma
+        sigma_max = bounding[-1].sigma
         return _Found(int(key), d0, sigma_max, sigma_max - d0, trace,
-                      [] if curves is None else curves.found, time.perf_counter() - t0)
+                      [] if curves is None else curves.found, time.perf_counter() - t0,
+                      punctures=punctures)
 
     def reference(self, key: int, time_limit: float | None) -> _Found | None:
         """Search and assemble as before this class did: ``plan_cage_at_node``."""
@@ -497,8 +500,9 @@ class _Searches:
             squeezed = SqueezeResult(entry.key, record.d, False, [entry.key])
             entry.result = assemble_result(graph, squeezed, entry.trace, requested, None,
                                            entry.seconds + time.perf_counter() - t0,
-                                           entry.tunnels, batch, self.grasps)
-            entry.trace = None  # the result holds what is needed of it
+                                           entry.tunnels, batch, self.grasps,
+                                           entry.punctures)
+            entry.trace = entry.punctures = None  # the result holds what is needed of them
             self.stats['assembled'] += 1
         if any(entry is other for other in self.pending):
             self.pending.remove(entry)   # eq=False: by identity
