@@ -24,6 +24,7 @@ from cage_planner.core.tunnels import TunnelSet
 from cage_planner.objects import bundled, test_solids
 
 kernels = pytest.importorskip('cage_planner.core.kernels', reason='numba is not installed')
+from cage_planner.core.prebuilt import jit_twin  # noqa: E402
 
 
 def _cases():
@@ -277,11 +278,12 @@ def test_sorted_unique_sorts_and_drops_repeats_in_place_or_by_argsort(count):
 def test_prefetch_changes_nothing_even_past_the_end():
     # a hint: it reads no value into the program and cannot fault
     from numba import njit
+    jit = jit_twin('kernels')   # the JIT module (kernels itself may be bound to the prebuilt)
 
     @njit
     def touch(table, index):
-        kernels._prefetch(table, index)
-        kernels._prefetch_tag(table, index)
+        jit._prefetch(table, index)
+        jit._prefetch_tag(table, index)
         return table.sum()
     table = np.arange(16, dtype=np.int64)
     for index in (0, 15, 16, 10 ** 9, -5):

@@ -281,6 +281,7 @@ def test_auto_screens_compiled_on_big_meshes_only():
         print(immobilizing._screen_kernels(small, 'auto', deadline=0.0) is not None)
         """)
     env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
+    env['CAGE_PLANNER_PREBUILT'] = '0'   # numba's JIT: what loading it costs decides
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           cwd=ROOT, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
@@ -306,6 +307,7 @@ def test_auto_without_the_kernels_cached_screens_in_numpy_and_compiles_nothing(t
         """)
     env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
     env['NUMBA_CACHE_DIR'] = str(tmp_path)
+    env['CAGE_PLANNER_PREBUILT'] = '0'
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           cwd=ROOT, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr
@@ -330,6 +332,7 @@ def test_auto_does_not_load_the_kernels_into_a_short_deadline():
               immobilizing._screen_kernels(big, 'auto', time.perf_counter() + 60) is not None)
         """)
     env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
+    env['CAGE_PLANNER_PREBUILT'] = '0'
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           cwd=ROOT, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr

@@ -17,7 +17,7 @@ import textwrap
 
 from cage_planner.app import loading
 from cage_planner.app.compute_pool import HEAVY_MODULES
-from cage_planner.core import prepare_object
+from cage_planner.core import prebuilt, prepare_object
 from cage_planner.objects import bundled
 import numpy as np
 import pytest
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 HEAVY = HEAVY_MODULES
 
 
-def heavy_imports(argv, engine=None):
+def heavy_imports(argv, engine=None, **env_changes):
     """Run ``cage-planner ARGV`` in a fresh interpreter; return the heavy modules it loaded."""
     code = textwrap.dedent(f"""
         import contextlib, io, sys
@@ -41,6 +41,7 @@ def heavy_imports(argv, engine=None):
     env = {k: v for k, v in os.environ.items() if k != 'CAGE_PLANNER_ENGINE'}
     if engine is not None:
         env['CAGE_PLANNER_ENGINE'] = engine
+    env.update(env_changes)
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           cwd=ROOT, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -61,8 +62,12 @@ def test_solve_loads_what_it_needs_only(tmp_path):
     assert {'trimesh', 'scipy'} <= set(hull) and 'numba' not in hull
     assert 'matplotlib' in heavy_imports(
         ['solve', 'crossed_grooves', '--plot', str(tmp_path / 'plot.png')])
-    # with the compiled engine asked for, numba is needed
-    assert 'numba' in heavy_imports(['solve', 'crossed_grooves'], engine='compiled')
+    # with the compiled engine asked for, numba is needed, unless the kernels are
+    # prebuilt (core/prebuilt.py: then they load without it)
+    assert 'numba' in heavy_imports(['solve', 'crossed_grooves'], engine='compiled',
+                                    CAGE_PLANNER_PREBUILT='0')
+    if prebuilt.load() is not None:
+        assert heavy_imports(['solve', 'crossed_grooves'], engine='compiled') == []
 
 
 @pytest.mark.parametrize('name', bundled.names())
@@ -125,8 +130,9 @@ def test_pool_workers_start_with_what_they_use():
         finally:
             pool.shutdown(terminate=True)
         """)
-    for name in ('kernels', 'numba', 'rtree', 'scipy', 'trimesh'):
+    for name in ('kernels', 'rtree', 'scipy', 'trimesh'):
         assert f"'{name}'" in out, out
+    assert ("'numba'" in out) == (prebuilt.load() is None), out   # prebuilt: no numba
 
 
 def test_uncached_kernels_are_not_compiled_and_auto_still_hands_over(tmp_path):
@@ -140,7 +146,7 @@ def test_uncached_kernels_are_not_compiled_and_auto_still_hands_over(tmp_path):
         poly = Polyhedron.from_arrays(*bundled.arrays('crossed_grooves'))
         print(loaded, 'cage_planner.core.kernels' in sys.modules,
               search._handoff('auto', CagingGraph(poly)) == search.HANDOFF)
-        """, NUMBA_CACHE_DIR=str(tmp_path))
+        """, NUMBA_CACHE_DIR=str(tmp_path), CAGE_PLANNER_PREBUILT='0')
     assert out == 'False False True'
 
 

@@ -83,6 +83,7 @@ import time
 
 import numpy as np
 
+from . import prebuilt
 from .analysis import _punctures
 from .caging_graph import CagingGraph
 from .caging_sets import (_grasp, assemble_result, CagingResult, Grasp, grasp_to_user,
@@ -1149,7 +1150,8 @@ def _screen_kernels(poly: Polyhedron, engine: str | None, deadline: float | None
         raise ValueError(f'engine must be one of {ENGINES}, got {engine!r}')
     if engine == 'python' or importlib.util.find_spec('numba') is None:
         return None
-    if engine == 'auto' and f'{__package__}.screen_kernels' not in sys.modules:
+    if (engine == 'auto' and f'{__package__}.screen_kernels' not in sys.modules
+            and not prebuilt.load()):   # prebuilt: they load in a millisecond
         nv, ne, nf = poly.n_vertices, poly.n_edges, poly.n_faces
         pairs = nv * nv // 2 + nv * ne + nv * nf + ne * ne // 2
         if pairs < (SCREEN_COMPILED_LOADED_FROM if 'numba' in sys.modules

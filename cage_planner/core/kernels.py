@@ -64,17 +64,31 @@ numba compiles each function once per install into its cache directory
 (``cache=True``): lazily, on the first compiled search, or ahead by
 ``scripts/setup.sh`` (``search.warm_up``). Importing this module imports numba
 (about 0.3 s): :mod:`search` imports it only when the compiled engine runs.
+Unless the entry points are prebuilt (:mod:`prebuilt`: numba's AOT build
+of this source, by ``scripts/setup.sh``): then :data:`PREBUILT` is True,
+numba is not imported, the entry points are the prebuilt ones and every
+other function here loads the JIT module on its first call.
 """
 
 from __future__ import annotations
 
 import math
 
-from llvmlite import ir
-from numba import njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
 import numpy as np
+
+from . import prebuilt as _prebuilt
+
+#: Whether this module's entry points are the prebuilt ones (:mod:`prebuilt`: then
+#: numba is not imported here, and any other function's first call loads the JIT's).
+PREBUILT = _prebuilt.use_prebuilt(globals())
+if PREBUILT:
+    ir = types = cgutils = None
+    njit, intrinsic = _prebuilt.stand_ins('kernels')
+else:
+    from llvmlite import ir
+    from numba import njit, types
+    from numba.core import cgutils
+    from numba.extending import intrinsic
 
 # run()'s status codes: why the loop returned to Python
 DONE, ESCAPED, EXTRA, MINIMUM, LIMIT, YIELD = range(6)
@@ -1433,3 +1447,7 @@ def dummy_push():
     """Arguments of a no-op :func:`push_many` call (to compile it)."""
     return (_heap(8), np.zeros(N_SCALARS, dtype=np.int64), np.full(8, EMPTY, dtype=np.int64),
             np.empty(0, dtype=np.int64), np.empty(0), -1)
+
+
+if PREBUILT:   # last: the Python code above calls them through these names
+    _prebuilt.bind('kernels', globals())

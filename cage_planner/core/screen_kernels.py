@@ -25,8 +25,9 @@ bench/parity.py --grasps):
   so they may round differently from numpy's: they only decide which pairs
   reach the exact test, never its answer.
 
-Importing this module imports numba; :mod:`immobilizing` imports it only
-when the compiled screen runs. Each kernel is compiled once per install
+Importing this module imports numba (unless the screens are prebuilt,
+:mod:`prebuilt`); :mod:`immobilizing` imports it only when the compiled
+screen runs. Each kernel is compiled once per install
 into numba's cache (``cache=True``), ahead by ``scripts/setup.sh``
 (``immobilizing.warm_up_screen``).
 """
@@ -35,10 +36,19 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
 import numpy as np
 
-# the kinds of critical_points (VV, VE, VF, EE), repeated: this module imports no core module
+from . import prebuilt as _prebuilt
+
+#: Whether the screens are the prebuilt ones (:mod:`prebuilt`; numba not imported here).
+PREBUILT = _prebuilt.use_prebuilt(globals())
+if PREBUILT:
+    njit, _ = _prebuilt.stand_ins('screen_kernels')
+else:
+    from numba import njit
+
+# the kinds of critical_points (VV, VE, VF, EE), repeated: this module imports no core
+# module but prebuilt (which imports none)
 VV, VE, VF, EE = 0, 1, 2, 3
 
 #: Summation orders of three products p0, p1, p2: ``(p0 + p1) + p2``,
@@ -459,9 +469,15 @@ def screen_tiles(kind, start, stop, upper, key_base, n, keys, d, ok, low, near, 
 
 
 def is_cached() -> bool:
-    """Tell whether numba's cache holds both screens (numba's own index: a stale one is empty)."""
+    """Tell whether both screens load without compiling: prebuilt, or in numba's cache."""
+    if PREBUILT:
+        return True
     try:
         return all(bool(kernel._cache._cache_file._load_index())
                    for kernel in (screen_tiles, screen_all))
     except Exception:  # noqa: B902  numba internals of another version: do not guess
         return False
+
+
+if PREBUILT:
+    _prebuilt.bind('screen_kernels', globals())

@@ -36,6 +36,7 @@ from typing import Callable
 
 import numpy as np
 
+from . import prebuilt
 from .caging_graph import CagingGraph
 from .exceptions import SearchLimitError
 from .graph_protocol import SearchGraph
@@ -251,8 +252,8 @@ def _handoff(engine: str | None, graph) -> int | None:
         return None
     if not compilable:
         raise TypeError(f'the compiled engine searches a CagingGraph, not {type(graph).__name__}')
-    if engine == 'compiled' or f'{__package__}.kernels' in sys.modules:
-        return 0
+    if engine == 'compiled' or f'{__package__}.kernels' in sys.modules or prebuilt.load():
+        return 0   # (auto: prebuilt kernels load in a millisecond, core/prebuilt.py)
     if importlib.util.find_spec('numba') is None:  # auto: numba is optional; not imported here
         return None
     return HANDOFF
@@ -381,9 +382,10 @@ def load_cached_kernels() -> bool:
     name = f'{__package__}.kernels'
     loaded = name in sys.modules
     from . import kernels
-    try:  # numba's own check: its index for this source (a stale one reads as empty)
-        cached = all(bool(kernel._cache._cache_file._load_index())
-                     for kernel in (kernels.run, kernels.product_nodes))
+    try:  # prebuilt (core/prebuilt.py), or numba's own check: its index for this
+        cached = kernels.PREBUILT or all(   # source (a stale one reads as empty)
+            bool(kernel._cache._cache_file._load_index())
+            for kernel in (kernels.run, kernels.product_nodes))
     except Exception:  # noqa: B902  numba internals of another version: do not guess
         cached = False
     if not cached:

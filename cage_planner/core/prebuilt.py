@@ -1,0 +1,207 @@
+"""
+The compiled kernels built ahead of time: numba's AOT compiler, once per install.
+
+:mod:`kernels` (the search) and :mod:`screen_kernels` (the enumeration's
+screen) are numba code. Compiled just in time they cost every new process
+numba's import and its first compilation context (about 0.35-0.45 s of CPU
+and 90 MB, README, performance) before the first kernel runs, although
+their machine code sits in numba's cache. ``scripts/setup.sh`` therefore
+also builds their entry points into an extension module,
+``_prebuilt_kernels`` (``numba.pycc``: numba's ahead-of-time compiler, the
+same LLVM pipeline and flags as the JIT, no fastmath, for the generic
+x86-64 / aarch64 CPU, so the machine code runs on any machine of the
+architecture and every value is the JIT's bit for bit, parity-tested), and
+the two modules, when it matches their source, bind those entry points to
+it and do not import numba at all: importing it takes under a millisecond.
+
+Which functions: the ones Python calls in a planning process,
+:data:`ENTRY_POINTS` (the search loop and its state's table helpers, the
+neighbourhood products, the two screens), each with the one signature its
+callers pass (read off the JIT dispatchers: :mod:`prebuilt_build`). Every
+other function of the two modules stays callable (the tests call a few):
+its first call loads the JIT module (:func:`jit_twin`), numba and all.
+
+When the module is used: its stamp (:func:`source_stamp`: a hash of both
+sources, numba's and Python's versions and the machine) must equal the one
+written beside it when it was built; else (an edit, an upgrade, a module
+never built) the kernels are numba's JIT as before. ``CAGE_PLANNER_PREBUILT=0``
+turns it off. ``numba.pycc`` has been pending deprecation since numba 0.57;
+numba is pinned (requirements.txt), and without the module nothing but the
+start-up changes.
+
+Build: ``python -m cage_planner.core.prebuilt_build`` (about 30 s; setup.sh runs it).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import importlib.util
+import json
+import os
+from pathlib import Path
+import platform
+import sys
+
+HERE = Path(__file__).resolve().parent
+
+#: The extension module's name, in this package.
+MODULE = '_prebuilt_kernels'
+
+#: The stamp file written beside it: JSON, :func:`source_stamp` of its sources and the
+#: exported signatures (what :func:`entry` checks every call's arguments against).
+STAMP = HERE / f'{MODULE}.stamp'
+
+#: The sources compiled (names in this package).
+SOURCES = ('kernels', 'screen_kernels')
+
+#: Per source module, the functions exported (called from Python in a planning process).
+ENTRY_POINTS = {
+    'kernels': ('run', 'push_many', 'insert_keys', 'insert_polychora', 'regroup',
+                'product_nodes'),
+    'screen_kernels': ('screen_tiles', 'screen_all'),
+}
+
+
+def source_stamp() -> str:
+    """Return the hash the module must carry: both sources, numba's, Python's, the machine."""
+    digest = hashlib.sha256()
+    for name in SOURCES:
+        digest.update((HERE / f'{name}.py').read_bytes())
+    numba_spec = importlib.util.find_spec('numba')
+    version = ''
+    if numba_spec is not None and numba_spec.origin:   # its version file, not an import
+        version_file = Path(numba_spec.origin).with_name('_version.py')
+        version = version_file.read_text() if version_file.exists() else ''
+    digest.update(version.encode())
+    digest.update(f'{sys.version}|{platform.machine()}'.encode())
+    return digest.hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def _stamp() -> dict:
+    return json.loads(STAMP.read_text())
+
+
+@functools.lru_cache(maxsize=None)
+def load():
+    """Return the prebuilt extension module if it is there and matches the sources, else None."""
+    if os.environ.get('CAGE_PLANNER_PREBUILT', '1') == '0':
+        return None
+    try:
+        if _stamp().get('stamp') != source_stamp():
+            return None
+        return importlib.import_module(f'{__package__}.{MODULE}')
+    except (OSError, ImportError, ValueError):
+        return None
+
+
+def entry(module_name: str, name: str):
+    """
+    Return the prebuilt ``name`` of ``module_name``, or None when the kernels are the JIT's.
+
+    Numba's AOT wrappers read an argument as the built signature says
+    without checking it (an int32 array read as int64 runs off its end), so
+    the returned callable checks every argument first (:func:`_checker`:
+    about 0.35 us an array) and passes a call that does not match to the JIT
+    function instead, which compiles for it: a caller never depends on the
+    built types.
+    """
+    module = load()
+    if module is None:
+        return None
+    exported = f'{module_name}__{name}'
+    compiled = getattr(module, exported)
+    fits = _checker(['tuple', _stamp()['signatures'][exported]])
+
+    def call(*args):
+        if fits(args):
+            return compiled(*args)
+        FALLBACKS[exported] = FALLBACKS.get(exported, 0) + 1
+        return getattr(jit_twin(module_name), name)(*args)
+    call.__name__ = call.__qualname__ = name
+    call.__doc__ = f'{module_name}.{name}, prebuilt (cage_planner.core.prebuilt)'
+    call.prebuilt = compiled
+    return call
+
+
+#: Calls of a prebuilt entry point that went to the JIT (their arguments did not fit), by name.
+FALLBACKS: dict[str, int] = {}
+
+
+def _checker(spec: list):
+    """Return ``fits(value) -> bool``: whether a value is an argument of the type ``spec``."""
+    import numpy as np
+    kind = spec[0]
+    if kind == 'array':
+        dtype, ndim, layout, mutable, aligned = np.dtype(spec[1]), spec[2], spec[3], *spec[4:]
+
+        def fits(a):
+            if type(a) is not np.ndarray or a.dtype != dtype or a.ndim != ndim:
+                return False
+            flags = a.flags
+            return ((layout != 'C' or flags.c_contiguous) and (layout != 'F' or flags.f_contiguous)
+                    and (flags.writeable or not mutable) and (flags.aligned or not aligned))
+        return fits
+    if kind == 'tuple':
+        members = [_checker(member) for member in spec[1]]
+
+        def fits(t):
+            return (isinstance(t, tuple) and len(t) == len(members)
+                    and all(check(value) for check, value in zip(members, t)))
+        return fits
+    kinds = {'bool': (bool, np.bool_), 'int': (int, np.integer),
+             'float': (float, int, np.floating, np.integer)}[kind]
+    if kind == 'int':
+        return lambda v: isinstance(v, kinds) and not isinstance(v, (bool, np.bool_))
+    return lambda v: isinstance(v, kinds)
+
+
+@functools.lru_cache(maxsize=None)
+def jit_twin(module_name: str):
+    """
+    Return ``module_name`` executed with numba's JIT (a second module of the same source).
+
+    What a prebuilt module's functions outside :data:`ENTRY_POINTS` call on
+    first use; numba's cache is keyed on the source file, so its compiled
+    functions are the ones the JIT module would load.
+    """
+    name = f'{__package__}._jit_{module_name}'
+    spec = importlib.util.spec_from_file_location(name, HERE / f'{module_name}.py')
+    module = importlib.util.module_from_spec(spec)
+    module.__dict__['_FORCE_JIT'] = True
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+class LazyJit:
+    """Stand-in for a numba function of a prebuilt module: the first call loads the JIT twin."""
+
+    def __init__(self, module_name: str, function):
+        self.module_name, self.py_func = module_name, function
+        functools.update_wrapper(self, function)
+
+    def __call__(self, *args):
+        return getattr(jit_twin(self.module_name), self.py_func.__name__)(*args)
+
+
+def stand_ins(module_name: str):
+    """Return ``(njit, intrinsic)`` stand-ins for a module bound to the prebuilt kernels."""
+    def njit(*args, **options):
+        if args and callable(args[0]):
+            return LazyJit(module_name, args[0])
+        return lambda function: LazyJit(module_name, function)
+    return njit, njit
+
+
+def use_prebuilt(namespace: dict) -> bool:
+    """Whether the module executing ``namespace`` binds the prebuilt kernels (not a JIT twin)."""
+    return not namespace.get('_FORCE_JIT') and load() is not None
+
+
+def bind(module_name: str, namespace: dict) -> None:
+    """Point ``module_name``'s entry points (in its ``namespace``) at the prebuilt ones."""
+    for name in ENTRY_POINTS[module_name]:
+        namespace[name] = entry(module_name, name)
