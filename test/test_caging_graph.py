@@ -206,7 +206,10 @@ def test_products_run_compiled_only_where_the_engine_does(monkeypatch):
     assert caging_graph._compiled_products() is None
     monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'auto')
     monkeypatch.delitem(sys.modules, 'cage_planner.core.kernels', raising=False)
-    assert caging_graph._compiled_products() is None   # a plain request: no numba import
+    prebuilt = caging_graph.prebuilt.load() is not None   # then no numba import either
+    assert (caging_graph._compiled_products() is not None) == prebuilt   # a plain request
+    monkeypatch.setattr(caging_graph.prebuilt, 'load', lambda: None)
+    assert caging_graph._compiled_products() is None   # numba's JIT: not imported for it
     pytest.importorskip('numba', reason='numba is not installed')
     monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'compiled')
     assert caging_graph._compiled_products().__name__ == 'cage_planner.core.kernels'

@@ -50,6 +50,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import prebuilt
 from .critical_points import (CLOSED_FORMS, dot, edge_parameter, edge_parameters, EdgeData,
                               EE, evaluate_pairs, face_height, FaceData, NODE_TYPE_NAMES, VE,
                               VF, VV)
@@ -555,11 +556,12 @@ def _compiled_products():
     As the search chooses its engine (``search._handoff``):
     ``CAGE_PLANNER_ENGINE=python`` never, ``compiled`` always, and ``auto``
     (the default) once the compiled search's kernels are loaded (a worker
-    that preloaded them, an enumeration, a long search), so a plain request
-    never waits for numba's import here.
+    that preloaded them, an enumeration, a long search) or prebuilt (they
+    load in a millisecond, :mod:`prebuilt`), so a plain request never waits
+    for numba's import here.
     """
     engine = os.environ.get('CAGE_PLANNER_ENGINE', 'auto')
-    loaded = f'{__package__}.kernels' in sys.modules
+    loaded = f'{__package__}.kernels' in sys.modules or prebuilt.load() is not None
     if engine == 'python' or (engine != 'compiled' and not loaded):
         return None
     from . import kernels

@@ -242,8 +242,8 @@ def find_immobilizing_grasps(poly: Polyhedron, max_results: int | None = None, *
     try:
         keys, openings = screen_minima(poly, graph, chunk, deadline, prune, check=check)
         stats['screened'] = len(keys)
-        if fast and 'numba' in sys.modules:   # cheap now: the plateau tests' and the
-            _load_compiled_engine(len(keys))  # classification's neighbourhoods compiled too
+        if fast and ('numba' in sys.modules or prebuilt.load()):   # cheap now: the plateau
+            _load_compiled_engine(len(keys))   # tests' and classification's products compiled
         minima, covered = [], set()
         ordered = sorted(zip(keys.tolist(), openings.tolist()), key=lambda kv: kv[1])
         for index, (key, level) in enumerate(ordered):
@@ -636,7 +636,9 @@ def _load_compiled_engine(searches: int) -> None:
     of the plateau tests and the classification are then evaluated by the
     compiled product kernel too (the same values, test_caging_graph).
     """
-    if searches < COMPILED_FROM or os.environ.get('CAGE_PLANNER_ENGINE', 'auto') != 'auto':
+    if os.environ.get('CAGE_PLANNER_ENGINE', 'auto') != 'auto':
+        return
+    if searches < COMPILED_FROM and not prebuilt.load():   # prebuilt: no loading cost
         return
     if importlib.util.find_spec('numba') is None:
         return
