@@ -8,9 +8,9 @@ and 90 MB, README, performance) before the first kernel runs, although
 their machine code sits in numba's cache. ``scripts/setup.sh`` therefore
 also builds their entry points into an extension module,
 ``_prebuilt_kernels`` (``numba.pycc``: numba's ahead-of-time compiler, the
-same LLVM pipeline and flags as the JIT, no fastmath, for the generic
-x86-64 / aarch64 CPU, so the machine code runs on any machine of the
-architecture and every value is the JIT's bit for bit, parity-tested), and
+same LLVM pipeline and flags as the JIT, no fastmath, so every value is the
+JIT's bit for bit, parity-tested; for the host CPU as the JIT compiles,
+where its flags are known, :func:`cpu_flags`, else the generic one), and
 the two modules, when it matches their source, bind those entry points to
 it and do not import numba at all: importing it takes under a millisecond.
 
@@ -22,7 +22,8 @@ other function of the two modules stays callable (the tests call a few):
 its first call loads the JIT module (:func:`jit_twin`), numba and all.
 
 When the module is used: its stamp (:func:`source_stamp`: a hash of both
-sources, numba's and Python's versions and the machine) must equal the one
+sources, numba's and Python's versions, the machine and its CPU's flags)
+must equal the one
 written beside it when it was built; else (an edit, an upgrade, a module
 never built) the kernels are numba's JIT as before. ``CAGE_PLANNER_PREBUILT=0``
 turns it off. ``numba.pycc`` has been pending deprecation since numba 0.57;
@@ -46,15 +47,19 @@ import sys
 
 HERE = Path(__file__).resolve().parent
 
-#: The extension module's name, in this package.
-MODULE = '_prebuilt_kernels'
+#: Per source module (in this package), the extension module built from it and whether
+#: its entry points need numba's runtime (NRT: they allocate arrays; the screens do
+#: not, and compiled with it their array views cost reference counts, a quarter of
+#: their time: the JIT's ``_nrt=False``, which numba.pycc does not read).
+MODULES = {'kernels': ('_prebuilt_kernels', True),
+           'screen_kernels': ('_prebuilt_screens', False)}
 
-#: The stamp file written beside it: JSON, :func:`source_stamp` of its sources and the
+#: The stamp file written beside them: JSON, :func:`source_stamp` of the sources and the
 #: exported signatures (what :func:`entry` checks every call's arguments against).
-STAMP = HERE / f'{MODULE}.stamp'
+STAMP = HERE / '_prebuilt_kernels.stamp'
 
 #: The sources compiled (names in this package).
-SOURCES = ('kernels', 'screen_kernels')
+SOURCES = tuple(MODULES)
 
 #: Per source module, the functions exported (called from Python in a planning process).
 ENTRY_POINTS = {
@@ -64,8 +69,27 @@ ENTRY_POINTS = {
 }
 
 
+def cpu_flags() -> str:
+    """
+    Return this CPU's instruction-set flags (Linux ``/proc/cpuinfo``), or '' where unknown.
+
+    The module is compiled for the host CPU where they are known (the
+    screens' lanes then get its vector instructions), so the stamp carries
+    them: on another CPU (an image moved to another machine) the module is
+    not used, and numba's JIT compiles for that one instead.
+    """
+    try:
+        with open('/proc/cpuinfo') as info:
+            for line in info:
+                if line.startswith(('flags', 'Features')):
+                    return ' '.join(sorted(line.partition(':')[2].split()))
+    except OSError:
+        pass
+    return ''
+
+
 def source_stamp() -> str:
-    """Return the hash the module must carry: both sources, numba's, Python's, the machine."""
+    """Return the hash the module must carry: both sources, numba's, Python's, the CPU."""
     digest = hashlib.sha256()
     for name in SOURCES:
         digest.update((HERE / f'{name}.py').read_bytes())
@@ -75,7 +99,7 @@ def source_stamp() -> str:
         version_file = Path(numba_spec.origin).with_name('_version.py')
         version = version_file.read_text() if version_file.exists() else ''
     digest.update(version.encode())
-    digest.update(f'{sys.version}|{platform.machine()}'.encode())
+    digest.update(f'{sys.version}|{platform.machine()}|{cpu_flags()}'.encode())
     return digest.hexdigest()
 
 
@@ -85,14 +109,15 @@ def _stamp() -> dict:
 
 
 @functools.lru_cache(maxsize=None)
-def load():
-    """Return the prebuilt extension module if it is there and matches the sources, else None."""
+def load() -> dict | None:
+    """Return ``{source module: its prebuilt extension module}`` if built for these sources."""
     if os.environ.get('CAGE_PLANNER_PREBUILT', '1') == '0':
         return None
     try:
         if _stamp().get('stamp') != source_stamp():
             return None
-        return importlib.import_module(f'{__package__}.{MODULE}')
+        return {source: importlib.import_module(f'{__package__}.{name}')
+                for source, (name, _) in MODULES.items()}
     except (OSError, ImportError, ValueError):
         return None
 
@@ -108,11 +133,11 @@ def entry(module_name: str, name: str):
     function instead, which compiles for it: a caller never depends on the
     built types.
     """
-    module = load()
-    if module is None:
+    modules = load()
+    if modules is None:
         return None
     exported = f'{module_name}__{name}'
-    compiled = getattr(module, exported)
+    compiled = getattr(modules[module_name], exported)
     fits = _checker(['tuple', _stamp()['signatures'][exported]])
 
     def call(*args):

@@ -19,7 +19,7 @@ from pathlib import Path
 import sys
 
 from . import prebuilt
-from .prebuilt import ENTRY_POINTS, HERE, MODULE, source_stamp, STAMP
+from .prebuilt import ENTRY_POINTS, HERE, MODULES, source_stamp, STAMP
 
 
 def _spec(numba_type) -> list:
@@ -53,8 +53,8 @@ def _exercise() -> None:
     kernels.regroup(table, 128)
 
 
-def build(verbose: bool = False) -> Path:
-    """Compile :data:`ENTRY_POINTS` into the extension module and stamp it; return its path."""
+def build(verbose: bool = False) -> list[Path]:
+    """Compile :data:`ENTRY_POINTS` into the extension modules, stamp them; return their paths."""
     import shutil
     import tempfile
     import warnings
@@ -64,10 +64,15 @@ def build(verbose: bool = False) -> Path:
         warnings.simplefilter('ignore')   # numba.pycc's pending deprecation
         from numba.pycc import CC
     _exercise()
-    cc = CC(MODULE)
-    cc.verbose = verbose
-    signatures = {}
+    signatures, compilers = {}, []
     for module_name, names in ENTRY_POINTS.items():
+        extension, nrt = MODULES[module_name]
+        cc = CC(extension)
+        cc.verbose = verbose
+        cc.use_nrt = nrt
+        if prebuilt.cpu_flags():   # the stamp carries them: the host's code runs here only
+            cc.target_cpu = 'host'
+        compilers.append((extension, cc))
         module = importlib.import_module(f'{__package__}.{module_name}')
         for name in names:
             dispatcher = getattr(module, name)
@@ -79,15 +84,17 @@ def build(verbose: bool = False) -> Path:
             cc.export(f'{module_name}__{name}', result(*signature))(dispatcher.py_func)
             signatures[f'{module_name}__{name}'] = [_spec(arg) for arg in signature]
     stamp = source_stamp()
+    STAMP.unlink(missing_ok=True)   # never a new stamp beside an old module
+    targets = []
     with tempfile.TemporaryDirectory() as tmp:
-        cc.output_dir = tmp
-        cc.compile()
-        built = next(Path(tmp).glob(f'{MODULE}*'))
-        target = HERE / built.name
-        STAMP.unlink(missing_ok=True)   # never a new stamp beside an old module
-        shutil.move(str(built), target)
+        for extension, cc in compilers:
+            cc.output_dir = tmp
+            cc.compile()
+            built = next(Path(tmp).glob(f'{extension}.*'))
+            targets.append(HERE / built.name)
+            shutil.move(str(built), targets[-1])
     STAMP.write_text(json.dumps({'stamp': stamp, 'signatures': signatures}, indent=1) + '\n')
-    return target
+    return targets
 
 
 if __name__ == '__main__':
