@@ -1023,13 +1023,19 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         Faces at each feature (``Polyhedron.incident_faces`` order), CSR.
     extra_keys : (e,) int64
         Sorted keys of the nodes with tunnel edges (EXTRA returns there).
-    geo : (4,) float
-        ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level (metres).
-    cfg : (10,) int64
+    geo : (5,) float
+        ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level,
+        the start's opening (metres).
+    cfg : (12,) int64
         n_features, n_faces, n_vertices, n_edges, look-ahead (0: the default
         schedule), max_steps (-1: none), yield_every (0: never), whether an
         ``at_minimum`` hook is set (0 or 1), the most polychora at a node,
-        the most candidate pairs on one polychoron.
+        the most candidate pairs on one polychoron; the start node (-1:
+        none), whether to empty the tables first (0 or 1). With a start,
+        the call first empties the state if asked (``st``, the seen set, the
+        polychoron table: a state taken back from an earlier search) and
+        pushes it, as the Python loop pushes v0 (counter 0, no parent), then
+        sets ``cfg[10]`` to -1, so the search's later calls resume.
     h : tuple of arrays
         The open list: d, counter, key, parent, covered (2 spare slots at the end).
     st : (N_SCALARS,) int64
@@ -1070,6 +1076,13 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     polygons = len(fptr) > 1
     keys = np.empty(max(48, cfg[9]), dtype=np.int64)
     values = np.empty(max(48, cfg[9]))
+    if cfg[10] >= 0:   # a search's first call, from its start (search._compiled_search)
+        if cfg[11]:
+            st[:] = 0
+            seen[:] = EMPTY
+            ptab[:] = EMPTY
+        push(h, st, seen, cfg[10], geo[4], -1)
+        cfg[10] = -1
     pops = 0
     status = DONE
     while True:
@@ -1305,7 +1318,7 @@ class LoopState:
                   np.empty(1024))
 
     @classmethod
-    def take(cls, graph) -> 'LoopState':
+    def take(cls, graph, clear: bool = True) -> 'LoopState':
         """
         Return a state for one search of ``graph``: its spare one, emptied, or a new one.
 
@@ -1313,12 +1326,14 @@ class LoopState:
         25 pops each on a 5k-face scan); building the state's tables for each
         cost more than some of the searches. A state is handed back with
         :meth:`give_back`; two searches of one graph at a time each get their
-        own (the take is one atomic ``dict.pop``).
+        own (the take is one atomic ``dict.pop``). ``clear=False``: the
+        spare is not emptied here (the loop's first call empties it, :func:`run`).
         """
         state = vars(graph).pop('_spare_loop_state', None)
         if state is None:
             return cls(graph)
-        state.clear()
+        if clear:
+            state.clear()
         return state
 
     def give_back(self, graph) -> None:

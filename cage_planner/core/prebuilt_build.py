@@ -45,8 +45,9 @@ def _exercise() -> None:
     from . import kernels
     from .immobilizing import warm_up_screen
     from .search import warm_up
-    warm_up()          # run, push_many, product_nodes
+    warm_up()          # run, product_nodes
     warm_up_screen()   # screen_tiles, screen_all
+    kernels.push_many(*kernels.dummy_push())   # as LoopState.push calls it (the hooks)
     table = np.full(2 * 64, kernels.EMPTY, dtype=np.int64)
     kernels.insert_keys(table, np.arange(5, dtype=np.int64))
     kernels.insert_polychora(table, np.arange(5, dtype=np.int64), kernels.PUSHED)

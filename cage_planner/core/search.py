@@ -271,11 +271,9 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
     nodes_evaluated)``.
     """
     from . import kernels
-    state = kernels.LoopState.take(graph)
-    if len(python_state) == 2:
-        start, start_d = python_state
-        state.push([start], [start_d], -1)
-    else:
+    start, start_d = python_state if len(python_state) == 2 else (-1, 0.0)
+    state = kernels.LoopState.take(graph, clear=start < 0)   # else emptied by run, which
+    if start < 0:                                            # pushes v0 first (its cfg)
         open_list, seen, counter, batcher, closed = python_state
         state.load(open_list, seen, counter, batcher.pushed, batcher.evaluated, closed)
     poly, st = graph.poly, state.st
@@ -285,8 +283,9 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     -1 if max_steps is None else max_steps,
                     0 if deadline is None and progress is None else YIELD_EVERY,
                     at_minimum is not None,
-                    state.per_node, state.max_pairs], dtype=np.int64)
-    geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below])
+                    state.per_node, state.max_pairs, start, 1], dtype=np.int64)
+    geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below,
+                    start_d])
     quiet = getattr(at_minimum, 'quiet', None)
     quiet = _NO_NODES if quiet is None else quiet
     reported, peak = 0, 0.0  # for progress: pops already scanned for their largest opening
