@@ -176,9 +176,15 @@ log "compiling the search and screen kernels (numba, cached) ..."
 "$PY" -c 'from cage_planner.core.search import warm_up; warm_up()
 from cage_planner.core.immobilizing import warm_up_screen; warm_up_screen()' \
     || die "the compiled kernels do not build (numba); the Python engine still works"
-log "building the kernels ahead of time (numba.pycc: no numba import at run time) ..."
-"$PY" -m cage_planner.core.prebuilt_build > "$VENV/setup-prebuilt.log" 2>&1 \
-    || fail_with_log "the prebuilt kernels' build (core/prebuilt_build.py)" "$VENV/setup-prebuilt.log"
+if [[ "$FORCE" != 1 ]] && env -u CAGE_PLANNER_PREBUILT "$PY" -c \
+        'from cage_planner.core import prebuilt; raise SystemExit(prebuilt.load() is None)'; then
+    log "prebuilt kernels up to date (their stamp matches the sources)"
+else
+    log "building the kernels ahead of time (numba.pycc: no numba import at run time) ..."
+    "$PY" -m cage_planner.core.prebuilt_build > "$VENV/setup-prebuilt.log" 2>&1 \
+        || fail_with_log "the prebuilt kernels' build (core/prebuilt_build.py)" \
+            "$VENV/setup-prebuilt.log"
+fi
 
 # --- 6. the package's bytecode ------------------------------------------------
 # An editable install is imported from the source tree, whose .pyc files Python

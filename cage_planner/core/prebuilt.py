@@ -6,13 +6,15 @@ screen) are numba code. Compiled just in time they cost every new process
 numba's import and its first compilation context (about 0.35-0.45 s of CPU
 and 90 MB, README, performance) before the first kernel runs, although
 their machine code sits in numba's cache. ``scripts/setup.sh`` therefore
-also builds their entry points into an extension module,
-``_prebuilt_kernels`` (``numba.pycc``: numba's ahead-of-time compiler, the
+also builds their entry points into two extension modules,
+``_prebuilt_kernels`` and ``_prebuilt_screens`` (:data:`MODULES`;
+``numba.pycc``: numba's ahead-of-time compiler, the
 same LLVM pipeline and flags as the JIT, no fastmath, so every value is the
 JIT's bit for bit, parity-tested; for the host CPU as the JIT compiles,
 where its flags are known, :func:`cpu_flags`, else the generic one), and
-the two modules, when it matches their source, bind those entry points to
-it and do not import numba at all: importing it takes under a millisecond.
+the two source modules, when the build matches them, bind those entry
+points and do not import numba at all: loading the build takes about a
+millisecond.
 
 Which functions: the ones Python calls in a planning process,
 :data:`ENTRY_POINTS` (the search loop and its state's table helpers, the
@@ -21,14 +23,13 @@ callers pass (read off the JIT dispatchers: :mod:`prebuilt_build`). Every
 other function of the two modules stays callable (the tests call a few):
 its first call loads the JIT module (:func:`jit_twin`), numba and all.
 
-When the module is used: its stamp (:func:`source_stamp`: a hash of both
+When the build is used: its stamp (:func:`source_stamp`: a hash of both
 sources, numba's and Python's versions, the machine and its CPU's flags)
-must equal the one
-written beside it when it was built; else (an edit, an upgrade, a module
-never built) the kernels are numba's JIT as before. ``CAGE_PLANNER_PREBUILT=0``
-turns it off. ``numba.pycc`` has been pending deprecation since numba 0.57;
-numba is pinned (requirements.txt), and without the module nothing but the
-start-up changes.
+must equal the one written beside it when it was built; else (an edit, an
+upgrade, another CPU, a build never made) the kernels are numba's JIT as
+before. ``CAGE_PLANNER_PREBUILT=0`` turns it off. ``numba.pycc`` has been
+pending deprecation since numba 0.57; numba is pinned (requirements.txt),
+and without the build nothing but the start-up changes.
 
 Build: ``python -m cage_planner.core.prebuilt_build`` (about 30 s; setup.sh runs it).
 """
@@ -36,13 +37,10 @@ Build: ``python -m cage_planner.core.prebuilt_build`` (about 30 s; setup.sh runs
 from __future__ import annotations
 
 import functools
-import hashlib
 import importlib
 import importlib.util
-import json
 import os
 from pathlib import Path
-import platform
 import sys
 
 HERE = Path(__file__).resolve().parent
@@ -90,6 +88,8 @@ def cpu_flags() -> str:
 
 def source_stamp() -> str:
     """Return the hash the module must carry: both sources, numba's, Python's, the CPU."""
+    import hashlib   # (here: a request that never asks for the kernels does not import it)
+    import platform
     digest = hashlib.sha256()
     for name in SOURCES:
         digest.update((HERE / f'{name}.py').read_bytes())
@@ -105,6 +105,7 @@ def source_stamp() -> str:
 
 @functools.lru_cache(maxsize=None)
 def _stamp() -> dict:
+    import json
     return json.loads(STAMP.read_text())
 
 

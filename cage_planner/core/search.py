@@ -17,10 +17,11 @@ openings, parents, counts; test/test_engines.py): this module's Python
 code, the reference, and the compiled loop of :mod:`kernels` (numba) on a
 :class:`~caging_graph.CagingGraph`. ``engine`` (or the environment variable
 ``CAGE_PLANNER_ENGINE``) picks one: ``'python'``, ``'compiled'``, or
-``'auto'`` (the default), which runs the compiled loop from the start once
-the kernels are loaded in the process, and otherwise starts in Python and
-hands its state over after :data:`HANDOFF` pops, so a short search never
-pays numba's import (README, performance).
+``'auto'`` (the default), which runs the compiled loop from the start when
+the kernels are prebuilt (:mod:`prebuilt`: no numba import) or loaded in
+the process, and otherwise starts in Python and hands its state over after
+:data:`HANDOFF` pops, so a short search never pays numba's import (README,
+performance).
 """
 
 from __future__ import annotations
