@@ -1,8 +1,9 @@
 """
 The kernels built ahead of time (core/prebuilt.py): used only when they match, the JIT's answers.
 
-``scripts/setup.sh`` builds the module, so these tests need it (they skip,
-saying why, where it was never built, e.g. a bare checkout run by hand).
+``scripts/setup.sh`` builds the modules, and the test command runs it
+first, so these tests fail where the build is missing or stale (they skip
+only with ``CAGE_PLANNER_PREBUILT=0``).
 Their answers must be the JIT kernels' bit for bit: a search, an
 enumeration (the screen and thousands of short searches) and a polygon-face
 request are run with the prebuilt kernels in this process and with numba's
@@ -23,9 +24,16 @@ from cage_planner.core import prebuilt
 
 ROOT = Path(__file__).resolve().parents[1]
 
-pytestmark = pytest.mark.skipif(
-    prebuilt.load() is None,
-    reason='no prebuilt kernels for these sources (scripts/setup.sh builds them), or turned off')
+pytestmark = pytest.mark.skipif(os.environ.get('CAGE_PLANNER_PREBUILT') == '0',
+                                reason='the prebuilt kernels are turned off')
+
+
+@pytest.fixture(autouse=True)
+def built():
+    # scripts/test.sh runs scripts/setup.sh first, which builds them or fails: a
+    # missing or stale build here is a failure, not a skip
+    assert prebuilt.load() is not None, \
+        'no prebuilt kernels for these sources: run scripts/setup.sh (it builds them)'
 
 #: Run in a fresh interpreter: a request, an enumeration, a polygon-face request, as JSON.
 ANSWERS = textwrap.dedent("""
