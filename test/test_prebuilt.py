@@ -80,7 +80,8 @@ def test_prebuilt_kernels_give_the_jit_answers_without_numba():
     assert (fast.pop('prebuilt'), fast.pop('numba'), fast.pop('fallbacks')) == (True, False, {})
     jit.pop('fallbacks')
     assert (jit.pop('prebuilt'), jit.pop('numba')) == (False, True)
-    assert fast['stats']['searched'] > 20 and fast['grasps']   # many short searches
+    # the blob's enumeration runs 26 short searches (its stats): more than a handful
+    assert fast['stats']['searched'] > 20 and fast['grasps']
     assert fast == jit
 
 
@@ -118,9 +119,9 @@ def test_an_argument_of_another_type_goes_to_the_jit():
     strided = np.repeat(table, 2)[::2]
     frozen = table.copy()
     frozen.setflags(write=False)
+    fits = prebuilt._checker(['tuple', json.loads(prebuilt.STAMP.read_text())
+                              ['signatures']['kernels__regroup']])
     for other in (table.astype(np.int32), strided, frozen, table.reshape(2, 8)):
-        fits = prebuilt._checker(['tuple', json.loads(prebuilt.STAMP.read_text())
-                                  ['signatures']['kernels__regroup']])
         assert not fits((other, 16))
     assert fits((table, 16)) and fits((table, np.int64(16))) and not fits((table, 16.0))
     assert kernels.regroup(table.astype(np.int32), 16).tolist() == wide.tolist()

@@ -227,9 +227,10 @@ class CagingGraph:
         split by kind as :meth:`_split` splits them. An enumeration's plateau
         tests read a few thousand stars.
         """
-        todo = np.unique(np.asarray([f for f in fids if f not in self._stars], dtype=np.int64))
-        if len(todo) < 2:
+        missing = [f for f in fids if f not in self._stars]
+        if len(missing) < 2:   # (a single node's query: its stars are usually known)
             return
+        todo = np.unique(np.asarray(missing, dtype=np.int64))
         poly, n = self.poly, self.n_features
         nv, nve = poly.n_vertices, poly.n_vertices + poly.n_edges
         ptr, faces = self.incidence()

@@ -83,7 +83,7 @@ from . import prebuilt as _prebuilt
 PREBUILT = _prebuilt.use_prebuilt(globals())
 if PREBUILT:
     ir = types = cgutils = None
-    njit, intrinsic = _prebuilt.stand_ins('kernels')
+    njit = intrinsic = _prebuilt.stand_in('kernels')
 else:
     from llvmlite import ir
     from numba import njit, types

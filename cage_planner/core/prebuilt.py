@@ -213,13 +213,13 @@ class LazyJit:
         return getattr(jit_twin(self.module_name), self.py_func.__name__)(*args)
 
 
-def stand_ins(module_name: str):
-    """Return ``(njit, intrinsic)`` stand-ins for a module bound to the prebuilt kernels."""
-    def njit(*args, **options):
+def stand_in(module_name: str):
+    """Return the stand-in of numba's ``njit`` and ``intrinsic`` for a module bound here."""
+    def decorator(*args, **options):
         if args and callable(args[0]):
             return LazyJit(module_name, args[0])
         return lambda function: LazyJit(module_name, function)
-    return njit, njit
+    return decorator
 
 
 def use_prebuilt(namespace: dict) -> bool:

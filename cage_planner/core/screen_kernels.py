@@ -43,7 +43,7 @@ from . import prebuilt as _prebuilt
 #: Whether the screens are the prebuilt ones (:mod:`prebuilt`; numba not imported here).
 PREBUILT = _prebuilt.use_prebuilt(globals())
 if PREBUILT:
-    njit, _ = _prebuilt.stand_ins('screen_kernels')
+    njit = _prebuilt.stand_in('screen_kernels')
 else:
     from numba import njit
 
