@@ -139,12 +139,17 @@ def test_a_graphs_searches_share_one_state(keep_slots, monkeypatch):
         assert spare is None   # the dumbbell's searches outgrow 64 slots: none kept
 
 
-@pytest.mark.parametrize('lows', [1, 1 << 12], ids=['colliding', 'default'])
-def test_lowest_neighbour_memo_in_any_size(lows, monkeypatch):
+@pytest.mark.parametrize('lows, until', [(1, 1 << 10), (1 << 12, 1 << 10), (1 << 12, 0)],
+                         ids=['colliding', 'default', 'unseen-only'])
+def test_lowest_neighbour_memo_in_any_size(lows, until, monkeypatch):
     # the memo of polychora's two lowest openings (LoopState.LOWS slots): one
     # slot (every polychoron evicts the last) or the default, kept over a
-    # graph's searches; the Python engine's traces each time
+    # graph's searches, filled at every step or (LOWS_UNTIL 0, as a long
+    # search after its first steps) only at the steps without a lower parent,
+    # the others pushing their unseen nodes only; the Python engine's traces
+    # each time
     monkeypatch.setattr(kernels.LoopState, 'LOWS', lows)
+    monkeypatch.setattr(kernels.LoopState, 'LOWS_UNTIL', until)
     for name in ('dimpled_dumbbell', 'crossed_grooves_perturbed', 'pit_bracket'):
         vertices, faces, grasp = CASES[name]
         for merge in (True, False):
@@ -273,6 +278,74 @@ def test_sorted_unique_sorts_and_drops_repeats_in_place_or_by_argsort(count):
     assert d[start:start + m].tolist() == (want * 0.5 + 0.25).tolist()
     assert keys[:start].tolist() == before_keys[:start].tolist()   # outside: untouched
     assert d[:start].tolist() == before_d[:start].tolist()
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_lows_of_unsorted_repeated_candidates_are_those_of_the_sorted_unique(seed):
+    # _remember_lows reads a polychoron's candidates as the closed forms give them
+    # (unsorted, a pair met twice repeated, with the same opening); the lowest
+    # opening other than node v's must be the one of the sorted unique keys, for
+    # every v, ties for the lowest included (seeds 2, 3: few distinct openings)
+    rng = np.random.default_rng(seed)
+    jit = jit_twin('kernels')
+    for _ in range(200):
+        distinct = rng.choice(50, size=rng.integers(1, 12), replace=False).astype(np.int64)
+        opening = dict(zip(distinct.tolist(), rng.integers(0, 3 if seed >= 2 else 1000,
+                                                           len(distinct)) * 0.125))
+        keys = rng.choice(distinct, size=rng.integers(len(distinct), 3 * len(distinct)))
+        keys = np.concatenate([distinct, keys]).astype(np.int64)
+        rng.shuffle(keys)
+        values = np.array([opening[k] for k in keys.tolist()])
+        lows_key = np.full((4, 2), kernels.EMPTY, dtype=np.int64)
+        lows_d = np.empty((4, 2))
+        jit._remember_lows(lows_key, lows_d, 7, keys, values, len(keys))
+        slot = jit._low_slot(lows_key, 7)
+        assert lows_key[slot, 0] == 7
+        for v in distinct.tolist() + [99]:
+            others = [opening[k] for k in opening if k != v]
+            got = lows_d[slot, 1] if lows_key[slot, 1] == v else lows_d[slot, 0]
+            assert got == (min(others) if others else np.inf)
+
+
+def test_compiled_triangle_closed_forms_are_the_numpy_ones():
+    # every polychoron of a triangle-model mesh: polychoron_nodes (the loop's
+    # _triangle_candidates, sorted and unique) against the numpy closed forms
+    vertices, faces, _ = CASES['dimpled_dumbbell_perturbed']
+    poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=False)
+    assert poly.is_triangulated
+    graph = CagingGraph(poly)
+    tables = graph.face_tables()
+    floats = np.ascontiguousarray(tables.floats, dtype=np.float64)
+    ints = np.ascontiguousarray(tables.ints, dtype=np.int64)
+    keys, d = np.empty(42, dtype=np.int64), np.empty(42)
+    nf = poly.n_faces
+    rng = np.random.default_rng(5)
+    pairs = sorted({(int(i), int(j)) for i, j in np.sort(rng.integers(0, nf, (3000, 2)), 1)}
+                   | {(i, i) for i in range(0, nf, 7)})
+    ids = [i * nf + j for i, j in pairs]
+    expected = graph.polychoron_node_lists(ids)
+    for pid, (expected_keys, expected_d) in zip(ids, expected):
+        m = kernels.polychoron_nodes(pid, nf, poly.n_features, floats, ints, poly.tol.interior,
+                                     poly.tol.parallel ** 2, keys, d)
+        assert keys[:m].tolist() == expected_keys
+        assert d[:m].tobytes() == np.array(expected_d).tobytes()
+
+
+@pytest.mark.parametrize('size', [8, 1000, 70_000])
+def test_heap_children_share_a_cache_line_and_growth_keeps_the_entries(size):
+    # record 1 starts a 64-byte line (so do 2k + 1 for every k): the two
+    # children a sift step compares are one line; _heap_grown keeps them so
+    jit = jit_twin('kernels')
+    rec, rd = kernels._heap(size)
+    assert rec.shape == (size + 2, 4) and rd.base is not None
+    assert (rec.ctypes.data + 32) % 64 == 0 and rec.flags.c_contiguous
+    rec[:size] = np.arange(4 * size).reshape(size, 4)
+    rd[:size, 0] = np.arange(size) * 0.5
+    for _ in range(3):
+        rec, rd = jit._heap_grown((rec, rd), size)
+        assert (rec.ctypes.data + 32) % 64 == 0 and rec.flags.c_contiguous
+        assert rec[:size, 1:].tolist() == np.arange(4 * size).reshape(size, 4)[:, 1:].tolist()
+        assert rd[:size, 0].tolist() == (np.arange(size) * 0.5).tolist()
 
 
 def test_prefetch_changes_nothing_even_past_the_end():

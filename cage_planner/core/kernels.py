@@ -194,9 +194,22 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
     """
     Write the nodes on polychoron ``pid``'s boundary into ``keys``, ``d``; return their number.
 
+    :func:`_triangle_candidates`, sorted by key and unique (as
+    ``CagingGraph._polychoron_nodes`` gives them); the arguments are theirs.
+    """
+    c = _triangle_candidates(pid, nf, n, floats, ints, interior, parallel2, keys, d)
+    return _insertion_unique(keys, d, 0, c)
+
+
+@njit(cache=True, _nrt=False)
+def _triangle_candidates(pid, nf, n, floats, ints, interior, parallel2, keys, d):
+    """
+    Write the node candidates of polychoron ``pid`` of triangle faces, unsorted; return c.
+
     The 42 candidate pairs of ``CagingGraph._polychoron_nodes`` (9 VV, 9 EE,
-    18 VE, 6 VF), each computed as its numpy kernel computes it; keys come
-    out sorted and unique, as there.
+    18 VE, 6 VF), each computed as its numpy kernel computes it, the valid
+    ones in the order of the loops (:func:`polychoron_nodes` sorts them and
+    drops repeats; a pair met twice has the same value both times).
 
     Parameters
     ----------
@@ -274,8 +287,7 @@ def polychoron_nodes(pid, nf, n, floats, ints, interior, parallel2, keys, d):
                 keys[c] = u * n + ints[fb, 6]
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
                 c += 1
-    # sort by key (insertion sort: at most 42) and drop repeats (the same value)
-    return _insertion_unique(keys, d, 0, c)
+    return c
 
 
 @njit(cache=True)
@@ -814,9 +826,18 @@ def _grown(a, used):
 
 
 @njit(cache=True)
+def _line_offset(address):
+    """Return the int64s to skip from ``address`` to a record 1 that starts a cache line."""
+    return ((32 - address % 64) % 64) // 8
+
+
+@njit(cache=True)
 def _heap_grown(h, used):
     """Return the heap ``h`` with twice the slots (2 scratch at the end), ``used`` kept."""
-    rec = np.empty((2 * h[0].shape[0], 4), dtype=np.int64)
+    size = 2 * h[0].shape[0]
+    flat = np.empty(4 * size + 8, dtype=np.int64)
+    skip = _line_offset(flat.ctypes.data)
+    rec = flat[skip:skip + 4 * size].reshape((size, 4))
     rec[:used] = h[0][:used]
     return rec, rec.view(np.float64)
 
@@ -824,7 +845,10 @@ def _heap_grown(h, used):
 # --------------------------------------------------------- heapq, on arrays
 # The open list is one record per entry, ``(d, counter, key, parent + 1 | covered)``
 # in 32 bytes (a cache line holds two; a sift step moves one): ``h = (rec, rd)``,
-# ``rec`` (N, 4) int64 and ``rd`` its float64 view (column 0 is d, metres).
+# ``rec`` (N, 4) int64 and ``rd`` its float64 view (column 0 is d, metres). Record 1
+# starts a 64-byte cache line (_line_offset), so the two children 2k + 1 and 2k + 2 a
+# sift step compares share one line: a step down a heap larger than the caches
+# misses once, not twice.
 #: The look-ahead's covered flag, in column 3 above parent + 1.
 COVERED = np.int64(1 << 62)
 
@@ -964,17 +988,20 @@ def _low_slot(lows_key, pid):
 @njit(cache=True, _nrt=False)
 def _remember_lows(lows_key, lows_d, pid, keys, values, c):
     """
-    Keep the two lowest openings of polychoron ``pid``'s nodes ``keys[:c]`` (distinct keys).
+    Keep the two lowest openings of polychoron ``pid``'s nodes ``keys[:c]``.
 
     ``lows_key[s] = (pid, k1)``, ``lows_d[s] = (d1, d2)``: d1 the lowest
-    opening, at node k1 (its first), d2 the lowest among the other nodes;
-    the lowest opening other than node v's is d2 when v is k1, else d1.
+    opening, at node k1 (the first met), d2 the lowest among the other nodes;
+    the lowest opening other than node v's is d2 when v is k1, else d1. The
+    keys may come unsorted and repeated (a repeat has the same opening): a
+    tie for the lowest makes d2 = d1, so which of the tied keys is k1 does
+    not matter, and the answers are those of the sorted, unique keys.
     """
     d1, d2, k1 = np.inf, np.inf, EMPTY
     for b in range(c):
         if values[b] < d1:
             d2, d1, k1 = d1, values[b], keys[b]
-        elif values[b] < d2:
+        elif values[b] < d2 and keys[b] != k1:  # (a repeat of k1: the same value)
             d2 = values[b]
     s = _low_slot(lows_key, pid)
     lows_key[s, 0], lows_key[s, 1] = pid, k1
@@ -1026,12 +1053,15 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     geo : (5,) float
         ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level,
         the start's opening (metres).
-    cfg : (12,) int64
+    cfg : (13,) int64
         n_features, n_faces, n_vertices, n_edges, look-ahead (0: the default
         schedule), max_steps (-1: none), yield_every (0: never), whether an
         ``at_minimum`` hook is set (0 or 1), the most polychora at a node,
         the most candidate pairs on one polychoron; the start node (-1:
-        none), whether to empty the tables first (0 or 1). With a start,
+        none), whether to empty the tables first (0 or 1); the steps after
+        which a step with a lower parent pushes a polychoron's unseen nodes
+        only, unsorted until then, and fills no memo
+        (:attr:`LoopState.LOWS_UNTIL`). With a start,
         the call first empties the state if asked (``st``, the seen set, the
         polychoron table: a state taken back from an earlier search) and
         pushes it, as the Python loop pushes v0 (counter 0, no parent), then
@@ -1178,21 +1208,25 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                         if not ptab[2 * s + 1] & bit:
                             ptab[2 * s + 1] |= bit
                             _count(pid, st, nf, fptr)
+        # a lower neighbour (the parent) settles the step's minimum test. In a long
+        # search's later steps (LoopState.LOWS_UNTIL) the nodes seen before are then
+        # not needed: only the unseen candidates are sorted, pushed, and no lowest
+        # opening is kept (37 of local_cage(100000)'s 1,020,050 steps have no lower
+        # parent; a short search's steps read the memo often, and keep to the full path)
+        lower_parent = parent >= 0 and x_d[parent] < d - eps
+        unseen_only = lower_parent and position >= cfg[12]
         fresh_lowest = np.inf  # the lowest neighbour on the polychora pushed now
         for a in range(m):  # Definition 9 edges, in the Python engine's order
             if pstate[a] & 2:
                 continue
             s, shift = _pstate(ptab, plist[a])  # evaluated by now
             ptab[2 * s + 1] |= np.int64(2) << shift
-            if polygons:  # polygon_nodes in two calls: the first counts no references
+            if polygons:
                 c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei, ff,
                                         interior, parallel2, keys, values)
-                c = _sorted_unique(keys, values, 0, c)
             else:
-                c = polychoron_nodes(plist[a], nf, n, floats, ints, interior, parallel2,
-                                     keys, values)
-            if st[S_HEAP] + c + 2 > h[0].shape[0] - 2:
-                h = _heap_grown(h, st[S_HEAP])
+                c = _triangle_candidates(plist[a], nf, n, floats, ints, interior, parallel2,
+                                         keys, values)
             if 2 * (st[S_SGROUPS] + c) > len(seen) >> 1:
                 seen = regroup(seen, len(seen))
             last = EMPTY
@@ -1200,6 +1234,23 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 if keys[b] >> SEEN_SHIFT != last:
                     last = keys[b] >> SEEN_SHIFT
                     _prefetch_tag(seen, last)
+            if unseen_only:  # push's own seen test, before the sort
+                fresh = 0
+                for b in range(c):
+                    if not _seen(seen, keys[b]):
+                        keys[fresh], values[fresh] = keys[b], values[b]
+                        fresh += 1
+                c = fresh
+            if c <= INSERTION_SORT_MAX:  # (a call of _sorted_unique counts its references)
+                c = _insertion_unique(keys, values, 0, c)
+            else:
+                c = _sorted_unique(keys, values, 0, c)
+            if st[S_HEAP] + c + 2 > h[0].shape[0] - 2:
+                h = _heap_grown(h, st[S_HEAP])
+            if unseen_only:  # in key order, once each
+                for b in range(c):
+                    push(h, st, seen, keys[b], values[b], position)
+                continue
             for b in range(c):
                 if not _seen(seen, keys[b]):  # push's own test, without its call
                     push(h, st, seen, keys[b], values[b], position)
@@ -1212,7 +1263,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 st[S_STATUS_NODE] = position
                 status = EXTRA
                 break
-        if parent >= 0 and x_d[parent] < d - eps:  # a lower neighbour: no minimum
+        if lower_parent:  # a lower neighbour: no minimum
             x_min[position] = x_d[parent]
         else:  # the lowest neighbour, over the polychora at the node: those pushed
             lowest = fresh_lowest  # now gave theirs above, the others from the memo of their
@@ -1220,14 +1271,13 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 if not pstate[a] & 2:
                     continue
                 s = _low_slot(lows_key, plist[a])
-                if lows_key[s, 0] != plist[a]:
+                if lows_key[s, 0] != plist[a]:  # (the candidates: no need to sort them)
                     if polygons:
                         c = _polygon_candidates(plist[a], nf, n, nv, ne, fptr, pf, pi, ef, ei,
                                                 ff, interior, parallel2, keys, values)
-                        c = _sorted_unique(keys, values, 0, c)
                     else:
-                        c = polychoron_nodes(plist[a], nf, n, floats, ints, interior,
-                                             parallel2, keys, values)
+                        c = _triangle_candidates(plist[a], nf, n, floats, ints, interior,
+                                                 parallel2, keys, values)
                     _remember_lows(lows_key, lows_d, plist[a], keys, values, c)
                 other = lows_d[s, 1] if lows_key[s, 1] == node else lows_d[s, 0]
                 if other < lowest:
@@ -1287,6 +1337,13 @@ class LoopState:
     #: pushes 690k distinct polychora. Of its 1.49M polychoron evaluations, 208k
     #: were such re-evaluations, nearly all of polychora pushed a few pops before.
     LOWS = 1 << 12
+
+    #: After this many steps of a search, a step with a lower parent (which reads no
+    #: lowest openings) sorts and pushes only a polychoron's unseen nodes, and keeps no
+    #: openings in the memo: 37 of local_cage(100000)'s 1,020,050 steps read it, an
+    #: enumeration's short searches (about 25 steps each) often, and they keep to the
+    #: full path. The answers are the same for any value (test_engines).
+    LOWS_UNTIL = 1 << 10
 
     def __init__(self, graph):
         poly = graph.poly
@@ -1452,7 +1509,9 @@ def polygon_tables(poly):
 
 def _heap(size, old=None, used=0):
     """Return an open list ``(rec, rd)`` of ``size`` slots (+2 scratch), ``old[:used]`` kept."""
-    rec = np.zeros((size + 2, 4), dtype=np.int64)
+    flat = np.zeros(4 * (size + 2) + 8, dtype=np.int64)
+    skip = ((32 - flat.ctypes.data % 64) % 64) // 8   # _line_offset
+    rec = flat[skip:skip + 4 * (size + 2)].reshape(size + 2, 4)
     if old is not None:
         rec[:used] = old[0][:used]
     return rec, rec.view(np.float64)
