@@ -210,3 +210,22 @@ def test_unique_rows_is_numpy_unique_by_rows(high):
     want = np.unique(rows, axis=0, return_index=True, return_inverse=True, return_counts=True)
     for a, b in zip(got[1:], want[1:]):
         assert np.array_equal(np.ravel(a), np.ravel(b))
+
+
+@pytest.mark.parametrize('subdivisions', [0, 3])
+def test_triangle_edges_are_numpys_unique_rows(subdivisions):
+    # _triangle_edges keys its edges as one int64 each (_unique_rows): the edge
+    # table, face edges and edge faces of np.unique by rows, in the same order,
+    # on an icosphere and on one whose vertices were renumbered at random
+    from cage_planner.core.polyhedron import _triangle_edges
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions)
+    rng = np.random.default_rng(subdivisions)
+    for faces in (np.asarray(mesh.faces, dtype=np.int64),
+                  rng.permutation(len(mesh.vertices))[mesh.faces]):
+        sorted_edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        edges, inverse = np.unique(sorted_edges, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        want = (edges, inverse.reshape(-1, 3),
+                (np.argsort(inverse, kind='stable') // 3).reshape(-1, 2))
+        for got, expected in zip(_triangle_edges(faces), want):
+            assert got.dtype == expected.dtype and np.array_equal(got, expected)

@@ -625,7 +625,8 @@ def _triangle_edges(faces):
     v1v2, v2v0); the two triangles of an edge come in ascending order.
     """
     sorted_edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    edges, inverse = np.unique(sorted_edges, axis=0, return_inverse=True)
+    _, first, inverse = _unique_rows(sorted_edges, return_index=True, return_inverse=True)
+    edges = sorted_edges[first]   # np.unique(sorted_edges, axis=0), its rows' order
     inverse = inverse.ravel()
     face_edges = inverse.reshape(-1, 3)
     order = np.argsort(inverse, kind='stable')
