@@ -344,22 +344,41 @@ def _polygon_candidates(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, 
     """
     i = pid // nf
     j = pid - i * nf
+    ki, kj = fptr[i + 1] - fptr[i], fptr[j + 1] - fptr[j]
+    if ki == 3 and kj == 3:  # two triangles: the same code with its loops' counts known
+        return _face_pair_candidates(i, j, 3, 3, n, nv, ne, fptr, pf, pi, ef, ei, ff,
+                                     interior, parallel2, keys, d)
+    return _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
+                                 parallel2, keys, d)
+
+
+@njit(cache=True, _nrt=False, inline='always')
+def _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
+                          parallel2, keys, d):
+    """
+    :func:`_polygon_candidates` of faces i and j, of ki and kj corners.
+
+    Inlined where it is called (numba's IR): called with ki = kj = 3, the
+    loops' trip counts are constants and the compiler unrolls them (every
+    face but three of a scan is a triangle). The same operations on the same
+    numbers either way.
+    """
     c = 0
-    for a in range(fptr[i], fptr[i + 1]):       # VV: corners of face i against those of j
-        for b in range(fptr[j], fptr[j + 1]):
+    for a in range(fptr[i], fptr[i] + ki):       # VV: corners of face i against those of j
+        for b in range(fptr[j], fptr[j] + kj):
             dx = pf[a, 0] - pf[b, 0]
             dy = pf[a, 1] - pf[b, 1]
             dz = pf[a, 2] - pf[b, 2]
             keys[c] = _key(pi[a, 0], pi[b, 0], n)
             d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
             c += 1
-    for a in range(fptr[i], fptr[i + 1]):       # EE: a side of face i (first) against one of j
+    for a in range(fptr[i], fptr[i] + ki):       # EE: a side of face i (first) against one of j
         e1 = pi[a, 1]
         ax, ay, az = ef[e1, 0], ef[e1, 1], ef[e1, 2]
         ux, uy, uz = ef[e1, 3], ef[e1, 4], ef[e1, 5]
         big_a = ef[e1, 6]
         a0, a1 = ei[e1, 0], ei[e1, 1]
-        for b in range(fptr[j], fptr[j + 1]):
+        for b in range(fptr[j], fptr[j] + kj):
             e2 = pi[b, 1]
             ok, value = _edge_edge(ax, ay, az, ux, uy, uz, big_a, a0, a1,
                                    ef[e2, 0], ef[e2, 1], ef[e2, 2], ef[e2, 3], ef[e2, 4],
@@ -371,10 +390,11 @@ def _polygon_candidates(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, 
                 c += 1
     for side in range(2):
         fa, fb = (i, j) if side == 0 else (j, i)
-        for a in range(fptr[fa], fptr[fa + 1]):  # VE: a corner of fa against a side of fb
+        ka, kb = (ki, kj) if side == 0 else (kj, ki)
+        for a in range(fptr[fa], fptr[fa] + ka):  # VE: a corner of fa against a side of fb
             u = pi[a, 0]
             px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
-            for b in range(fptr[fb], fptr[fb + 1]):
+            for b in range(fptr[fb], fptr[fb] + kb):
                 e = pi[b, 1]
                 ok, value = _vertex_edge(px, py, pz, u, ef[e, 0], ef[e, 1], ef[e, 2], ef[e, 3],
                                          ef[e, 4], ef[e, 5], ef[e, 7], ei[e, 0], ei[e, 1],
@@ -385,11 +405,17 @@ def _polygon_candidates(pid, nf, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior, 
                     c += 1
         ox, oy, oz = ff[fb, 0], ff[fb, 1], ff[fb, 2]   # VF: a corner of fa against fb
         nx, ny, nz = ff[fb, 3], ff[fb, 4], ff[fb, 5]
-        first, last = fptr[fb], fptr[fb + 1]
-        for a in range(fptr[fa], fptr[fa + 1]):
+        first, last = fptr[fb], fptr[fb] + kb
+        for a in range(fptr[fa], fptr[fa] + ka):
             u = pi[a, 0]
             px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
-            if _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff, interior):
+            if kb == 3:  # (a constant in a pair of triangles: no call)
+                inside = _inside_triangle(px, py, pz, u, fb, first, ox, oy, oz, pi, ff,
+                                          interior)
+            else:
+                inside = _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff,
+                                 interior)
+            if inside:
                 height = _dot(px - ox, py - oy, pz - oz, nx, ny, nz)
                 keys[c] = u * n + nv + ne + fb
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
@@ -517,13 +543,19 @@ def product_nodes(ptr, v1, e1, f1, v2, e2, f2, vertices, fptr, pf, pi, ef, ei, f
 
 
 @njit(cache=True, _nrt=False)
+def _inside_triangle(px, py, pz, u, fb, first, ox, oy, oz, pi, ff, interior):
+    """:func:`_inside` of a triangle face: barycentric (``critical_points.face_height``)."""
+    return (_in_triangle(px - ox, py - oy, pz - oz, ff[fb, 6], ff[fb, 7], ff[fb, 8],
+                         ff[fb, 9], ff[fb, 10], ff[fb, 11], ff[fb, 12], ff[fb, 13],
+                         ff[fb, 14], ff[fb, 15], interior)
+            and pi[first, 0] != u and pi[first + 1, 0] != u and pi[first + 2, 0] != u)
+
+
+@njit(cache=True, _nrt=False)
 def _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff, interior):
     """Whether vertex u's foot lies strictly inside face fb (``vertex_face``'s test)."""
-    if last - first == 3:   # a triangle: barycentric (critical_points.face_height)
-        return (_in_triangle(px - ox, py - oy, pz - oz, ff[fb, 6], ff[fb, 7], ff[fb, 8],
-                             ff[fb, 9], ff[fb, 10], ff[fb, 11], ff[fb, 12], ff[fb, 13],
-                             ff[fb, 14], ff[fb, 15], interior)
-                and pi[first, 0] != u and pi[first + 1, 0] != u and pi[first + 2, 0] != u)
+    if last - first == 3:   # a triangle
+        return _inside_triangle(px, py, pz, u, fb, first, ox, oy, oz, pi, ff, interior)
     for b in range(first, last):   # the edge lines (critical_points.polygon_height)
         if pi[b, 0] == u or not (_dot(px - pf[b, 0], py - pf[b, 1], pz - pf[b, 2],
                                       pf[b, 3], pf[b, 4], pf[b, 5]) > interior * pf[b, 6]):
