@@ -1137,6 +1137,9 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     set_spare = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)
     polygons = len(fptr) > 1
     keys = np.empty(max(48, cfg[9]), dtype=np.int64)
+    ahead_at = np.empty(max(lookahead, 128), dtype=np.int64)  # the look-ahead's open nodes
+    ahead_x = np.empty(max(lookahead, 128), dtype=np.int64)
+    ahead_y = np.empty(max(lookahead, 128), dtype=np.int64)
     values = np.empty(max(48, cfg[9]))
     if cfg[10] >= 0:   # a search's first call, from its start (search._compiled_search)
         if cfg[11]:
@@ -1195,20 +1198,20 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                     _mark(plist[a], ptab, st)
                     _count(plist[a], st, nf, fptr)
             rec = h[0]
-            more = 0  # the look-ahead's polychora: room for all, their slots asked for
+            more = 0  # the look-ahead's nodes not covered before (one scan of the window),
+            ahead = 0  # their polychora: room for all, their slots asked for, then marked
             for e in range(min(window - 1, st[S_HEAP])):
                 if rec[e, 3] & COVERED:
                     continue
                 x = rec[e, 2] // n
                 y = rec[e, 2] - x * n
+                ahead_at[ahead], ahead_x[ahead], ahead_y[ahead] = e, x, y
+                ahead += 1
                 more += (inc_ptr[x + 1] - inc_ptr[x]) * (inc_ptr[y + 1] - inc_ptr[y])
             while 2 * (st[S_PGROUPS] + more) > len(ptab) >> 1:
                 ptab = regroup(ptab, len(ptab))
-            for e in range(min(window - 1, st[S_HEAP]) if len(ptab) >= PREFETCH_FROM else 0):
-                if rec[e, 3] & COVERED:
-                    continue
-                x = rec[e, 2] // n
-                y = rec[e, 2] - x * n
+            for k in range(ahead if len(ptab) >= PREFETCH_FROM else 0):
+                x, y = ahead_x[k], ahead_y[k]
                 last = EMPTY
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
@@ -1218,12 +1221,9 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                         if pid >> POLY_SHIFT != last:
                             last = pid >> POLY_SHIFT
                             _prefetch_tag(ptab, last)
-            for e in range(min(window - 1, st[S_HEAP])):
-                if rec[e, 3] & COVERED:
-                    continue
-                rec[e, 3] |= COVERED
-                x = rec[e, 2] // n
-                y = rec[e, 2] - x * n
+            for k in range(ahead):
+                rec[ahead_at[k], 3] |= COVERED
+                x, y = ahead_x[k], ahead_y[k]
                 last = EMPTY
                 for ia in range(inc_ptr[x], inc_ptr[x + 1]):
                     i = inc_faces[ia]
