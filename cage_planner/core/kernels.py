@@ -1091,8 +1091,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         ``at_minimum`` hook is set (0 or 1), the most polychora at a node,
         the most candidate pairs on one polychoron; the start node (-1:
         none), whether to empty the tables first (0 or 1); the steps after
-        which a step with a lower parent pushes a polychoron's unseen nodes
-        only, unsorted until then, and fills no memo
+        which a step with a lower parent keeps only a polychoron's unseen
+        candidates, before sorting them, and fills no memo
         (:attr:`LoopState.LOWS_UNTIL`). With a start,
         the call first empties the state if asked (``st``, the seen set, the
         polychoron table: a state taken back from an earlier search) and
