@@ -334,7 +334,10 @@ def test_compiled_triangle_closed_forms_are_the_numpy_ones():
 @pytest.mark.parametrize('size', [8, 1000, 70_000])
 def test_heap_children_share_a_cache_line_and_growth_keeps_the_entries(size):
     # record 1 starts a 64-byte line (so do 2k + 1 for every k): the two
-    # children a sift step compares are one line; _heap_grown keeps them so
+    # children a sift step compares are one line; _heap_grown keeps them so.
+    # The sizes: a small block, one of 32 KB, and one of 2.2 MB, past glibc's
+    # mmap threshold (128 KB), whose blocks start 16 bytes into a page
+    # (numpy's and numba's allocations fall at different offsets mod 64)
     jit = jit_twin('kernels')
     rec, rd = kernels._heap(size)
     assert rec.shape == (size + 2, 4) and rd.base is not None

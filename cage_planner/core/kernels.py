@@ -1542,7 +1542,8 @@ def polygon_tables(poly):
 def _heap(size, old=None, used=0):
     """Return an open list ``(rec, rd)`` of ``size`` slots (+2 scratch), ``old[:used]`` kept."""
     flat = np.zeros(4 * (size + 2) + 8, dtype=np.int64)
-    skip = ((32 - flat.ctypes.data % 64) % 64) // 8   # _line_offset
+    skip = ((32 - flat.ctypes.data % 64) % 64) // 8   # _line_offset's (a Python call of
+    # it would load the JIT module where the kernels are prebuilt)
     rec = flat[skip:skip + 4 * (size + 2)].reshape(size + 2, 4)
     if old is not None:
         rec[:used] = old[0][:used]
