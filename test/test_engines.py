@@ -6,7 +6,7 @@ brackets, at several look-ahead widths, with and without the tunnel hook;
 closed list, openings, parents, lower-neighbour openings, escape flag and
 the node and pair counts must be equal (floats compared exactly). The hand
 over of ``engine='auto'`` from Python to the compiled loop mid-search is
-checked the same way, and the set-order port against CPython's sets.
+checked the same way, and both engines' polychoron lists against Definition 9.
 
 Every case runs in the polygon face model (the default: coplanar triangles
 merged, ``kernels.polygon_nodes``) and in the triangle model
@@ -244,22 +244,56 @@ def test_engine_choice_is_checked():
         search.best_first_search(Other(poly), 0, 1.0, engine='compiled')
 
 
-@pytest.mark.parametrize('seed', range(6))
-def test_set_order_is_cpythons(seed):
-    rng = np.random.default_rng(seed)
-    for count in (1, 5, 9, 40, 300, 3000):
-        span = [10, 1_000, 10 ** 10][seed % 3]
-        values = rng.integers(0, span, size=count).astype(np.int64)
-        if seed >= 3:  # colliding low bits: the perturbed probes
-            values = values * 4096
-        out = np.empty(count, dtype=np.int64)
-        size = kernels.set_table_size(count)
-        # scratch tables left dirty by an earlier call: set_order clears what it uses
-        table, spare = rng.integers(0, span, size=size), rng.integers(0, span, size=size)
-        m = kernels.set_order(values, count, out, table, spare)
-        assert out[:m].tolist() == list(set(values.tolist()))
+def test_polychora_of_two_features_with_two_shared_faces_by_hand():
+    # features 0 and 1 both at faces 1 and 2 (in the orders (1, 2) and (2, 1)), feature 2
+    # at face 7; 10 faces. Node (0, 1) pairs, in order: (1, 2) -> 12, (1, 1) -> 11,
+    # (2, 2) -> 22, (2, 1) -> 12 again (dropped: it came first as (1, 2))
+    inc_ptr = np.array([0, 2, 4, 5], dtype=np.int64)
+    inc_faces = np.array([1, 2, 2, 1, 7], dtype=np.int64)
+    out = np.empty(4, dtype=np.int64)
+    n, nf = 3, 10
+    for key, expected in [(0 * n + 1, [12, 11, 22]), (1 * n + 0, [12, 22, 11]),
+                          (0 * n + 2, [17, 27]), (2 * n + 0, [17, 27]), (2 * n + 2, [77]),
+                          (0 * n + 0, [11, 12, 22])]:
+        m = kernels.polychora(key, n, nf, inc_ptr, inc_faces, out)
+        assert out[:m].tolist() == expected
 
 
+@pytest.mark.parametrize('merge', [True, False], ids=['polygons', 'triangles'])
+@pytest.mark.parametrize('name', ['dimpled_dumbbell', 'pocket_block'])
+def test_polychora_are_listed_in_incidence_order_once_each(name, merge):
+    # both engines' lists (CagingGraph.polychora, kernels.polychora) against Definition 9
+    # written out: every face i at x with every face j at y, the first time each id comes.
+    # Every pair of features on one face (where faces are shared, and ids repeat) and a
+    # sample of the others
+    mesh = bundled.load(name)
+    poly = Polyhedron.from_arrays(mesh.vertices, mesh.faces, merge_coplanar=merge)
+    graph = CagingGraph(poly)
+    n, nf = graph.n_features, poly.n_faces
+    inc_ptr, inc_faces = graph.incidence()
+    faces = [inc_faces[inc_ptr[f]:inc_ptr[f + 1]].tolist() for f in range(n)]
+    stars = [[] for _ in range(nf)]  # the features at each face
+    for g in range(n):
+        for f in faces[g]:
+            stars[f].append(g)
+    close = {x * n + y for star in stars for x in star for y in star}
+    rng = np.random.default_rng(5)
+    keys = sorted(close) + rng.integers(0, n * n, size=3000).tolist()
+    out = np.empty(int(np.diff(inc_ptr).max()) ** 2, dtype=np.int64)
+    repeats = 0
+    for key in keys:
+        x, y = divmod(int(key), n)
+        expected = []
+        for i in faces[x]:
+            for j in faces[y]:
+                pid = i * nf + j if i <= j else j * nf + i
+                if pid in expected:
+                    repeats += 1
+                else:
+                    expected.append(pid)
+        m = kernels.polychora(key, n, nf, inc_ptr, inc_faces, out)
+        assert out[:m].tolist() == expected == graph.polychora(key)
+    assert repeats > 0  # the dedupe was exercised
 
 
 @pytest.mark.parametrize('count', [0, 1, 2, 7, 42, kernels.INSERTION_SORT_MAX,

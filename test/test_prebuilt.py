@@ -130,12 +130,11 @@ def test_an_argument_of_another_type_goes_to_the_jit():
 
 def test_other_functions_of_a_prebuilt_module_run_on_the_jit():
     from cage_planner.core import kernels
-    values = np.array([5, 3, 5, 900, 3], dtype=np.int64)
-    size = kernels.set_table_size(len(values))
-    out = np.empty(len(values), dtype=np.int64)
-    table, spare = np.empty(size, dtype=np.int64), np.empty(size, dtype=np.int64)
-    m = kernels.set_order(values, len(values), out, table, spare)
-    assert out[:m].tolist() == list(set(values.tolist()))
+    # features 0 and 1 at faces (1, 2) and (2, 1) of 10: ids 12, 11, 22 (12 once)
+    inc_ptr, inc_faces = np.array([0, 2, 4]), np.array([1, 2, 2, 1])
+    out = np.empty(4, dtype=np.int64)
+    m = kernels.polychora(1, 2, 10, inc_ptr, inc_faces, out)
+    assert out[:m].tolist() == [12, 11, 22]
     if kernels.PREBUILT:
-        assert isinstance(kernels.set_order, prebuilt.LazyJit)
+        assert isinstance(kernels.polychora, prebuilt.LazyJit)
         assert prebuilt.jit_twin('kernels').PREBUILT is False

@@ -314,21 +314,24 @@ class CagingGraph:
         Ids ``i * n_faces + j`` (``i <= j``) of the polychora P_ij holding node ``key``.
 
         Node (x, y) lies on P_ij for every face i at x and j at y (Definition 9).
-        The list is in the iteration order of the set of these ids built in
-        the order ``for i in faces(x) for j in faces(y)`` (the search's push
-        order depends on it).
+        The list is in the order ``for i in faces(x) for j in faces(y)``
+        (``Polyhedron.incident_faces`` order), each id where it first comes
+        (a pair of faces both at x and at y comes twice). The search's push
+        order, and so the tie-break among equal openings, follows it; the
+        compiled loop lists them the same way (``kernels.polychora``).
         """
         x, y = divmod(int(key), self.n_features)
         fi, si, lo_i, hi_i = self._faces_at(x)
         fj, sj, lo_j, hi_j = self._faces_at(y)
-        # the same ids inserted in the same order (so the same set), without
-        # the per-pair min/max when one side's faces all come first
+        # when one side's faces all come first, every pair has i <= j: the ids are
+        # distinct, and need neither the per-pair min/max nor the dedupe
         if hi_i <= lo_j:
-            return list({a + j for a in si for j in fj})
+            return [a + j for a in si for j in fj]
         if hi_j <= lo_i:
-            return list({i + b for i in fi for b in sj})
+            return [i + b for i in fi for b in sj]
         nf = self.poly.n_faces
-        return list({(i * nf + j) if i <= j else (j * nf + i) for i in fi for j in fj})
+        return list(dict.fromkeys([(i * nf + j) if i <= j else (j * nf + i)
+                                   for i in fi for j in fj]))
 
     def _faces_at(self, fid: int) -> tuple[tuple[int, ...], tuple[int, ...], int, int]:
         """Faces at feature ``fid``: ``(faces, faces * n_faces, min, max)``."""

@@ -17,10 +17,9 @@ the Python engine stays the reference and either may be used:
 * the open list is an array port of CPython's ``heapq`` (the same sift
   steps on ``(d, counter)``), so its array layout, and with it the
   look-ahead window, is the Python engine's;
-* the polychora at a node are listed in the iteration order of the Python
-  set ``CagingGraph.polychora`` builds (:func:`set_order`, a port of the
-  insertion and resize rules of CPython's set of small ints), which fixes
-  the push order;
+* the polychora at a node are listed in ``CagingGraph.polychora``'s order
+  (:func:`polychora`: face pairs in incidence order, each id where it first
+  comes), which fixes the push order;
 * ``pairs_evaluated`` is the reference schedule's count: 42 candidate
   pairs (4 p q + p + q for faces of p and q corners) for every polychoron
   the batcher would evaluate (those at the
@@ -54,7 +53,7 @@ enumeration's searches, on tables of 2,048 slots, ran 10% faster).
 
 The helpers called once per push, pop or polychoron are compiled without
 numba's reference counting (``_nrt=False``: they allocate nothing; the
-closed forms, the set order, the memos; a few keys are sorted by
+closed forms, the polychoron list, the memos; a few keys are sorted by
 insertion, in place, :func:`_insertion_unique`), and the seen test is
 made before the call to :func:`push`: a call passes every array as about
 seven machine words, and a counted one adds two atomic operations per
@@ -607,89 +606,54 @@ def _sorted_unique(keys, d, start, stop):
     return m
 
 
-# ----------------------------------------------------- CPython's set order
+# ----------------------------------------------------- the polychora at a node
 @njit(cache=True, _nrt=False)
-def _set_insert(table, mask, value, check):
-    """Probe as CPython's ``set_add_entry`` (hash = value); return the slot, -1 if present."""
-    i = value & mask
-    perturb = value
-    while True:
-        probes = 9 if i + 9 <= mask else 0
-        e = i
-        for _ in range(probes + 1):
-            if table[e] == EMPTY:
-                return e
-            if check and table[e] == value:
-                return -1
-            e += 1
-        perturb >>= 5
-        i = (i * 5 + 1 + perturb) & mask
-
-
-@njit(cache=True, _nrt=False)
-def set_order(values, count, out, table, spare):
-    """
-    Write the iteration order of a Python set of ``values[:count]`` into ``out``; return m.
-
-    ``values`` are non-negative ints (so their hash is their value);
-    ``table`` and ``spare`` are scratch of ``set_table_size(count)`` slots.
-
-    A port of CPython 3.11's set of small ints (setobject.c): a table of 8
-    slots, 10 linear probes then perturbed probing, resized to the next
-    power of two above 4x the used slots (2x above 50,000) when 3/5 full;
-    iteration in slot order. test_engines checks it against CPython.
-    """
-    size = 8
-    table[:size] = EMPTY
-    used = 0
-    for a in range(count):
-        value = values[a]
-        slot = _set_insert(table, size - 1, value, True)
-        if slot < 0:
-            continue
-        table[slot] = value
-        used += 1
-        if used * 5 >= (size - 1) * 3:
-            minused = used * 2 if used > 50000 else used * 4
-            new_size = 8
-            while new_size <= minused:
-                new_size <<= 1
-            spare[:new_size] = EMPTY
-            for e in range(size):
-                if table[e] != EMPTY:
-                    spare[_set_insert(spare, new_size - 1, table[e], False)] = table[e]
-            table, spare, size = spare, table, new_size
-    m = 0
-    for e in range(size):
-        if table[e] != EMPTY:
-            out[m] = table[e]
-            m += 1
-    return m
-
-
-def set_table_size(count):
-    """Slots :func:`set_order` may use for ``count`` values (the largest resize, and 8)."""
-    return 8 * max(int(count), 1) + 16
-
-
-@njit(cache=True, _nrt=False)
-def polychora(key, n, nf, inc_ptr, inc_faces, scratch, out, table, spare):
+def polychora(key, n, nf, inc_ptr, inc_faces, out):
     """
     Write the polychora at node ``key``, in ``CagingGraph.polychora`` order, into ``out``.
 
     Returns their number. Ids ``i * nf + j`` (``i <= j``) for every face i at x and j at y
-    (Definition 9), inserted ``for i in faces(x) for j in faces(y)``.
+    (Definition 9), in the order ``for i in faces(x) for j in faces(y)``, each where it
+    first comes: for faces i and j both at x and at y, the id comes as (i, j) and as
+    (j, i), and (i, j) is the repeat when j comes before i in faces(x).
     """
     x = key // n
     y = key - x * n
+    x0, x1, y0, y1 = inc_ptr[x], inc_ptr[x + 1], inc_ptr[y], inc_ptr[y + 1]
+    # faces at both x and y: only with two or more can an id repeat. The faces at a
+    # feature come in ascending order (Polyhedron.vertex_faces, edge_faces), so there
+    # are none when the two lists' ranges are apart (nearly every node)
+    shared = 0
+    if (x1 > x0 and y1 > y0 and inc_faces[x0] <= inc_faces[y1 - 1]
+            and inc_faces[y0] <= inc_faces[x1 - 1]):
+        for a in range(x0, x1):
+            for b in range(y0, y1):
+                shared += inc_faces[a] == inc_faces[b]
     c = 0
-    for a in range(inc_ptr[x], inc_ptr[x + 1]):
+    if shared < 2:
+        for a in range(x0, x1):
+            i = inc_faces[a]
+            for b in range(y0, y1):
+                j = inc_faces[b]
+                out[c] = i * nf + j if i <= j else j * nf + i
+                c += 1
+        return c
+    for a in range(x0, x1):
         i = inc_faces[a]
-        for b in range(inc_ptr[y], inc_ptr[y + 1]):
+        at_y = False
+        for b in range(y0, y1):
+            at_y |= inc_faces[b] == i
+        for b in range(y0, y1):
             j = inc_faces[b]
-            scratch[c] = i * nf + j if i <= j else j * nf + i
+            if at_y and j != i:
+                earlier = False  # (j, i) listed already: j at x before i
+                for e in range(x0, a):
+                    earlier |= inc_faces[e] == j
+                if earlier:
+                    continue
+            out[c] = i * nf + j if i <= j else j * nf + i
             c += 1
-    return set_order(scratch, c, out, table, spare)
+    return c
 
 
 @njit(cache=True)
@@ -1130,11 +1094,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     lookahead, max_steps, yield_every = cfg[4], cfg[5], cfg[6]
     interior, parallel2, eps, escape_below = geo[0], geo[1], geo[2], geo[3]
     per_node = cfg[8]
-    scratch = np.empty(per_node, dtype=np.int64)
     plist = np.empty(per_node, dtype=np.int64)
     pstate = np.empty(per_node, dtype=np.int64)
-    set_table = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)  # set_table_size
-    set_spare = np.empty(8 * max(per_node, 1) + 16, dtype=np.int64)
     polygons = len(fptr) > 1
     keys = np.empty(max(48, cfg[9]), dtype=np.int64)
     ahead_at = np.empty(max(lookahead, 128), dtype=np.int64)  # the look-ahead's open nodes
@@ -1169,7 +1130,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         # evaluated, with the look-ahead's (PolychoronBatcher.fresh_nodes)
         if parent >= 0:  # read at the end of the step
             _prefetch(x_d, parent)
-        m = polychora(node, n, nf, inc_ptr, inc_faces, scratch, plist, set_table, set_spare)
+        m = polychora(node, n, nf, inc_ptr, inc_faces, plist)
         last = EMPTY
         for a in range(m if len(ptab) >= PREFETCH_FROM else 0):  # their tags' slots asked
             if plist[a] >> POLY_SHIFT != last:  # for first: the misses overlap
