@@ -403,11 +403,13 @@ def test_prefetch_changes_nothing_even_past_the_end():
 
 @pytest.mark.parametrize('name', ['crossed_grooves', 'pocket_block', 'c_bracket'])
 def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
-    # every polychoron of a polygon-face mesh (faces of up to 4-6 corners here)
+    # every polychoron of a polygon-face mesh (faces of up to 4-6 corners here; pocket_block's
+    # 8 triangles give 36 pairs of triangles, which take the packed rows)
     vertices, faces, _ = CASES[name]
     poly = Polyhedron.from_arrays(vertices, faces)
     assert not poly.is_triangulated and poly.face_sizes.max() > 3
     tables = kernels.polygon_tables(poly)
+    packed = kernels.packed_triangles(poly)   # the triangle pairs' rows
     k = int(poly.face_sizes.max())
     keys, d = np.empty(4 * k * k + 2 * k, dtype=np.int64), np.empty(4 * k * k + 2 * k)
     nf = poly.n_faces
@@ -415,6 +417,9 @@ def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
     expected = CagingGraph(poly).polychoron_node_lists(ids)
     for pid, (expected_keys, expected_d) in zip(ids, expected):
         m = kernels.polygon_nodes(pid, nf, poly.n_features, poly.n_vertices, poly.n_edges,
-                                  *tables, poly.tol.interior, poly.tol.parallel ** 2, keys, d)
+                                  *packed, *tables, poly.tol.interior, poly.tol.parallel ** 2,
+                                  keys, d)
         assert keys[:m].tolist() == expected_keys
         assert d[:m].tobytes() == np.array(expected_d).tobytes()
+    if name == 'pocket_block':  # the packed triangle rows were read
+        assert int(np.sum(poly.face_sizes == 3)) == 8
