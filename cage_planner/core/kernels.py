@@ -1596,19 +1596,13 @@ def packed_triangles(poly):
     """
     fptr, pf, pi, ef, ei, ff = poly.derived('_kernel_polygon_tables', polygon_tables)
     nf = len(fptr) - 1
-    tf = np.zeros((nf, 49))
-    ti = np.zeros((nf, 12), dtype=np.int64)
-    tri = np.flatnonzero(np.diff(fptr) == 3)
-    for k in range(3):
-        slot = fptr[tri] + k
-        edge = pi[slot, 1]
-        tf[tri, 3 * k:3 * k + 3] = pf[slot, :3]
-        tf[tri, 9 + 8 * k:17 + 8 * k] = ef[edge]
-        ti[tri, k] = pi[slot, 0]
-        ti[tri, 3 + k] = edge
-        ti[tri, 6 + 2 * k:8 + 2 * k] = ei[edge]
-    tf[tri, 33:] = ff[tri]
-    return tf, ti
+    slots = fptr[:-1, None] + np.arange(3)     # (nf, 3): every face has 3 corners or more
+    edges = pi[slots, 1]
+    tf = np.concatenate([pf[slots, :3].reshape(nf, 9), ef[edges].reshape(nf, 24), ff], axis=1)
+    ti = np.concatenate([pi[slots, 0], edges, ei[edges].reshape(nf, 6)], axis=1)
+    other = np.diff(fptr) != 3
+    tf[other], ti[other] = 0.0, 0
+    return np.ascontiguousarray(tf), np.ascontiguousarray(ti, dtype=np.int64)
 
 
 def _heap(size, old=None, used=0):
