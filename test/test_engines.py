@@ -423,3 +423,25 @@ def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
         assert d[:m].tobytes() == np.array(expected_d).tobytes()
     if name == 'pocket_block':  # the packed triangle rows were read
         assert int(np.sum(poly.face_sizes == 3)) == 8
+
+
+def test_packed_triangle_rows_hold_the_polygon_tables_numbers():
+    # row f of packed_triangles, written out face by face from the polygon tables: the
+    # corners' coordinates, the sides' edge rows, the face row; vertex ids, edge indices,
+    # the edges' end vertices; zeros for a face of more corners
+    vertices, faces, _ = CASES['pocket_block']
+    poly = Polyhedron.from_arrays(vertices, faces)
+    fptr, pf, pi, ef, ei, ff = kernels.polygon_tables(poly)
+    tf, ti = kernels.packed_triangles(poly)
+    assert tf.shape == (poly.n_faces, 49) and ti.shape == (poly.n_faces, 12)
+    for f in range(poly.n_faces):
+        slots = range(fptr[f], fptr[f + 1])
+        if len(slots) != 3:
+            assert not tf[f].any() and not ti[f].any()
+            continue
+        edges = [pi[a, 1] for a in slots]
+        expected_f = ([x for a in slots for x in pf[a, :3]] + [x for e in edges for x in ef[e]]
+                      + list(ff[f]))
+        expected_i = [pi[a, 0] for a in slots] + edges + [v for e in edges for v in ei[e]]
+        assert tf[f].tobytes() == np.array(expected_f).tobytes()
+        assert ti[f].tolist() == expected_i
