@@ -260,6 +260,20 @@ def test_polychora_of_two_features_with_two_shared_faces_by_hand():
 
 
 @pytest.mark.parametrize('merge', [True, False], ids=['polygons', 'triangles'])
+@pytest.mark.parametrize('name', sorted(CASES))
+def test_faces_at_each_feature_ascend(name, merge):
+    # kernels.polychora looks for repeated ids only where two features' face ranges meet:
+    # that needs each feature's faces in ascending order (Polyhedron.vertex_faces,
+    # edge_faces), which CagingGraph.incidence keeps
+    vertices, faces, _ = CASES[name]
+    ptr, at = CagingGraph(Polyhedron.from_arrays(vertices, faces,
+                                                 merge_coplanar=merge)).incidence()
+    starts = np.zeros(len(at), dtype=bool)
+    starts[ptr[:-1][np.diff(ptr) > 0]] = True
+    assert np.all((np.diff(at) > 0) | starts[1:])
+
+
+@pytest.mark.parametrize('merge', [True, False], ids=['polygons', 'triangles'])
 @pytest.mark.parametrize('name', ['dimpled_dumbbell', 'pocket_block'])
 def test_polychora_are_listed_in_incidence_order_once_each(name, merge):
     # both engines' lists (CagingGraph.polychora, kernels.polychora) against Definition 9

@@ -410,7 +410,7 @@ def _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, int
         for a in range(fptr[fa], fptr[fa] + ka):
             u = pi[a, 0]
             px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
-            if kb == 3:  # (a constant in a pair of triangles: no call)
+            if kb == 3:  # a triangle: its barycentric test, called directly
                 inside = _inside_triangle(px, py, pz, u, fb, first, ox, oy, oz, pi, ff,
                                           interior)
             else:
