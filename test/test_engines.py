@@ -459,3 +459,8 @@ def test_packed_triangle_rows_hold_the_polygon_tables_numbers():
         expected_i = [pi[a, 0] for a in slots] + edges + [v for e in edges for v in ei[e]]
         assert tf[f].tobytes() == np.array(expected_f).tobytes()
         assert ti[f].tolist() == expected_i
+    # a polyhedron without triangles (crossed_grooves: quads and pentagons) has no rows
+    vertices, faces, _ = CASES['crossed_grooves']
+    poly = Polyhedron.from_arrays(vertices, faces)
+    assert 3 not in set(poly.face_sizes.tolist())
+    assert kernels.packed_triangles(poly)[0].shape == (0, 49)

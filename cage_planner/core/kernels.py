@@ -1592,10 +1592,12 @@ def packed_triangles(poly):
     side: corner coordinates, its sides' edge rows and its face row; corner
     vertex ids, side edge indices and their end vertex ids. Rows of faces
     with more corners are zeros (never read). 49 + 12 words a face (about 49
-    MB for 100k faces).
+    MB for 100k faces), none without triangles.
     """
     fptr, pf, pi, ef, ei, ff = poly.derived('_kernel_polygon_tables', polygon_tables)
     nf = len(fptr) - 1
+    if not np.any(np.diff(fptr) == 3):  # no triangles: no rows (none is read)
+        return np.empty((0, 49)), np.empty((0, 12), dtype=np.int64)
     slots = fptr[:-1, None] + np.arange(3)     # (nf, 3): every face has 3 corners or more
     edges = pi[slots, 1]
     tf = np.concatenate([pf[slots, :3].reshape(nf, 9), ef[edges].reshape(nf, 24), ff], axis=1)
