@@ -611,9 +611,13 @@ def _inward_normals(poly: 'Polyhedron') -> tuple[np.ndarray, np.ndarray]:
     inward /= np.linalg.norm(inward, axis=1, keepdims=True)
     width = np.zeros(len(corners))
     first, size = ptr[owner], sizes[owner]
-    for j in range(int(sizes.max())):       # O(s) memory: one corner of every face at a time
-        other = poly.vertices[corners[first + np.minimum(j, size - 1)]]
+    for j in range(3):       # O(s) memory: one corner of every face at a time
+        other = poly.vertices[corners[first + j]]
         np.maximum(width, ((other - a) * inward).sum(axis=1), out=width)
+    for j in range(3, int(sizes.max())):    # the further corners, of the faces that have them
+        more = np.flatnonzero(size > j)
+        other = poly.vertices[corners[first[more] + j]]
+        width[more] = np.maximum(width[more], ((other - a[more]) * inward[more]).sum(axis=1))
     return inward, width
 
 
