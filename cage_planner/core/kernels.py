@@ -1585,14 +1585,14 @@ def polygon_tables(poly):
 
 def packed_triangles(poly):
     """
-    Return the rows ``(tf (nf, 49) float, ti (nf, 12) int64)`` of :func:`_triangle_pair_candidates`.
+    Return the packed rows ``(tf (nf, 49) float, ti (nf, 12) int64)`` of the triangle faces.
 
     For each triangle face of a polygon-face polyhedron, the numbers the
     polygon tables (:func:`polygon_tables`) hold for it, copied side by
     side: corner coordinates, its sides' edge rows and its face row; corner
     vertex ids, side edge indices and their end vertex ids. Rows of faces
     with more corners are zeros (never read). 49 + 12 words a face (about 49
-    MB for 100k faces), none without triangles.
+    MB for 100k faces), none without triangles (:func:`_triangle_pair_candidates`).
     """
     fptr, pf, pi, ef, ei, ff = poly.derived('_kernel_polygon_tables', polygon_tables)
     nf = len(fptr) - 1
