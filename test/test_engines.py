@@ -244,17 +244,21 @@ def test_engine_choice_is_checked():
         search.best_first_search(Other(poly), 0, 1.0, engine='compiled')
 
 
-def test_polychora_of_two_features_with_two_shared_faces_by_hand():
-    # features 0 and 1 both at faces 1 and 2 (in the orders (1, 2) and (2, 1)), feature 2
-    # at face 7; 10 faces. Node (0, 1) pairs, in order: (1, 2) -> 12, (1, 1) -> 11,
-    # (2, 2) -> 22, (2, 1) -> 12 again (dropped: it came first as (1, 2))
-    inc_ptr = np.array([0, 2, 4, 5], dtype=np.int64)
-    inc_faces = np.array([1, 2, 2, 1, 7], dtype=np.int64)
+def test_polychora_of_features_sharing_faces_by_hand():
+    # 10 faces; features 0 and 1 both at faces 1 and 2, feature 2 at face 7, feature 3
+    # at faces 2 and 7 (each feature's faces ascending, as CagingGraph.incidence has them).
+    # Node (0, 1): pairs (1, 1) -> 11, (1, 2) -> 12, (2, 1) -> 12 again (dropped: it came
+    # first as (1, 2)), (2, 2) -> 22. Node (0, 3) shares one face only: no repeat, and
+    # node (3, 0) lists the same ids in its own pair order, not sorted
+    inc_ptr = np.array([0, 2, 4, 5, 7], dtype=np.int64)
+    inc_faces = np.array([1, 2, 1, 2, 7, 2, 7], dtype=np.int64)
     out = np.empty(4, dtype=np.int64)
-    n, nf = 3, 10
-    for key, expected in [(0 * n + 1, [12, 11, 22]), (1 * n + 0, [12, 22, 11]),
-                          (0 * n + 2, [17, 27]), (2 * n + 0, [17, 27]), (2 * n + 2, [77]),
-                          (0 * n + 0, [11, 12, 22])]:
+    n, nf = 4, 10
+    for key, expected in [(0 * n + 1, [11, 12, 22]), (1 * n + 0, [11, 12, 22]),
+                          (0 * n + 0, [11, 12, 22]), (0 * n + 2, [17, 27]),
+                          (2 * n + 0, [17, 27]), (2 * n + 2, [77]),
+                          (0 * n + 3, [12, 17, 22, 27]), (3 * n + 0, [12, 22, 17, 27]),
+                          (3 * n + 3, [22, 27, 77])]:
         m = kernels.polychora(key, n, nf, inc_ptr, inc_faces, out)
         assert out[:m].tolist() == expected
 

@@ -130,11 +130,11 @@ def test_an_argument_of_another_type_goes_to_the_jit():
 
 def test_other_functions_of_a_prebuilt_module_run_on_the_jit():
     from cage_planner.core import kernels
-    # features 0 and 1 at faces (1, 2) and (2, 1) of 10: ids 12, 11, 22 (12 once)
-    inc_ptr, inc_faces = np.array([0, 2, 4]), np.array([1, 2, 2, 1])
+    # features 0 and 1 both at faces 1 and 2 of 10: ids 11, 12, 22 (12 once)
+    inc_ptr, inc_faces = np.array([0, 2, 4]), np.array([1, 2, 1, 2])
     out = np.empty(4, dtype=np.int64)
     m = kernels.polychora(1, 2, 10, inc_ptr, inc_faces, out)
-    assert out[:m].tolist() == [12, 11, 22]
+    assert out[:m].tolist() == [11, 12, 22]
     if kernels.PREBUILT:
         assert isinstance(kernels.polychora, prebuilt.LazyJit)
         assert prebuilt.jit_twin('kernels').PREBUILT is False
