@@ -422,7 +422,7 @@ def test_prefetch_changes_nothing_even_past_the_end():
 @pytest.mark.parametrize('name', ['crossed_grooves', 'pocket_block', 'c_bracket'])
 def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
     # every polychoron of a polygon-face mesh (faces of up to 4-6 corners here; pocket_block's
-    # 8 triangles give 36 pairs of triangles, which take the packed rows)
+    # 8 triangles give 36 pairs of triangles, which take _triangle_candidates on their rows)
     vertices, faces, _ = CASES[name]
     poly = Polyhedron.from_arrays(vertices, faces)
     assert not poly.is_triangulated and poly.face_sizes.max() > 3
@@ -444,23 +444,28 @@ def test_compiled_polygon_closed_forms_are_the_numpy_ones(name):
 
 
 def test_packed_triangle_rows_hold_the_polygon_tables_numbers():
-    # row f of packed_triangles, written out face by face from the polygon tables: the
-    # corners' coordinates, the sides' edge rows, the face row; vertex ids, edge indices,
-    # the edges' end vertices; zeros for a face of more corners
+    # row f of packed_triangles, written out face by face from the polygon tables in the
+    # triangle model's _FaceTables layout: corners, the sides' edge starts, vectors,
+    # |b - a|^2 and inverses, the face row; corner ids, the sides' and the face's
+    # feature ids, the sides' end vertices a, then b; zeros for a face of more corners
     vertices, faces, _ = CASES['pocket_block']
     poly = Polyhedron.from_arrays(vertices, faces)
     fptr, pf, pi, ef, ei, ff = kernels.polygon_tables(poly)
     tf, ti = kernels.packed_triangles(poly)
-    assert tf.shape == (poly.n_faces, 49) and ti.shape == (poly.n_faces, 12)
+    nv, ne = poly.n_vertices, poly.n_edges
+    assert tf.shape == (poly.n_faces, 49) and ti.shape == (poly.n_faces, 13)
     for f in range(poly.n_faces):
         slots = range(fptr[f], fptr[f + 1])
         if len(slots) != 3:
             assert not tf[f].any() and not ti[f].any()
             continue
         edges = [pi[a, 1] for a in slots]
-        expected_f = ([x for a in slots for x in pf[a, :3]] + [x for e in edges for x in ef[e]]
-                      + list(ff[f]))
-        expected_i = [pi[a, 0] for a in slots] + edges + [v for e in edges for v in ei[e]]
+        expected_f = ([x for a in slots for x in pf[a, :3]]
+                      + [x for e in edges for x in ef[e, 0:3]]
+                      + [x for e in edges for x in ef[e, 3:6]]
+                      + [ef[e, 6] for e in edges] + [ef[e, 7] for e in edges] + list(ff[f]))
+        expected_i = ([pi[a, 0] for a in slots] + [nv + e for e in edges] + [nv + ne + f]
+                      + [ei[e, 0] for e in edges] + [ei[e, 1] for e in edges])
         assert tf[f].tobytes() == np.array(expected_f).tobytes()
         assert ti[f].tolist() == expected_i
     # a polyhedron without triangles (crossed_grooves: quads and pentagons) has no rows

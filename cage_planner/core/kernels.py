@@ -323,8 +323,9 @@ def _polygon_candidates(pid, nf, n, nv, ne, tf, ti, fptr, pf, pi, ef, ei, ff, in
         Polychoron id ``i * nf + j``, ``i <= j``.
     nf, n, nv, ne : int
         Numbers of faces, features, vertices and edges.
-    tf, ti : (nf, 49) float, (nf, 12) int64
-        The triangle faces' rows of these tables, packed (:func:`packed_triangles`).
+    tf, ti : (nf, 49) float, (nf, 13) int64
+        The triangle faces' numbers of these tables in ``_FaceTables`` rows
+        (:func:`packed_triangles`).
     fptr : (nf + 1,) int64
         Face f's corner slots are ``fptr[f]:fptr[f + 1]``.
     pf : (s, 7) float
@@ -347,8 +348,8 @@ def _polygon_candidates(pid, nf, n, nv, ne, tf, ti, fptr, pf, pi, ef, ei, ff, in
     i = pid // nf
     j = pid - i * nf
     ki, kj = fptr[i + 1] - fptr[i], fptr[j + 1] - fptr[j]
-    if ki == 3 and kj == 3:  # two triangles: the same from their packed rows
-        return _triangle_pair_candidates(i, j, n, nv, ne, tf, ti, interior, parallel2, keys, d)
+    if ki == 3 and kj == 3:  # two triangles: the triangle model's code, on their rows
+        return _triangle_candidates(pid, nf, n, tf, ti, interior, parallel2, keys, d)
     return _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
                                  parallel2, keys, d)
 
@@ -361,8 +362,9 @@ def _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, int
 
     Inlined where it is called (numba's IR). A pair of triangles (every
     face but three of a 100k-face scan is one) takes
-    :func:`_triangle_pair_candidates` instead: the same operations on the
-    same numbers, from rows that keep a face's numbers together.
+    :func:`_triangle_candidates` instead, on rows that keep a face's
+    numbers together (:func:`packed_triangles`): the same operations on
+    the same numbers.
     """
     c = 0
     for a in range(fptr[i], fptr[i] + ki):       # VV: corners of face i against those of j
@@ -417,80 +419,6 @@ def _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, int
                 inside = _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff,
                                  interior)
             if inside:
-                height = _dot(px - ox, py - oy, pz - oz, nx, ny, nz)
-                keys[c] = u * n + nv + ne + fb
-                d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
-                c += 1
-    return c
-
-
-@njit(cache=True, _nrt=False)
-def _triangle_pair_candidates(i, j, n, nv, ne, tf, ti, interior, parallel2, keys, d):
-    """
-    :func:`_face_pair_candidates` of two triangle faces, read from their packed rows.
-
-    Row f of ``tf`` holds the numbers the polygon tables hold for triangle
-    f (:func:`packed_triangles`): its corners' coordinates (0-8), its sides'
-    edge rows of ``ef`` (9-32, eight each) and its ``ff`` row (33-48); of
-    ``ti``, its corners' vertex ids (0-2), its sides' edge indices (3-5) and
-    their ``ei`` rows (6-11). A face's numbers are then two rows (392 and 96
-    bytes) instead of lines of the corner, edge and face tables (its edges'
-    rows lie apart): local_cage(100000)'s loop took 17% less. The same
-    operations on the same numbers, in the same order (test_engines: every
-    pair of pocket_block's 8 triangles against numpy).
-    """
-    c = 0
-    for p in range(3):       # VV: corners of face i against those of j
-        for q in range(3):
-            dx = tf[i, 3 * p] - tf[j, 3 * q]
-            dy = tf[i, 3 * p + 1] - tf[j, 3 * q + 1]
-            dz = tf[i, 3 * p + 2] - tf[j, 3 * q + 2]
-            keys[c] = _key(ti[i, p], ti[j, q], n)
-            d[c] = math.sqrt(_dot(dx, dy, dz, dx, dy, dz))
-            c += 1
-    for p in range(3):       # EE: a side of face i (first) against one of j
-        e1 = ti[i, 3 + p]
-        r = 9 + 8 * p
-        ax, ay, az = tf[i, r], tf[i, r + 1], tf[i, r + 2]
-        ux, uy, uz = tf[i, r + 3], tf[i, r + 4], tf[i, r + 5]
-        big_a = tf[i, r + 6]
-        a0, a1 = ti[i, 6 + 2 * p], ti[i, 7 + 2 * p]
-        for q in range(3):
-            e2 = ti[j, 3 + q]
-            t = 9 + 8 * q
-            ok, value = _edge_edge(ax, ay, az, ux, uy, uz, big_a, a0, a1,
-                                   tf[j, t], tf[j, t + 1], tf[j, t + 2], tf[j, t + 3],
-                                   tf[j, t + 4], tf[j, t + 5], tf[j, t + 6], ti[j, 6 + 2 * q],
-                                   ti[j, 7 + 2 * q], interior, parallel2)
-            if ok:
-                keys[c] = _key(nv + e1, nv + e2, n)
-                d[c] = value
-                c += 1
-    for side in range(2):
-        fa, fb = (i, j) if side == 0 else (j, i)
-        for p in range(3):  # VE: a corner of fa against a side of fb
-            u = ti[fa, p]
-            px, py, pz = tf[fa, 3 * p], tf[fa, 3 * p + 1], tf[fa, 3 * p + 2]
-            for q in range(3):
-                e = ti[fb, 3 + q]
-                t = 9 + 8 * q
-                ok, value = _vertex_edge(px, py, pz, u, tf[fb, t], tf[fb, t + 1], tf[fb, t + 2],
-                                         tf[fb, t + 3], tf[fb, t + 4], tf[fb, t + 5],
-                                         tf[fb, t + 7], ti[fb, 6 + 2 * q], ti[fb, 7 + 2 * q],
-                                         interior)
-                if ok:
-                    keys[c] = u * n + nv + e
-                    d[c] = value
-                    c += 1
-        ox, oy, oz = tf[fb, 33], tf[fb, 34], tf[fb, 35]   # VF: a corner of fa against fb
-        nx, ny, nz = tf[fb, 36], tf[fb, 37], tf[fb, 38]
-        for p in range(3):
-            u = ti[fa, p]
-            px, py, pz = tf[fa, 3 * p], tf[fa, 3 * p + 1], tf[fa, 3 * p + 2]
-            if (_in_triangle(px - ox, py - oy, pz - oz, tf[fb, 39], tf[fb, 40], tf[fb, 41],
-                             tf[fb, 42], tf[fb, 43], tf[fb, 44], tf[fb, 45], tf[fb, 46],
-                             tf[fb, 47], tf[fb, 48], interior)
-                    and ti[fb, 0] != u and ti[fb, 1] != u and ti[fb, 2] != u):
                 height = _dot(px - ox, py - oy, pz - oz, nx, ny, nz)
                 keys[c] = u * n + nv + ne + fb
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
@@ -1022,18 +950,13 @@ def _prefetch_faces(x, y, inc_ptr, inc_faces, floats, ints, fptr, pf, pi, ef, ff
     for feature in (x, y):
         for a in range(inc_ptr[feature], inc_ptr[feature + 1]):
             f = inc_faces[a]
-            if len(fptr) > 1 and fptr[f + 1] - fptr[f] == 3:  # a triangle's packed rows
-                for k in range(0, 49, 8):
-                    _prefetch(floats, f * 49 + k)
-                _prefetch(ints, f * 12)
-                _prefetch(ints, f * 12 + 11)
-            elif len(fptr) > 1:  # polygon faces: the face, its corner slots and its sides
-                _prefetch(ff, f * 16)
+            if len(fptr) > 1 and fptr[f + 1] - fptr[f] > 3:  # a polygon: the face, its
+                _prefetch(ff, f * 16)                          # corner slots and its sides
                 _prefetch(ff, f * 16 + 8)
                 for b in range(fptr[f], fptr[f + 1]):
                     _prefetch(pf, b * 7)
                     _prefetch(ef, pi[b, 1] * 8)
-            else:  # triangle faces: a row of 49 floats (7 lines) and one of 13 ints
+            else:  # a triangle (either model): a row of 49 floats (7 lines), one of 13 ints
                 for k in range(0, 49, 8):
                     _prefetch(floats, f * 49 + k)
                 _prefetch(ints, f * 13)
@@ -1118,9 +1041,9 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
 
     Parameters
     ----------
-    floats, ints : (nf, 49) float, (nf, 13) or (nf, 12) int64
-        ``_FaceTables`` rows (triangle faces); for polygon faces, the packed
-        rows of its triangles (:func:`packed_triangles`).
+    floats, ints : (nf, 49) float, (nf, 13) int64
+        ``_FaceTables`` rows (triangle faces); for polygon faces, its
+        triangles' rows in that layout (:func:`packed_triangles`).
     fptr, pf, pi, ef, ei, ff : arrays
         The polygon faces' tables (:func:`polygon_nodes`; ``fptr`` of length
         1 or less and the others empty for triangle faces).
@@ -1585,23 +1508,33 @@ def polygon_tables(poly):
 
 def packed_triangles(poly):
     """
-    Return the packed rows ``(tf (nf, 49) float, ti (nf, 12) int64)`` of the triangle faces.
+    Return ``_FaceTables`` rows ``(tf (nf, 49) float, ti (nf, 13) int64)`` of the triangles.
 
     For each triangle face of a polygon-face polyhedron, the numbers the
-    polygon tables (:func:`polygon_tables`) hold for it, copied side by
-    side: corner coordinates, its sides' edge rows and its face row; corner
-    vertex ids, side edge indices and their end vertex ids. Rows of faces
-    with more corners are zeros (never read). 49 + 12 words a face (about 49
-    MB for 100k faces), none without triangles (:func:`_triangle_pair_candidates`).
+    polygon tables (:func:`polygon_tables`) hold for it, laid out as the
+    triangle model's rows (``caging_graph._FaceTables``): corners, its
+    sides' edge starts, vectors, ``|b - a|^2`` and inverses, its face row;
+    corner vertex ids, the sides' and the face's feature ids, the sides'
+    end vertices. :func:`_triangle_candidates` then evaluates a pair of
+    them with the polygon model's numbers, in one row a face instead of
+    lines of the corner, edge and face tables (a face's edge rows lie
+    apart): the same operations as :func:`_face_pair_candidates` on the
+    same numbers. Rows of faces with more corners are zeros (never read);
+    none without triangles. 49 + 13 words a face (about 50 MB for 100k).
     """
     fptr, pf, pi, ef, ei, ff = poly.derived('_kernel_polygon_tables', polygon_tables)
-    nf = len(fptr) - 1
+    nf, nv, ne = len(fptr) - 1, poly.n_vertices, poly.n_edges
     if not np.any(np.diff(fptr) == 3):  # no triangles: no rows (none is read)
-        return np.empty((0, 49)), np.empty((0, 12), dtype=np.int64)
+        return np.empty((0, 49)), np.empty((0, 13), dtype=np.int64)
     slots = fptr[:-1, None] + np.arange(3)     # (nf, 3): every face has 3 corners or more
     edges = pi[slots, 1]
-    tf = np.concatenate([pf[slots, :3].reshape(nf, 9), ef[edges].reshape(nf, 24), ff], axis=1)
-    ti = np.concatenate([pi[slots, 0], edges, ei[edges].reshape(nf, 6)], axis=1)
+    sides = ef[edges]                          # (nf, 3, 8)
+    tf = np.concatenate([pf[slots, :3].reshape(nf, 9), sides[:, :, 0:3].reshape(nf, 9),
+                         sides[:, :, 3:6].reshape(nf, 9), sides[:, :, 6], sides[:, :, 7], ff],
+                        axis=1)
+    ends = ei[edges]                           # (nf, 3, 2)
+    ti = np.concatenate([pi[slots, 0], nv + edges, (nv + ne + np.arange(nf))[:, None],
+                         ends[:, :, 0], ends[:, :, 1]], axis=1)
     other = np.diff(fptr) != 3
     tf[other], ti[other] = 0.0, 0
     return np.ascontiguousarray(tf), np.ascontiguousarray(ti, dtype=np.int64)
