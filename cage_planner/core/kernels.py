@@ -348,24 +348,10 @@ def _polygon_candidates(pid, nf, n, nv, ne, tf, ti, fptr, pf, pi, ef, ei, ff, in
     i = pid // nf
     j = pid - i * nf
     ki, kj = fptr[i + 1] - fptr[i], fptr[j + 1] - fptr[j]
-    if ki == 3 and kj == 3:  # two triangles: the triangle model's code, on their rows
+    if ki == 3 and kj == 3:  # two triangles (every pair but a few of a scan): the triangle
+        # model's closed forms on rows that keep a face's numbers together, the same
+        # operations on the same numbers (packed_triangles)
         return _triangle_candidates(pid, nf, n, tf, ti, interior, parallel2, keys, d)
-    return _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
-                                 parallel2, keys, d)
-
-
-@njit(cache=True, _nrt=False, inline='always')
-def _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, interior,
-                          parallel2, keys, d):
-    """
-    :func:`_polygon_candidates` of faces i and j, of ki and kj corners.
-
-    Inlined where it is called (numba's IR). A pair of triangles (every
-    face but three of a 100k-face scan is one) takes
-    :func:`_triangle_candidates` instead, on rows that keep a face's
-    numbers together (:func:`packed_triangles`): the same operations on
-    the same numbers.
-    """
     c = 0
     for a in range(fptr[i], fptr[i] + ki):       # VV: corners of face i against those of j
         for b in range(fptr[j], fptr[j] + kj):
@@ -412,13 +398,7 @@ def _face_pair_candidates(i, j, ki, kj, n, nv, ne, fptr, pf, pi, ef, ei, ff, int
         for a in range(fptr[fa], fptr[fa] + ka):
             u = pi[a, 0]
             px, py, pz = pf[a, 0], pf[a, 1], pf[a, 2]
-            if kb == 3:  # a triangle: its barycentric test, called directly
-                inside = _inside_triangle(px, py, pz, u, fb, first, ox, oy, oz, pi, ff,
-                                          interior)
-            else:
-                inside = _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff,
-                                 interior)
-            if inside:
+            if _inside(px, py, pz, u, fb, first, last, ox, oy, oz, pf, pi, ff, interior):
                 height = _dot(px - ox, py - oy, pz - oz, nx, ny, nz)
                 keys[c] = u * n + nv + ne + fb
                 d[c] = _foot_opening(px, py, pz, height, nx, ny, nz)
@@ -1518,7 +1498,7 @@ def packed_triangles(poly):
     end vertices. :func:`_triangle_candidates` then evaluates a pair of
     them with the polygon model's numbers, in one row a face instead of
     lines of the corner, edge and face tables (a face's edge rows lie
-    apart): the same operations as :func:`_face_pair_candidates` on the
+    apart): the same operations as :func:`_polygon_candidates` on the
     same numbers. Rows of faces with more corners are zeros (never read);
     none without triangles. 49 + 13 words a face (about 50 MB for 100k).
     """
