@@ -5,7 +5,8 @@ plain-Python reference (``CAGE_PLANNER_ENGINE=python``) in the same process,
 interleaved (compiled, python, compiled, ...), and prints the best CPU time
 (``time.process_time``: the machine is shared) of each, their ratio, and
 whether the two answers are identical (``CagingResult.to_dict()`` less its
-wall time). The kernels are loaded before the first timing (numba's cached
+wall time and ``pairs_evaluated``, the work each engine's look-ahead schedule
+did: ``search.COMPILED_LOOKAHEAD``). The kernels are loaded before the first timing (numba's cached
 compile: see README, performance), as in a long-lived worker.
 
 Usage::
@@ -59,6 +60,7 @@ def timed(engine: str, poly, p1, p2):
         seconds = time.process_time() - t0
     out = result.to_dict()
     out.pop('seconds', None)
+    out.pop('pairs_evaluated', None)   # the work of each engine's schedule (search.py)
     return seconds, peak.increase_mb, out, result
 
 
@@ -110,7 +112,8 @@ def main(argv=None) -> int:
               f'{fmt(py[1], "7.1f")} {same}', flush=True)
     os.environ.pop('CAGE_PLANNER_ENGINE', None)
     print('seconds: best CPU time of plan_cage (squeeze + search + analysis); MB: peak RSS '
-          'increase during the call (5 ms sampler); same: identical answers')
+          'increase during the call (5 ms sampler); same: identical answers (less '
+          "pairs_evaluated, which counts each schedule's work)")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(rows, indent=1))

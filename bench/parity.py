@@ -18,7 +18,11 @@ and not, on the smaller meshes), every ranked cage with its duplicates, and
 its stats less the seconds (about a minute).
 
 ``--check`` prints each case that differs, with its first differing field,
-and exits 1 if any does.
+and exits 1 if any does. ``--ignore FIELD`` leaves a field out of both
+sides: ``--ignore pairs_evaluated`` checks one engine against the other's
+file (their default look-ahead schedules differ, and with them the pairs
+they evaluate: ``search.COMPILED_LOOKAHEAD``; the traces at look-ahead 1
+and 4 compare them on one schedule, without ``--ignore``).
 """
 
 from __future__ import annotations
@@ -156,6 +160,15 @@ def record() -> dict:
     return out
 
 
+def _without(value, fields):
+    """Return ``value`` with the dict keys named in ``fields`` dropped, at any depth."""
+    if isinstance(value, dict):
+        return {k: _without(v, fields) for k, v in value.items() if k not in fields}
+    if isinstance(value, list):
+        return [_without(v, fields) for v in value]
+    return value
+
+
 def _first_difference(a, b, path='', added=None):
     """
     Return where ``b`` (new) first differs from ``a`` (the baseline), or None.
@@ -196,6 +209,8 @@ def main(argv=None) -> int:
     group.add_argument('--check', type=Path, help='compare the answers with this JSON file')
     parser.add_argument('--grasps', action='store_true',
                         help="record the grasp enumeration's answers instead")
+    parser.add_argument('--ignore', nargs='+', default=[], metavar='FIELD',
+                        help='with --check: leave these fields out of both sides')
     args = parser.parse_args(argv)
     answers = record_grasps() if args.grasps else record()
     answers = json.loads(json.dumps(answers))  # the same types as a file read back
@@ -203,7 +218,8 @@ def main(argv=None) -> int:
         args.save.write_text(json.dumps(answers))
         print(f'saved {len(answers)} cases to {args.save}')
         return 0
-    baseline = json.loads(args.check.read_text())
+    baseline = _without(json.loads(args.check.read_text()), set(args.ignore))
+    answers = _without(answers, set(args.ignore))
     failed = 0
     added = []
     for name in sorted(set(baseline) | set(answers)):

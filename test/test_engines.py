@@ -4,7 +4,9 @@ Both engines of ``best_first_search`` (core/search.py, core/kernels.py) run
 on every bundled mesh, on seeded perturbations of them and on the tunnel
 brackets, at several look-ahead widths, with and without the tunnel hook;
 closed list, openings, parents, lower-neighbour openings, escape flag and
-the node and pair counts must be equal (floats compared exactly). The hand
+the node counts must be equal (floats compared exactly), and the pair
+counts on the same look-ahead schedule (the default ones differ: the
+compiled engine counts its own, ``search.COMPILED_LOOKAHEAD``). The hand
 over of ``engine='auto'`` from Python to the compiled loop mid-search is
 checked the same way, and both engines' polychoron lists against Definition 9.
 
@@ -46,6 +48,9 @@ def _cases():
 
 CASES = {name: (vertices, faces, grasp) for name, vertices, faces, grasp in _cases()}
 
+#: The compiled engine's default look-ahead: the Python engine on it counts the same pairs.
+ONE = search.COMPILED_LOOKAHEAD
+
 
 def _trace(poly, grasp, engine, lookahead, tunnels):
     graph = CagingGraph(poly)
@@ -58,7 +63,7 @@ def _trace(poly, grasp, engine, lookahead, tunnels):
                                     at_minimum=curves, engine=engine)
 
 
-def _assert_same(a, b):
+def _assert_same(a, b, pairs=True):
     assert (a is None) == (b is None)
     if a is None:
         return
@@ -69,7 +74,8 @@ def _assert_same(a, b):
     assert a.min_neighbour_d.tobytes() == b.min_neighbour_d.tobytes()
     assert a.escaped == b.escaped
     assert a.nodes_evaluated == b.nodes_evaluated
-    assert a.pairs_evaluated == b.pairs_evaluated
+    if pairs:
+        assert a.pairs_evaluated == b.pairs_evaluated
 
 
 @pytest.mark.parametrize('merge', [True, False], ids=['polygons', 'triangles'])
@@ -77,10 +83,16 @@ def _assert_same(a, b):
 def test_engines_agree(name, merge):
     vertices, faces, grasp = CASES[name]
     poly = Polyhedron.from_arrays(vertices, faces, merge_coplanar=merge)
-    for lookahead in (None, 1, 4):
-        for tunnels in (True, False):
-            reference = _trace(poly, grasp, 'python', lookahead, tunnels)
-            _assert_same(reference, _trace(poly, grasp, 'compiled', lookahead, tunnels))
+    for tunnels in (True, False):
+        python = {la: _trace(poly, grasp, 'python', la, tunnels) for la in (None, 1, 4)}
+        for lookahead in (None, 1, 4):
+            compiled = _trace(poly, grasp, 'compiled', lookahead, tunnels)
+            _assert_same(python[lookahead], compiled, pairs=lookahead is not None)
+            if lookahead is None and compiled is not None:
+                # by default the schedules differ: the compiled loop evaluates a
+                # polychoron when it pushes it, and counts as Python without a look-ahead
+                python_pairs = python[ONE].pairs_evaluated
+                assert compiled.pairs_evaluated == python_pairs
 
 
 @pytest.mark.parametrize('name', ['dimpled_dumbbell', 'pocket_block', 'pit_bracket',
@@ -95,7 +107,10 @@ def test_auto_hands_over_mid_search(name, monkeypatch):
 
 
 def test_plans_agree_with_tunnels_known_up_front(monkeypatch):
-    # all_tunnels: tunnel edges exist before the search (the loop's EXTRA return)
+    # all_tunnels: tunnel edges exist before the search (the loop's EXTRA return);
+    # the Python engine on the compiled engine's schedule, for the same pairs_evaluated
+    monkeypatch.setattr(search, 'LOOKAHEAD', ONE)
+    monkeypatch.setattr(search, 'LOOKAHEAD_LONG', ONE)
     for name in ('c_bracket', 'pit_bracket', 'dimpled_dumbbell'):
         vertices, faces, grasp = CASES[name]
         poly = Polyhedron.from_arrays(vertices, faces)
@@ -131,7 +146,7 @@ def test_a_graphs_searches_share_one_state(keep_slots, monkeypatch):
         shared = search.best_first_search(graph, key, graph.record(key).d, engine='compiled')
         alone = CagingGraph(poly)
         _assert_same(search.best_first_search(alone, key, alone.record(key).d,
-                                              engine='python'), shared)
+                                              engine='python', lookahead=ONE), shared)
     spare = vars(graph).get('_spare_loop_state')
     if keep_slots > 64:
         assert isinstance(spare, kernels.LoopState)
@@ -164,7 +179,7 @@ def test_lowest_neighbour_memo_in_any_size(lows, until, monkeypatch):
                 if graph.is_escape(d):
                     continue
                 _assert_same(search.best_first_search(CagingGraph(poly), key, d,
-                                                      engine='python'),
+                                                      engine='python', lookahead=ONE),
                              search.best_first_search(graph, key, d, engine='compiled'))
             assert len(vars(graph)['_spare_loop_state'].lows[0]) == lows
 
@@ -200,7 +215,7 @@ def test_quiet_minima_are_not_asked():
         d = graph.record(start).d
         everywhere = _Hook()
         reference = search.best_first_search(graph, start, d, at_minimum=everywhere,
-                                             engine='python')
+                                             engine='python', lookahead=ONE)
         if len(everywhere.asked) < 2:
             continue
         tried += 1
@@ -212,7 +227,7 @@ def test_quiet_minima_are_not_asked():
             python = _Hook(quiet)   # the Python loop asks it everywhere
             _assert_same(reference, search.best_first_search(graph, start, d,
                                                               at_minimum=python,
-                                                              engine='python'))
+                                                              engine='python', lookahead=ONE))
             assert python.asked == everywhere.asked
         if tried == 3:
             break

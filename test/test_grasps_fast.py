@@ -228,9 +228,12 @@ def test_tiles_prune_before_the_pair_bounds():
 
 def test_compiled_searches_list_what_the_reference_lists(monkeypatch):
     # an enumeration of many minima loads the compiled engine up front
-    # (engine 'auto'): the same answers as the reference loop in Python
+    # (engine 'auto'): the same answers as the reference loop in Python, on the
+    # compiled engine's look-ahead schedule (for the same pairs_evaluated)
     pytest.importorskip('numba')
-    from cage_planner.core import immobilizing
+    from cage_planner.core import immobilizing, search
+    monkeypatch.setattr(search, 'LOOKAHEAD', search.COMPILED_LOOKAHEAD)
+    monkeypatch.setattr(search, 'LOOKAHEAD_LONG', search.COMPILED_LOOKAHEAD)
     poly = bumpy()
     reference = find_immobilizing_grasps(poly, fast=False)
     monkeypatch.setenv('CAGE_PLANNER_ENGINE', 'auto')

@@ -22,11 +22,15 @@ the Python engine stays the reference and either may be used:
   comes), which fixes the push order;
 * ``pairs_evaluated`` is the reference schedule's count: 42 candidate
   pairs (4 p q + p + q for faces of p and q corners) for every polychoron
-  the batcher would evaluate (those at the
-  popped node and at the look-ahead nodes, once each), and for each
+  the batcher would evaluate (those at the popped node and, with a
+  look-ahead, at the look-ahead nodes, once each), and for each
   neighbourhood query the pairs of the product of stars. The compiled loop
   itself evaluates a polychoron when it pushes it (and again for a
-  neighbourhood minimum): in compiled code a batch saves nothing.
+  neighbourhood minimum): in compiled code a batch saves nothing, so a
+  search compiled from its start runs without a look-ahead
+  (``search.COMPILED_LOOKAHEAD``) and its count is that of its own work;
+  the look-ahead is kept for a search handed over from Python and for an
+  explicit ``lookahead`` (both engines then count the same).
 
 The loop returns to Python (a status code) when a popped node has tunnel
 edges, when a contact-space minimum needs the ``at_minimum`` hook
@@ -1035,8 +1039,9 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level,
         the start's opening (metres).
     cfg : (13,) int64
-        n_features, n_faces, n_vertices, n_edges, look-ahead (0: the default
-        schedule), max_steps (-1: none), yield_every (0: never), whether an
+        n_features, n_faces, n_vertices, n_edges, look-ahead (0: the Python
+        engine's default schedule; 1: none), max_steps (-1: none),
+        yield_every (0: never), whether an
         ``at_minimum`` hook is set (0 or 1), the most polychora at a node,
         the most candidate pairs on one polychoron; the start node (-1:
         none), whether to empty the tables first (0 or 1); the steps after

@@ -10,10 +10,11 @@ value sigma_max exactly (DESIGN.md section 3).
 :func:`best_first_search` is that loop and reads like the paper; the work
 it does per pop (which polychora to evaluate, in look-ahead batches, and
 which are pushed already) is :class:`PolychoronBatcher`'s, and no result
-depends on it.
+depends on it (only ``pairs_evaluated``, which counts that work).
 
 Two engines run this loop with identical answers (the same closed list,
-openings, parents, counts; test/test_engines.py): this module's Python
+openings, parents, node counts, and pair counts on the same look-ahead;
+test/test_engines.py): this module's Python
 code, the reference, and the compiled loop of :mod:`kernels` (numba) on a
 :class:`~caging_graph.CagingGraph`. ``engine`` (or the environment variable
 ``CAGE_PLANNER_ENGINE``) picks one: ``'python'``, ``'compiled'``, or
@@ -54,6 +55,14 @@ LOOKAHEAD = 16
 #: search never reaches (the 672-face demo: 2.3x the pairs at 128).
 LONG_SEARCH = 1024
 LOOKAHEAD_LONG = 128
+
+#: The compiled engine's look-ahead, for a search it runs from the start: none (1, the
+#: popped node alone). Batching spares numpy calls; in compiled code it saves nothing and
+#: only evaluates polychora the search may never reach, so the compiled loop evaluates a
+#: polychoron when it pushes it and ``pairs_evaluated`` counts that work. A search
+#: handed over from Python (``engine='auto'``) keeps the Python engine's schedule, and a
+#: ``lookahead`` given explicitly is honoured by both: the same schedule, the same count.
+COMPILED_LOOKAHEAD = 1
 
 #: Engines of :func:`best_first_search` (module doc).
 ENGINES = ('auto', 'compiled', 'python')
@@ -96,7 +105,10 @@ class SearchTrace:
         Distinct nodes of G whose opening the search computed (closed and
         open lists): the paper's "nodes checked".
     pairs_evaluated : int
-        Candidate feature pairs put through a closed form (with repeats).
+        Candidate feature pairs put through a closed form (with repeats),
+        on the search's look-ahead schedule: by default the Python engine's
+        batches, none in the compiled engine (:data:`COMPILED_LOOKAHEAD`);
+        the same ``lookahead`` gives both engines the same count.
     seconds : float
         Wall time of the search.
 
@@ -141,8 +153,10 @@ def best_first_search(graph: SearchGraph, start: int, start_d: float, *,
         Pops; exceeding it raises :class:`SearchLimitError`.
     lookahead : int, optional
         Open nodes whose polychora join each batch (>= 1, fixed); default:
-        :data:`LOOKAHEAD`, then :data:`LOOKAHEAD_LONG` after
-        :data:`LONG_SEARCH` pops. No value changes the result.
+        in Python :data:`LOOKAHEAD`, then :data:`LOOKAHEAD_LONG` after
+        :data:`LONG_SEARCH` pops; in a search compiled from its start
+        :data:`COMPILED_LOOKAHEAD` (none). No value changes the result,
+        only the work, which ``pairs_evaluated`` counts.
     at_minimum : callable, optional
         Called as ``at_minimum(key, d)`` for every popped node none of whose
         neighbours is lower (a contact-space local minimum); returns extra
@@ -279,8 +293,9 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
         state.load(open_list, seen, counter, batcher.pushed, batcher.evaluated, closed)
     poly, st = graph.poly, state.st
     eps = poly.plateau_eps
-    cfg = np.array([graph.n_features, poly.n_faces, poly.n_vertices, poly.n_edges,
-                    0 if lookahead is None else lookahead,
+    if lookahead is None:  # the compiled schedule (COMPILED_LOOKAHEAD), or Python's
+        lookahead = COMPILED_LOOKAHEAD if start >= 0 else 0   # carried on (0: its default)
+    cfg = np.array([graph.n_features, poly.n_faces, poly.n_vertices, poly.n_edges, lookahead,
                     -1 if max_steps is None else max_steps,
                     0 if deadline is None and progress is None else YIELD_EVERY,
                     at_minimum is not None,
