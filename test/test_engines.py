@@ -404,18 +404,53 @@ def test_heap_children_share_a_cache_line_and_growth_keeps_the_entries(size):
     # children a sift step compares are one line; _heap_grown keeps them so.
     # The sizes: a small block, one of 32 KB, and one of 2.2 MB, past glibc's
     # mmap threshold (128 KB), whose blocks start 16 bytes into a page
-    # (numpy's and numba's allocations fall at different offsets mod 64)
+    # (numpy's and numba's allocations fall at different offsets mod 64).
+    # A split open list's cold entries and bound (the end, before 2 scratch
+    # slots) move with the end, in the JIT's growth and in LoopState's
     jit = jit_twin('kernels')
     rec, rd = kernels._heap(size)
-    assert rec.shape == (size + 2, 4) and rd.base is not None
+    assert rec.shape == (size + 3, 4) and rd.base is not None
     assert (rec.ctypes.data + 32) % 64 == 0 and rec.flags.c_contiguous
-    rec[:size] = np.arange(4 * size).reshape(size, 4)
+    used, cold = size // 2, size - size // 2 - 1
+    entries = np.arange(4 * size).reshape(size, 4)
+    rec[:used] = entries[:used]
+    rec[size - cold:size + 1] = entries[used:]   # the cold entries, then the bound
     rd[:size, 0] = np.arange(size) * 0.5
-    for _ in range(3):
-        rec, rd = jit._heap_grown((rec, rd), size)
-        assert (rec.ctypes.data + 32) % 64 == 0 and rec.flags.c_contiguous
-        assert rec[:size, 1:].tolist() == np.arange(4 * size).reshape(size, 4)[:, 1:].tolist()
-        assert rd[:size, 0].tolist() == (np.arange(size) * 0.5).tolist()
+
+    def kept(rec, rd):
+        ends = len(rec) - 3 - cold, len(rec) - 2
+        assert rec[:used, 1:].tolist() == entries[:used, 1:].tolist()
+        assert rec[ends[0]:ends[1], 1:].tolist() == entries[used:, 1:].tolist()
+        assert rd[ends[0]:ends[1], 0].tolist() == rd_cold
+    rd_cold = rd[size - cold:size + 1, 0].tolist()
+    for grow in (jit._heap_grown, kernels._heap):
+        for _ in range(3):
+            rec, rd = (grow((rec, rd), used, cold) if grow is jit._heap_grown
+                       else grow(2 * len(rec), (rec, rd), used, cold))
+            assert (rec.ctypes.data + 32) % 64 == 0 and rec.flags.c_contiguous
+            kept(rec, rd)
+
+
+@pytest.mark.parametrize('hot', [1, 3, 64])
+def test_a_split_open_list_pops_as_one_heap(hot, monkeypatch):
+    # a search without a look-ahead splits its open list (kernels._refill): a
+    # heap below a bound, the rest unordered. Refills of 1, 3 or 64 entries
+    # (many refills; ties at the bound), pushes of the tunnel hook between
+    # them, a growth with cold entries: the traces are the Python engine's
+    monkeypatch.setattr(kernels.LoopState, 'HOT', hot)
+    from cage_planner.objects import families
+    mesh, grasp = families.FAMILIES['local_cage'](3000)
+    cases = [(name, CASES[name][0], CASES[name][1], CASES[name][2])
+             for name in ('dimpled_dumbbell', 'pit_bracket', 'crossed_grooves_perturbed')]
+    cases.append(('local_cage_3000', mesh.vertices, mesh.faces, grasp))
+    grown = False
+    for name, vertices, faces, grasp in cases:
+        poly = Polyhedron.from_arrays(vertices, faces)
+        for tunnels in (True, False):
+            trace = _trace(poly, grasp, 'compiled', None, tunnels)
+            _assert_same(_trace(poly, grasp, 'python', ONE, tunnels), trace)
+            grown |= trace.nodes_evaluated - trace.steps > 1024   # past the first heap
+    assert grown
 
 
 def test_prefetch_changes_nothing_even_past_the_end():

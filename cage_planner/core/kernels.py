@@ -16,7 +16,11 @@ the Python engine stays the reference and either may be used:
   LLVM from contracting a multiply and an add into an FMA);
 * the open list is an array port of CPython's ``heapq`` (the same sift
   steps on ``(d, counter)``), so its array layout, and with it the
-  look-ahead window, is the Python engine's;
+  look-ahead window, is the Python engine's; a search without a look-ahead
+  (the compiled default), whose layout nothing reads, splits it into a
+  small heap below a bound and an unordered rest (:func:`_refill`): the
+  pops come in the same ``(d, counter)`` order, from a heap that stays in
+  the caches;
 * the polychora at a node are listed in ``CagingGraph.polychora``'s order
   (:func:`polychora`: face pairs in incidence order, each id where it first
   comes), which fixes the push order;
@@ -98,8 +102,8 @@ DONE, ESCAPED, EXTRA, MINIMUM, LIMIT, YIELD = range(6)
 
 # st[] slots: the loop's scalar state
 (S_HEAP, S_COUNTER, S_NX, S_SEEN, S_POLY, S_PAIRS, S_STATUS_NODE, S_PGROUPS,
- S_SGROUPS) = range(9)
-N_SCALARS = 9
+ S_SGROUPS, S_SPLIT, S_COLD) = range(11)
+N_SCALARS = 11
 
 EMPTY = -1
 #: Polychoron states of :func:`insert_polychora`: evaluated, or evaluated and pushed.
@@ -816,13 +820,20 @@ def _line_offset(address):
 
 
 @njit(cache=True)
-def _heap_grown(h, used):
-    """Return the heap ``h`` with twice the slots (2 scratch at the end), ``used`` kept."""
-    size = 2 * h[0].shape[0]
+def _heap_grown(h, used, cold):
+    """
+    Return the open list ``h`` in twice the slots, its ``used`` heap entries kept.
+
+    Its ``cold`` entries (:func:`_refill`) and the bound slot move with the
+    end, as do the 2 scratch slots.
+    """
+    old = h[0]
+    size = 2 * old.shape[0]
     flat = np.empty(4 * size + 8, dtype=np.int64)
     skip = _line_offset(flat.ctypes.data)
     rec = flat[skip:skip + 4 * size].reshape((size, 4))
-    rec[:used] = h[0][:used]
+    rec[:used] = old[:used]
+    rec[size - 3 - cold:size - 2] = old[old.shape[0] - 3 - cold:old.shape[0] - 2]
     return rec, rec.view(np.float64)
 
 
@@ -833,6 +844,18 @@ def _heap_grown(h, used):
 # starts a 64-byte cache line (_line_offset), so the two children 2k + 1 and 2k + 2 a
 # sift step compares share one line: a step down a heap larger than the caches
 # misses once, not twice.
+#
+# A search without a look-ahead (``st[S_SPLIT]``, ``search.COMPILED_LOOKAHEAD``),
+# whose heap layout nothing reads, splits the open list: a heap of the entries with
+# d <= a bound (``rd[N - 3, 0]``), records 0 to st[S_HEAP], and the others, unordered
+# ("cold"), the st[S_COLD] records below slot N - 3. The heap's smallest is then the
+# open list's, since every cold entry is above the bound; when the heap is empty a
+# refill (:func:`_refill`) raises the bound and moves the cold entries below it into
+# a new heap of about :attr:`LoopState.HOT` entries. The pops come in the order of
+# ``(d, counter)``, unique, as from one heap; the heap stays small enough for the
+# caches (a prim search's frontier holds many entries it pops much later or never:
+# 290,000 open at the end of local_cage(100000)), and a push above the bound is a
+# store, not a sift. Slots N - 2 and N - 1 are a sift's scratch.
 #: The look-ahead's covered flag, in column 3 above parent + 1.
 COVERED = np.int64(1 << 62)
 
@@ -896,8 +919,15 @@ def push(h, st, seen, key, value, parent):
         seen[2 * s + 1] |= bit
     st[S_SEEN] += 1
     rec, rd = h
-    pos = st[S_HEAP]
     tmp = rec.shape[0] - 2
+    if st[S_SPLIT] and value > rd[tmp - 1, 0]:   # above the heap's bound: a cold entry
+        pos = tmp - 2 - st[S_COLD]
+        st[S_COLD] += 1
+        rd[pos, 0] = value
+        rec[pos, 1], rec[pos, 2], rec[pos, 3] = st[S_COUNTER], key, parent + 1
+        st[S_COUNTER] += 1
+        return
+    pos = st[S_HEAP]
     rd[pos, 0] = value
     rec[pos, 1], rec[pos, 2], rec[pos, 3] = st[S_COUNTER], key, parent + 1
     st[S_COUNTER] += 1
@@ -925,6 +955,45 @@ def _pop(h, st):
     _move(h, last, 0)
     _siftup(h, 0, last, tmp)
     return d, key, parent
+
+
+@njit(cache=True)
+def _refill(h, st, hot):
+    """
+    Raise the bound of a split open list whose heap is empty, and heap the entries below it.
+
+    The bound becomes the opening of about the ``hot``-th smallest cold
+    entry (a quantile of 256 evenly spaced ones; all of them when there
+    are ``hot`` or fewer), at least the smallest, so one moves at least.
+    """
+    rec, rd = h
+    tmp = rec.shape[0] - 2
+    cold = st[S_COLD]
+    base = tmp - 1 - cold   # the cold records: base to tmp - 2
+    if cold <= hot:
+        bound = -np.inf
+        for r in range(base, tmp - 1):
+            bound = max(bound, rd[r, 0])
+    else:
+        samples = np.empty(256)
+        step = cold // 256
+        for k in range(256):
+            samples[k] = rd[base + k * step, 0]
+        samples.sort()
+        bound = samples[(256 * hot) // cold]
+    used = st[S_HEAP]
+    low = base  # the cold records kept move up to low and on, the heap's entries out
+    for r in range(base, tmp - 1):
+        if rd[r, 0] <= bound:
+            _move(h, r, used)
+            used += 1
+            _move(h, low, r)
+            low += 1
+    st[S_COLD] = tmp - 1 - low
+    st[S_HEAP] = used
+    rd[tmp - 1, 0] = bound
+    for k in range(used // 2 - 1, -1, -1):   # heapq.heapify
+        _siftup(h, k, used, tmp)
 
 
 # ------------------------------------------------------------ the loop
@@ -1038,7 +1107,7 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
     geo : (5,) float
         ``tol.interior``, ``tol.parallel ** 2``, plateau eps, escape level,
         the start's opening (metres).
-    cfg : (13,) int64
+    cfg : (14,) int64
         n_features, n_faces, n_vertices, n_edges, look-ahead (0: the Python
         engine's default schedule; 1: none), max_steps (-1: none),
         yield_every (0: never), whether an
@@ -1047,13 +1116,16 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
         none), whether to empty the tables first (0 or 1); the steps after
         which a step with a lower parent keeps only a polychoron's unseen
         candidates, before sorting them, and fills no memo
-        (:attr:`LoopState.LOWS_UNTIL`). With a start,
+        (:attr:`LoopState.LOWS_UNTIL`); the entries a refill of a split open
+        list moves to its heap (:attr:`LoopState.HOT`). With a start,
         the call first empties the state if asked (``st``, the seen set, the
         polychoron table: a state taken back from an earlier search) and
         pushes it, as the Python loop pushes v0 (counter 0, no parent), then
         sets ``cfg[10]`` to -1, so the search's later calls resume.
     h : tuple of arrays
-        The open list: d, counter, key, parent, covered (2 spare slots at the end).
+        The open list: d, counter, key, parent, covered; without a look-ahead
+        split, its cold entries at the end, below the bound slot and 2 scratch
+        slots (:func:`_refill`).
     st : (N_SCALARS,) int64
         Scalar state (S_* slots).
     seen, ptab : (2 S,) int64
@@ -1097,13 +1169,17 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
             st[:] = 0
             seen[:] = EMPTY
             ptab[:] = EMPTY
+        st[S_SPLIT] = 1 if lookahead == 1 else 0   # no look-ahead reads heapq's layout
+        h[1][h[0].shape[0] - 3, 0] = -np.inf       # (the bound: v0 is cold until the pop)
         push(h, st, seen, cfg[10], geo[4], -1)
         cfg[10] = -1
     pops = 0
     status = DONE
     while True:
         if st[S_HEAP] == 0:
-            break
+            if st[S_COLD] == 0:
+                break
+            _refill(h, st, cfg[13])
         window = lookahead if lookahead > 0 else (128 if st[S_NX] >= 1024 else 16)
         if st[S_NX] + 1 > len(x_nodes):  # the tables grow here, by doubling
             x_nodes, x_d = _grown(x_nodes, st[S_NX]), _grown(x_d, st[S_NX])
@@ -1228,8 +1304,8 @@ def run(floats, ints, fptr, pf, pi, ef, ei, ff, inc_ptr, inc_faces, extra_keys, 
                 c = _insertion_unique(keys, values, 0, c)
             else:
                 c = _sorted_unique(keys, values, 0, c)
-            if st[S_HEAP] + c + 2 > h[0].shape[0] - 2:
-                h = _heap_grown(h, st[S_HEAP])
+            if st[S_HEAP] + st[S_COLD] + c + 2 > h[0].shape[0] - 3:
+                h = _heap_grown(h, st[S_HEAP], st[S_COLD])
             if unseen_only:  # in key order, once each
                 for b in range(c):
                     push(h, st, seen, keys[b], values[b], position)
@@ -1328,6 +1404,11 @@ class LoopState:
     #: enumeration's short searches (about 25 steps each) often, and they keep to the
     #: full path. The answers are the same for any value (test_engines).
     LOWS_UNTIL = 1 << 10
+
+    #: The entries a refill of a split open list (a search without a look-ahead) heaps,
+    #: about: 512 KB of records, in a core's L2 cache (:func:`_refill`). The answers are
+    #: the same for any value (test_engines).
+    HOT = 1 << 14
 
     def __init__(self, graph):
         poly = graph.poly
@@ -1448,8 +1529,8 @@ class LoopState:
     def ensure_room(self, more: int) -> None:
         """Make room for ``more`` pushes in the heap and the seen set."""
         st = self.st
-        if st[S_HEAP] + more + 2 > len(self.h[0]) - 2:
-            self.h = _heap(2 * (len(self.h[0]) + more), self.h, st[S_HEAP])
+        if st[S_HEAP] + st[S_COLD] + more + 2 > len(self.h[0]) - 3:
+            self.h = _heap(2 * (len(self.h[0]) + more), self.h, st[S_HEAP], st[S_COLD])
         slots = len(self.seen) // 2
         if 2 * (st[S_SGROUPS] + more) > slots:  # each push adds at most one slot
             while 2 * (st[S_SGROUPS] + more) > slots:
@@ -1525,14 +1606,22 @@ def packed_triangles(poly):
     return np.ascontiguousarray(tf), np.ascontiguousarray(ti, dtype=np.int64)
 
 
-def _heap(size, old=None, used=0):
-    """Return an open list ``(rec, rd)`` of ``size`` slots (+2 scratch), ``old[:used]`` kept."""
-    flat = np.zeros(4 * (size + 2) + 8, dtype=np.int64)
+def _heap(size, old=None, used=0, cold=0):
+    """
+    Return an open list ``(rec, rd)`` of ``size`` slots (+3: the bound, 2 scratch).
+
+    ``old``'s ``used`` heap entries are kept, and its ``cold`` entries with
+    its bound at the end (:func:`_refill`).
+    """
+    flat = np.zeros(4 * (size + 3) + 8, dtype=np.int64)
     skip = ((32 - flat.ctypes.data % 64) % 64) // 8   # _line_offset's (a Python call of
     # it would load the JIT module where the kernels are prebuilt)
-    rec = flat[skip:skip + 4 * (size + 2)].reshape(size + 2, 4)
+    rec = flat[skip:skip + 4 * (size + 3)].reshape(size + 3, 4)
     if old is not None:
-        rec[:used] = old[0][:used]
+        old_rec = old[0]
+        rec[:used] = old_rec[:used]
+        end = len(old_rec) - 2
+        rec[len(rec) - 3 - cold:len(rec) - 2] = old_rec[end - 1 - cold:end]
     return rec, rec.view(np.float64)
 
 

@@ -299,7 +299,7 @@ def _compiled_search(graph: CagingGraph, python_state, *, lookahead, max_steps, 
                     -1 if max_steps is None else max_steps,
                     0 if deadline is None and progress is None else YIELD_EVERY,
                     at_minimum is not None,
-                    state.per_node, state.max_pairs, start, 1, state.LOWS_UNTIL],
+                    state.per_node, state.max_pairs, start, 1, state.LOWS_UNTIL, state.HOT],
                    dtype=np.int64)
     geo = np.array([poly.tol.interior, poly.tol.parallel ** 2, eps, graph._escape_below,
                     start_d])
