@@ -416,13 +416,13 @@ def test_heap_children_share_a_cache_line_and_growth_keeps_the_entries(size):
     rec[:used] = entries[:used]
     rec[size - cold:size + 1] = entries[used:]   # the cold entries, then the bound
     rd[:size, 0] = np.arange(size) * 0.5
+    rd_cold = rd[size - cold:size + 1, 0].tolist()
 
     def kept(rec, rd):
         ends = len(rec) - 3 - cold, len(rec) - 2
         assert rec[:used, 1:].tolist() == entries[:used, 1:].tolist()
         assert rec[ends[0]:ends[1], 1:].tolist() == entries[used:, 1:].tolist()
         assert rd[ends[0]:ends[1], 0].tolist() == rd_cold
-    rd_cold = rd[size - cold:size + 1, 0].tolist()
     for grow in (jit._heap_grown, kernels._heap):
         for _ in range(3):
             rec, rd = (grow((rec, rd), used, cold) if grow is jit._heap_grown
