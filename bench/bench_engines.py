@@ -6,8 +6,9 @@ interleaved (compiled, python, compiled, ...), and prints the best CPU time
 (``time.process_time``: the machine is shared) of each, their ratio, and
 whether the two answers are identical (``CagingResult.to_dict()`` less its
 wall time and ``pairs_evaluated``, the work each engine's look-ahead schedule
-did: ``search.COMPILED_LOOKAHEAD``). The kernels are loaded before the first timing (numba's cached
-compile: see README, performance), as in a long-lived worker.
+did: ``search.COMPILED_LOOKAHEAD``). The kernels are loaded before the first
+timing (numba's cached compile: see README, performance), as in a long-lived
+worker.
 
 Usage::
 

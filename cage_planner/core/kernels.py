@@ -920,19 +920,18 @@ def push(h, st, seen, key, value, parent):
     st[S_SEEN] += 1
     rec, rd = h
     tmp = rec.shape[0] - 2
-    if st[S_SPLIT] and value > rd[tmp - 1, 0]:   # above the heap's bound: a cold entry
+    cold = st[S_SPLIT] != 0 and value > rd[tmp - 1, 0]   # above the bound: unordered
+    if cold:
         pos = tmp - 2 - st[S_COLD]
         st[S_COLD] += 1
-        rd[pos, 0] = value
-        rec[pos, 1], rec[pos, 2], rec[pos, 3] = st[S_COUNTER], key, parent + 1
-        st[S_COUNTER] += 1
-        return
-    pos = st[S_HEAP]
+    else:
+        pos = st[S_HEAP]
+        st[S_HEAP] = pos + 1
     rd[pos, 0] = value
     rec[pos, 1], rec[pos, 2], rec[pos, 3] = st[S_COUNTER], key, parent + 1
     st[S_COUNTER] += 1
-    st[S_HEAP] = pos + 1
-    _siftdown(h, 0, pos, tmp)
+    if not cold:
+        _siftdown(h, 0, pos, tmp)
 
 
 @njit(cache=True)
